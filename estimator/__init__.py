@@ -1,0 +1,1 @@
+"""Multi-drone target tracking (Kalman fusion of camera observations)."""

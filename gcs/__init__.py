@@ -1,0 +1,1 @@
+"""Ground station and the `swarm` command line: guidance, headless simulation, metrics."""

@@ -1,0 +1,119 @@
+"""Run metrics (SPEC §5) computed from a recorded trajectory; pure functions.
+
+Definitions (all distances in metres, times in seconds):
+* orbit error e_o(t) = | |p_c - p_t|_h - r_d |, horizontal;
+* sphere error e_s(t, n) = | |p_n - p_c| - r_a | for the sphere members;
+* Thomson ratio ρ(t) = E/E_min(N) of the members' unit vectors around p_c;
+* settle time: the earliest sample time from which e_o <= orbit_tol, every e_s <= sphere_tol
+  and ρ <= ratio_tol hold until the end; the "settled part" is the run from then on. An
+  unsettled run reports settle_time = null and its settled-part metrics over the last 20 %;
+* min_obstacle_clearance: smallest signed distance of any drone to any box (< 0: inside);
+* setpoint_clips: setpoints that any envelope stage changed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.trajectories import Trajectory
+from vehicle_link.laws.avoidance import Obstacles, box_signed_distance, ellipse_radius
+from vehicle_link.laws.avoidance import obstacle_ellipse
+from vehicle_link.laws.envelope import Clip
+from vehicle_link.laws.formation import thomson_ratio
+from vehicle_link.mission.schema import MetricsConfig
+
+Array = NDArray[np.float64]
+UNSETTLED_TAIL = 0.2
+
+
+@dataclass(frozen=True)
+class ErrorTraces:
+    """Time series behind the metrics: orbit (T,), sphere (T, M), ratio (T,) or None."""
+
+    orbit: Array
+    sphere: Array
+    ratio: Array | None
+
+
+def error_traces(traj: Trajectory) -> ErrorTraces:
+    rel = traj.p_c[:, :2] - traj.p_t[:, :2]
+    orbit = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - traj.r_d)
+    members = traj.p[:, traj.sphere, :]
+    dist = np.linalg.norm(members - traj.p_c[:, None, :], axis=-1)
+    ratio = thomson_ratio(members, traj.p_c) if members.shape[1] > 0 else None
+    return ErrorTraces(orbit=orbit, sphere=np.abs(dist - traj.r_a), ratio=ratio)
+
+
+def settle_index(traces: ErrorTraces, tol: MetricsConfig) -> int | None:
+    """Index of the first sample from which every error stays within tolerance."""
+    ok = traces.orbit <= tol.orbit_tol
+    if traces.sphere.shape[1] > 0:
+        ok &= np.all(traces.sphere <= tol.sphere_tol, axis=1)
+    if traces.ratio is not None:
+        ok &= traces.ratio <= tol.ratio_tol
+    bad = np.nonzero(~ok)[0]
+    if bad.size == 0:
+        return 0
+    first = int(bad[-1]) + 1
+    return first if first < ok.size else None
+
+
+def pairwise_min_distance(p: Array) -> float | None:
+    """Smallest distance between any two drones over the run; p: (T, N, 3)."""
+    n = p.shape[1]
+    if n < 2:
+        return None
+    i, j = np.triu_indices(n, k=1)
+    return float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=-1)))
+
+
+def _obstacle_metrics(traj: Trajectory) -> dict[str, float | None]:
+    if traj.obstacle_centres.shape[0] == 0:
+        return {"min_obstacle_clearance": None, "min_ellipse_radius": None}
+    obstacles = Obstacles(traj.obstacle_centres, traj.obstacle_half_extents)
+    flat = traj.p.reshape(-1, 3)
+    clearance = float(np.min(box_signed_distance(flat, obstacles)))
+    ab = obstacle_ellipse(obstacles.half_extents, traj.margin)
+    rel = flat[:, None, :2] - obstacles.centres[None, :, :2]
+    band = np.abs(flat[:, None, 2] - obstacles.centres[None, :, 2]) <= (
+        obstacles.half_extents[None, :, 2] + traj.margin
+    )
+    radius = np.where(band, ellipse_radius(rel, ab[None]), np.inf)
+    return {"min_obstacle_clearance": clearance, "min_ellipse_radius": float(np.min(radius))}
+
+
+def compute_metrics(traj: Trajectory, tol: MetricsConfig) -> dict[str, Any]:
+    """The metrics.json contract (issue #2) plus supporting values."""
+    traces = error_traces(traj)
+    idx = settle_index(traces, tol)
+    start = idx if idx is not None else int(len(traj.t) * (1 - UNSETTLED_TAIL))
+    sl = slice(start, None)
+    sphere_settled = traces.sphere[sl]
+    per_drone = (
+        np.max(sphere_settled, axis=0).tolist() if sphere_settled.shape[1] > 0 else []
+    )
+    clips = traj.clips
+    by_stage = {c.name.lower(): int(np.count_nonzero(clips & (1 << c.value))) for c in Clip}
+    ratio = traces.ratio
+    metrics: dict[str, Any] = {
+        "scenario": traj.scenario,
+        "n_vehicles": int(traj.p.shape[1]),
+        "orbit_radius_error_mean": float(np.mean(traces.orbit[sl])),
+        "orbit_radius_error_max": float(np.max(traces.orbit[sl])),
+        "sphere_radius_error_max": float(max(per_drone)) if per_drone else None,
+        "sphere_radius_error_max_per_drone": per_drone,
+        "thomson_energy_ratio": float(ratio[-1]) if ratio is not None else None,
+        "thomson_energy_ratio_max_settled": float(np.max(ratio[sl])) if ratio is not None else None,
+        "min_separation": pairwise_min_distance(traj.p),
+        "setpoint_clips": int(np.count_nonzero(clips)),
+        "setpoint_clips_by_stage": by_stage,
+        "settle_time": float(traj.t[idx]) if idx is not None else None,
+        "settled": idx is not None,
+        "duration": float(traj.t[-1]),
+    }
+    metrics.update(_obstacle_metrics(traj))
+    return metrics

@@ -1,0 +1,121 @@
+"""Headless simulation of a scenario: the laws, the centre guidance and the point-mass
+vehicles in one loop, no transport, faster than real time.
+
+Timing mirrors the networked system: the ground station's centre command and every agent's
+setpoint are recomputed at `formation.setpoint_rate` and held between updates (zero-order
+hold), while the vehicle physics runs at the simulation step dt. The target estimate is the
+ground truth here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.trajectories import Trajectory
+from sim_vehicle.dynamics import step as vehicle_step
+from vehicle_link.laws.command import velocity_command
+from vehicle_link.laws.envelope import Clip
+from vehicle_link.laws.guidance import (
+    advance_virtual_centre,
+    centre_acceleration,
+    centre_velocity,
+)
+from vehicle_link.mission.schema import Scenario
+
+Progress = Callable[[float], None]
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """duration: simulated seconds (None: the scenario's); dt: physics step (s); seed:
+    random seed of the stochastic parts (recorded; the laws themselves are deterministic)."""
+
+    duration: float | None = None
+    dt: float = 0.02
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt: must be a finite number > 0, got {self.dt!r}")
+        if self.duration is not None and not (np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration: must be a finite number > 0, got {self.duration!r}")
+
+
+def _clip_bits(clipped: np.ndarray) -> np.ndarray:
+    weights = 1 << np.arange(len(Clip))
+    return np.asarray(clipped.astype(np.int64) @ weights)
+
+
+def simulate(scenario: Scenario, options: SimOptions, progress: Progress | None = None) -> Trajectory:
+    """Run the scenario and return the trajectory sampled at every control update."""
+    duration = options.duration if options.duration is not None else scenario.duration
+    dt = options.dt
+    control_period = max(dt, 1.0 / scenario.formation.setpoint_rate)
+    substeps = max(1, round(control_period / dt))
+    control_period = substeps * dt
+    n_updates = int(np.floor(duration / control_period + 1e-9))
+
+    laws = scenario.law_set()
+    guidance = scenario.guidance
+    sphere = scenario.sphere_members()
+    target = scenario.targets[0]
+    leader = scenario.formation.leader if scenario.formation.mode == "leader" else None
+
+    p = scenario.start_positions()
+    v = np.zeros_like(p)
+    p_c = np.array(scenario.formation.centre_start, dtype=float)
+    turn = np.zeros((scenario.n_vehicles, len(laws.obstacles)), dtype=np.int8)
+
+    n = scenario.n_vehicles
+    rec_t = np.empty(n_updates + 1)
+    rec_p, rec_v, rec_cmd = (np.empty((n_updates + 1, n, 3)) for _ in range(3))
+    rec_pc, rec_pt, rec_vt = (np.empty((n_updates + 1, 3)) for _ in range(3))
+    rec_clips = np.zeros((n_updates + 1, n), dtype=np.int64)
+
+    for k in range(n_updates + 1):
+        t = k * control_period
+        p_t, v_t = target.state_at(t, scenario.terrain_height)
+        if leader is not None:
+            p_c = p[leader].copy()
+            v_c = centre_velocity(p_c, p_t, v_t, guidance)
+            p_c_next = p_c
+        else:
+            p_c_next, v_c = advance_virtual_centre(p_c, p_t, v_t, guidance, control_period)
+        a_c = centre_acceleration(p_c, p_t, v_t, guidance)
+        command = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
+        turn = command.turn
+
+        rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t
+        rec_p[k], rec_v[k], rec_cmd[k] = p, v, command.v
+        rec_clips[k] = _clip_bits(command.clipped)
+        if k == n_updates:
+            break
+        for _ in range(substeps):
+            p, v = vehicle_step(
+                p, v, command.v, scenario.vehicle, dt, scenario.terrain_height, command.a
+            )
+        p_c = p_c_next
+        if progress is not None:
+            progress((k + 1) * control_period)
+
+    obstacles = laws.obstacles
+    return Trajectory(
+        t=rec_t,
+        p=rec_p,
+        v=rec_v,
+        v_cmd=rec_cmd,
+        p_c=rec_pc,
+        p_t=rec_pt,
+        v_t=rec_vt,
+        sphere=sphere,
+        clips=rec_clips,
+        obstacle_centres=obstacles.centres,
+        obstacle_half_extents=obstacles.half_extents,
+        r_a=scenario.laws.r_a,
+        r_d=guidance.r_d,
+        margin=scenario.avoidance.margin,
+        scenario=scenario.name,
+    )

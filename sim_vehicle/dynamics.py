@@ -1,0 +1,51 @@
+"""Point-mass multirotor dynamics shared by the emulator and the headless simulator.
+
+State per vehicle: position p (m) and velocity v (m/s), ENU, arrays (N, 3). The vehicle
+tracks a velocity setpoint with a first-order response of time constant τ, with separate
+horizontal and vertical acceleration and speed limits, and stays on or above the ground.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vehicle_link.laws.formation import saturate
+from vehicle_link.mission.schema import VehicleModel
+
+Array = NDArray[np.float64]
+
+
+def step(
+    p: Array,
+    v: Array,
+    v_cmd: Array,
+    model: VehicleModel,
+    dt: float,
+    ground: float = 0.0,
+    a_ff: Array | None = None,
+) -> tuple[Array, Array]:
+    """Advance (p, v) by dt seconds towards the setpoint v_cmd; returns new (p, v).
+
+    The velocity loop is τ v̇ = (v_cmd - v) + τ a_ff, a_ff (N, 3) being an optional
+    acceleration feed-forward (m/s^2) as sent with a velocity+acceleration setpoint. Its
+    unconstrained response v' = v* + (v - v*) exp(-dt/τ), v* = v_cmd + τ a_ff, is exact;
+    the implied acceleration is then limited (horizontal norm <= max_accel_h, |a_z| <=
+    max_accel_v), the speed limited, and p integrated with the mean velocity (trapezoid).
+    A vehicle at the ground (z <= ground) cannot descend.
+    """
+    v_star = np.where(np.isfinite(v_cmd), v_cmd, v)
+    if a_ff is not None:
+        v_star = v_star + model.time_constant * np.where(np.isfinite(a_ff), a_ff, 0.0)
+    v_free = v_star + (v - v_star) * np.exp(-dt / model.time_constant)
+    a = (v_free - v) / dt
+    a[:, :2] = saturate(a[:, :2], model.max_accel_h)
+    a[:, 2] = np.clip(a[:, 2], -model.max_accel_v, model.max_accel_v)
+    v_new = v + a * dt
+    v_new[:, :2] = saturate(v_new[:, :2], model.max_speed_h)
+    v_new[:, 2] = np.clip(v_new[:, 2], -model.max_speed_v, model.max_speed_v)
+    p_new = p + 0.5 * (v + v_new) * dt
+    grounded = p_new[:, 2] <= ground
+    p_new[grounded, 2] = ground
+    v_new[grounded, 2] = np.maximum(v_new[grounded, 2], 0.0)
+    return p_new, v_new

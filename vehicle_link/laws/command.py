@@ -1,0 +1,90 @@
+"""The per-drone command law (SPEC §3): v_n = v_c + sat(F_s(n) + F_r(n)), then
+avoidance, then the safety envelope. The headless simulator and the networked agents
+both call `velocity_command`, so their results can be compared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState, avoidance_velocity
+from vehicle_link.laws.envelope import Envelope, apply_envelope
+from vehicle_link.laws.formation import (
+    FormationGains,
+    coulomb_repulsion,
+    coulomb_repulsion_cutoff,
+    saturate,
+    sphere_attraction,
+)
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LawSet:
+    """Everything the per-drone law needs besides the state."""
+
+    gains: FormationGains
+    avoidance: AvoidanceParams
+    obstacles: Obstacles
+    envelope: Envelope
+
+
+@dataclass(frozen=True)
+class Command:
+    """v: (N, 3) safe ENU velocity setpoints (m/s); a: (N, 3) acceleration feed-forward
+    (m/s^2); turn: (N, K) avoidance state; clipped: (N, len(Clip)) envelope flags;
+    v_formation: (N, 3) velocities before avoidance and envelope."""
+
+    v: Array
+    a: Array
+    turn: TurnState
+    clipped: NDArray[np.bool_]
+    v_formation: Array
+
+
+def formation_velocity(
+    p: Array, p_c: Array, v_c: Array, sphere: NDArray[np.bool_], gains: FormationGains
+) -> Array:
+    """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others.
+
+    p: (N, 3) positions; p_c, v_c: (3,) centre position and velocity; sphere: (N,) mask of
+    the drones that form the sphere (a leader flying the centre command is not one). Every
+    drone repels the members, so a leader still keeps them clear.
+    """
+    p = np.asarray(p, dtype=float)
+    force = sphere_attraction(p, p_c, gains.r_a, gains.k_s)
+    if gains.r_cut is None:
+        force += coulomb_repulsion(p, gains.k_r)
+    else:
+        force += coulomb_repulsion_cutoff(p, gains.k_r, gains.r_cut)
+    correction = saturate(force, gains.saturation) * sphere[:, None]
+    return np.asarray(np.asarray(v_c, dtype=float)[None, :] + correction, dtype=float)
+
+
+def velocity_command(
+    p: Array,
+    p_c: Array,
+    v_c: Array,
+    sphere: NDArray[np.bool_],
+    laws: LawSet,
+    turn_prev: TurnState,
+    a_c: Array | None = None,
+) -> Command:
+    """Formation law, then tangent avoidance, then the envelope, for drones at p (N, 3).
+
+    a_c: (3,) centre acceleration; it is passed on as feed-forward, saturated at the
+    envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
+    changed (for the others the formation's motion is not what they fly)."""
+    v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains)
+    v_avoid, turn = avoidance_velocity(p, v_form, laws.obstacles, laws.avoidance, turn_prev)
+    safe = apply_envelope(p, v_avoid, laws.envelope)
+    a = np.zeros_like(safe.v)
+    if a_c is not None and np.all(np.isfinite(a_c)):
+        a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)
+        modified = np.any(safe.clipped, axis=1) | np.any(v_avoid != v_form, axis=1)
+        a[modified] = 0.0
+    return Command(v=safe.v, a=a, turn=turn, clipped=safe.clipped, v_formation=v_form)

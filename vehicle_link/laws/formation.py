@@ -1,0 +1,186 @@
+"""Virtual-structure and behaviour laws (SPEC §3): sphere attraction, Coulomb repulsion.
+
+All positions are in the mission frame (local ENU, metres); forces are returned in the
+same frame and are used directly as velocity corrections (m/s) by the command law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from vehicle_link.laws.checks import require_nonnegative, require_positive
+
+Array = NDArray[np.float64]
+
+#: Fraction of r_a used to leave the unstable equilibrium p_n = p_c (see `sphere_attraction`).
+CENTRE_ESCAPE = 1e-6
+#: Distances below this (m) are floored in the repulsion law (see `coulomb_repulsion`).
+MIN_PAIR_DISTANCE = 1e-3
+#: Direction assigned to exactly coincident pairs; the lower index is pushed along -x, the
+#: higher along +x, which keeps the law antisymmetric.
+_COINCIDENT_AXIS = np.array([1.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class FormationGains:
+    """Gains of the sphere and repulsion laws.
+
+    r_a: sphere radius (m); k_s: sphere gain (1/(m^2 s)); k_r: repulsion gain (m^3/s);
+    saturation: norm limit of F_s + F_r (m/s); r_cut: optional neighbour cut-off (m) of
+    the repulsion law (see `coulomb_repulsion_cutoff`), None for the exact sum.
+    """
+
+    r_a: float
+    k_s: float
+    k_r: float
+    saturation: float
+    r_cut: float | None = None
+
+    def __post_init__(self) -> None:
+        require_positive(self, "r_a", "k_s", "saturation")
+        require_nonnegative(self, "k_r")
+        if self.r_cut is not None:
+            require_positive(self, "r_cut")
+
+
+def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:
+    """Sphere attraction F_s(n) = -k_s (p_n - p_c)(|p_n - p_c|^2 - r_a^2).
+
+    p: (N, 3) drone positions p_n; p_c: (3,) or (N, 3) centre; returns (N, 3).
+    Degenerate input: a drone exactly at the centre has no defined direction; it is pushed
+    along +z (up) with the linearised magnitude k_s r_a^2 (CENTRE_ESCAPE r_a), so that the
+    unstable equilibrium is left in about ln(1/CENTRE_ESCAPE) / (k_s r_a^2) seconds.
+    """
+    d = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)
+    r2 = np.einsum("ij,ij->i", d, d)
+    force = -k_s * d * (r2 - r_a**2)[:, None]
+    at_centre = r2 == 0.0
+    if np.any(at_centre):
+        force[at_centre] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
+    return force
+
+
+def _pair_terms(d: Array, r: Array, k_r: float) -> Array:
+    """k_r d / (r max(r, MIN_PAIR_DISTANCE)^2) for pair offsets d (..., 3) of length r > 0."""
+    scale = k_r / (np.maximum(r, MIN_PAIR_DISTANCE) ** 2 * r)
+    return np.asarray(d * scale[..., None], dtype=float)
+
+
+def coulomb_repulsion(p: Array, k_r: float) -> Array:
+    """Coulomb repulsion F_r(n) = k_r Σ_{m≠n} (p_n - p_m) / |p_n - p_m|^3, exact O(N^2).
+
+    p: (N, 3) positions; returns (N, 3). Degenerate input: a pair closer than
+    MIN_PAIR_DISTANCE gets the finite magnitude k_r / MIN_PAIR_DISTANCE^2 (the command
+    saturation then bounds it); an exactly coincident pair is split along ∓x by index
+    order. The law stays antisymmetric (Newton's third law) in every case.
+    """
+    p = np.asarray(p, dtype=float)
+    n = p.shape[0]
+    if n < 2:
+        return np.zeros_like(p)
+    d = p[:, None, :] - p[None, :, :]
+    r = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
+    np.fill_diagonal(r, np.inf)
+    coincident = r == 0.0
+    if np.any(coincident):
+        i, j = np.nonzero(coincident)
+        d[i, j] = np.where((i < j)[:, None], -_COINCIDENT_AXIS, _COINCIDENT_AXIS)
+        r = np.where(coincident, MIN_PAIR_DISTANCE, r)
+        d[i, j] *= MIN_PAIR_DISTANCE
+    terms = _pair_terms(d, r, k_r)
+    return np.asarray(terms.sum(axis=1), dtype=float)
+
+
+def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
+    """F_r(n) restricted to neighbours closer than r_cut (m), O(N log N) with a k-d tree.
+
+    Error bound: each omitted neighbour contributes at most k_r / r_cut^2, so
+    |F_r(n) - F_r_cutoff(n)| <= k_r * N_far(n) / r_cut^2 <= k_r (N - 1) / r_cut^2,
+    with N_far(n) the number of drones at distance >= r_cut from drone n.
+    Degenerate inputs are handled as in `coulomb_repulsion`.
+    """
+    p = np.asarray(p, dtype=float)
+    force = np.zeros_like(p)
+    if p.shape[0] < 2:
+        return force
+    pairs = cKDTree(p).query_pairs(r_cut, output_type="ndarray")
+    if pairs.size == 0:
+        return force
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = p[i] - p[j]
+    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    coincident = r == 0.0
+    if np.any(coincident):
+        d[coincident] = -MIN_PAIR_DISTANCE * _COINCIDENT_AXIS * np.where(i < j, 1.0, -1.0)[
+            coincident, None
+        ]
+        r[coincident] = MIN_PAIR_DISTANCE
+    terms = _pair_terms(d, r, k_r)
+    np.add.at(force, i, terms)
+    np.add.at(force, j, -terms)
+    return force
+
+
+def saturate(v: Array, limit: float) -> Array:
+    """sat(v): scale each row of v (N, D) down to norm <= limit; zero rows stay zero."""
+    v = np.asarray(v, dtype=float)
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    scale = np.minimum(1.0, limit / np.maximum(norm, np.finfo(float).tiny))
+    return np.asarray(v * scale[:, None], dtype=float)
+
+
+#: Minimum Thomson energies Σ_{i<j} 1/|u_i - u_j| of N unit charges (N = 1 … 20).
+THOMSON_MIN_ENERGY: dict[int, float] = {
+    1: 0.0,
+    2: 0.500000,
+    3: 1.732051,
+    4: 3.674234,
+    5: 6.474691,
+    6: 9.985281,
+    7: 14.452977,
+    8: 19.675288,
+    9: 25.759987,
+    10: 32.716950,
+    11: 40.596451,
+    12: 49.165253,
+    13: 58.853231,
+    14: 69.306363,
+    15: 80.670244,
+    16: 92.911655,
+    17: 106.050405,
+    18: 120.084467,
+    19: 135.089468,
+    20: 150.881568,
+}
+
+
+def thomson_energy(p: Array, p_c: Array) -> Array:
+    """Thomson energy E = Σ_{i<j} 1/|u_i - u_j| of the unit vectors u_n = (p_n - p_c)/|p_n - p_c|.
+
+    p: (..., N, 3) positions, p_c: (..., 3) centres; returns E with shape (...).
+    A drone exactly at the centre counts as u = +z (same convention as `sphere_attraction`).
+    Gaps below MIN_PAIR_DISTANCE are floored, so E stays finite.
+    """
+    d = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)[..., None, :]
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    u = np.where(norm > 0, d / np.where(norm > 0, norm, 1.0), [0.0, 0.0, 1.0])
+    iu, ju = np.triu_indices(u.shape[-2], k=1)
+    gaps = np.linalg.norm(u[..., iu, :] - u[..., ju, :], axis=-1)
+    return np.asarray(np.sum(1.0 / np.maximum(gaps, MIN_PAIR_DISTANCE), axis=-1), dtype=float)
+
+
+def thomson_ratio(p: Array, p_c: Array) -> Array | None:
+    """E / E_min(N) for drones p (..., N, 3) around p_c (..., 3); None where E_min(N) is not
+    tabulated (N > 20). N = 1 gives 1."""
+    n = int(np.asarray(p).shape[-2])
+    e_min = THOMSON_MIN_ENERGY.get(n)
+    if e_min is None:
+        return None
+    energy = thomson_energy(p, p_c)
+    if n < 2:
+        return np.ones_like(energy)
+    return np.asarray(energy / e_min, dtype=float)

@@ -1,0 +1,1 @@
+"""Scenario (mission) files: schema, loader and the built-in scenarios."""

@@ -1,0 +1,192 @@
+"""The scenario (mission) schema: one frozen, validated dataclass per TOML table.
+
+Frames and units follow SPEC §2: positions in the mission frame (local ENU, metres) anchored
+at `origin`, times in seconds. The law parameter tables reuse the laws' own dataclasses so
+that a value in a scenario file reaches the equations unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
+from vehicle_link.laws.checks import require_finite, require_positive
+from vehicle_link.laws.command import LawSet
+from vehicle_link.laws.envelope import Envelope
+from vehicle_link.laws.formation import FormationGains
+from vehicle_link.laws.guidance import GuidanceGains
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+FORMATION_MODES = ("virtual", "leader")
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic anchor of the mission frame: lat, lon (degrees, WGS-84), alt (m, AMSL)."""
+
+    lat: float
+    lon: float
+    alt: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite(self, "lat", "lon", "alt")
+        if not -90.0 <= self.lat <= 90.0:
+            raise ValueError(f"lat: must be within [-90, 90] degrees, got {self.lat!r}")
+        if not -180.0 <= self.lon <= 180.0:
+            raise ValueError(f"lon: must be within [-180, 180] degrees, got {self.lon!r}")
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """mode: "virtual" (centre integrated by the ground station) or "leader" (the centre is
+    vehicle `leader`, 0-based); centre_start: initial virtual centre (m, ENU);
+    setpoint_rate: rate at which laws run and setpoints are sent (Hz)."""
+
+    mode: str = "virtual"
+    leader: int = 0
+    centre_start: Vec3 = (0.0, 0.0, 0.0)
+    setpoint_rate: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in FORMATION_MODES:
+            raise ValueError(f"mode: must be one of {', '.join(FORMATION_MODES)}, got {self.mode!r}")
+        if self.leader < 0:
+            raise ValueError(f"leader: must be a vehicle index >= 0, got {self.leader!r}")
+        require_positive(self, "setpoint_rate")
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """Point-mass multirotor model (SPEC §3): first-order velocity tracking with time
+    constant `time_constant` (s), acceleration limits (m/s^2) and speed limits (m/s)."""
+
+    time_constant: float = 0.3
+    max_accel_h: float = 5.0
+    max_accel_v: float = 3.0
+    max_speed_h: float = 12.0
+    max_speed_v: float = 4.0
+
+    def __post_init__(self) -> None:
+        require_positive(
+            self, "time_constant", "max_accel_h", "max_accel_v", "max_speed_h", "max_speed_v"
+        )
+
+
+@dataclass(frozen=True)
+class VehicleStart:
+    """A vehicle: start position (m, ENU) and an optional display name."""
+
+    position: Vec3
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """A ground target moving at constant velocity on z = terrain height.
+
+    position: start (x, y) in m; velocity: (vx, vy) in m/s (zero for a stationary target)."""
+
+    position: Vec2
+    velocity: Vec2 = (0.0, 0.0)
+
+    def state_at(self, t: float, terrain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth position (3,) and velocity (3,) at time t (s)."""
+        v = np.array([*self.velocity, 0.0])
+        return np.array([*self.position, terrain]) + v * t, v
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """An axis-aligned box: centre (m, ENU) and half-extents (l1, l2, l3) in m, all > 0."""
+
+    centre: Vec3
+    half_extents: Vec3
+
+    def __post_init__(self) -> None:
+        if min(self.half_extents) <= 0:
+            raise ValueError(
+                f"half_extents: every half-extent must be > 0, got {list(self.half_extents)}"
+            )
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """Settling tolerances: the run is settled from the first time after which the orbit
+    error (m), every sphere-radius error (m) and the Thomson ratio stay within them."""
+
+    orbit_tol: float = 0.1
+    sphere_tol: float = 0.1
+    ratio_tol: float = 1.01
+
+    def __post_init__(self) -> None:
+        require_positive(self, "orbit_tol", "sphere_tol")
+        if not self.ratio_tol >= 1.0:
+            raise ValueError(f"ratio_tol: must be >= 1, got {self.ratio_tol!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario file. `laws` is the table [laws] (FormationGains)."""
+
+    name: str
+    origin: Origin
+    laws: FormationGains
+    guidance: GuidanceGains
+    envelope: Envelope
+    vehicles: tuple[VehicleStart, ...]
+    targets: tuple[TargetConfig, ...]
+    description: str = ""
+    duration: float = 60.0
+    terrain_height: float = 0.0
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    avoidance: AvoidanceParams = field(default_factory=AvoidanceParams)
+    vehicle: VehicleModel = field(default_factory=VehicleModel)
+    obstacles: tuple[ObstacleConfig, ...] = ()
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+
+    def __post_init__(self) -> None:
+        require_positive(self, "duration")
+        require_finite(self, "terrain_height")
+        if len(self.vehicles) < 1:
+            raise ValueError("vehicles: a scenario needs at least one vehicle (N >= 1)")
+        if len(self.targets) < 1:
+            raise ValueError("targets: a scenario needs at least one target")
+        if self.formation.mode == "leader":
+            if self.formation.leader >= len(self.vehicles):
+                raise ValueError(
+                    f"formation: leader: index {self.formation.leader} but only "
+                    f"{len(self.vehicles)} vehicles"
+                )
+            if len(self.vehicles) < 2:
+                raise ValueError("vehicles: leader mode needs a leader and at least one follower")
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles)
+
+    def start_positions(self) -> np.ndarray:
+        """(N, 3) start positions, m, ENU."""
+        return np.array([v.position for v in self.vehicles], dtype=float)
+
+    def sphere_members(self) -> np.ndarray:
+        """(N,) mask of the vehicles that form the sphere (all but a leader)."""
+        mask = np.ones(self.n_vehicles, dtype=bool)
+        if self.formation.mode == "leader":
+            mask[self.formation.leader] = False
+        return mask
+
+    def obstacle_set(self) -> Obstacles:
+        if not self.obstacles:
+            return Obstacles.none()
+        return Obstacles(
+            np.array([o.centre for o in self.obstacles], dtype=float),
+            np.array([o.half_extents for o in self.obstacles], dtype=float),
+        )
+
+    def law_set(self) -> LawSet:
+        """The parameters of `vehicle_link.laws.command.velocity_command` for this scenario."""
+        return LawSet(self.laws, self.avoidance, self.obstacle_set(), self.envelope)
