@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
@@ -29,8 +29,9 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
         table.add_column(column)
     for name in builtin_names():
         s = load_scenario(name)
-        table.add_row(name, str(s.n_vehicles), s.formation.mode, str(len(s.obstacles)),
-                      s.description)
+        table.add_row(
+            name, str(s.n_vehicles), s.formation.mode, str(len(s.obstacles)), s.description
+        )
     Console().print(table)
     return 0
 
@@ -43,16 +44,19 @@ class _LazyProgress:
         self._total = total
         self._label = label
         self._bar: Progress | None = None
-        self._task = 0
+        self._task = TaskID(0)
 
     def __call__(self, sim_time: float) -> None:
         if self._bar is None:
             if time.monotonic() - self._start < PROGRESS_AFTER:
                 return
             self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(),
+                TextColumn("{task.description}"),
+                BarColumn(),
                 TextColumn("{task.completed:.1f}/{task.total:.0f} s simulated"),
-                TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+                transient=True,
             )
             self._bar.start()
             self._task = self._bar.add_task(self._label, total=self._total)
@@ -85,14 +89,20 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
 
     metrics = compute_metrics(traj, scenario.metrics)
-    metrics.update(seed=options.seed, dt=options.dt, wall_seconds=wall,
-                   realtime_factor=float(traj.t[-1]) / wall if wall > 0 else None)
+    metrics.update(
+        seed=options.seed,
+        dt=options.dt,
+        wall_seconds=wall,
+        realtime_factor=float(traj.t[-1]) / wall if wall > 0 else None,
+    )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     traj.save(out / "trajectories.npz")
     render_run_figure(traj, metrics, out / "figure.png")
     print(json.dumps(metrics, indent=2))
-    print(f"wrote {out / 'metrics.json'}, {out / 'trajectories.npz'}, {out / 'figure.png'}",
-          file=sys.stderr)
+    print(
+        f"wrote {out / 'metrics.json'}, {out / 'trajectories.npz'}, {out / 'figure.png'}",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -20,8 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.trajectories import Trajectory
-from vehicle_link.laws.avoidance import Obstacles, box_signed_distance, ellipse_radius
-from vehicle_link.laws.avoidance import obstacle_ellipse
+from vehicle_link.laws.avoidance import (
+    Obstacles,
+    box_signed_distance,
+    ellipse_radius,
+    obstacle_ellipse,
+)
 from vehicle_link.laws.envelope import Clip
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mission.schema import MetricsConfig
@@ -93,9 +97,7 @@ def compute_metrics(traj: Trajectory, tol: MetricsConfig) -> dict[str, Any]:
     start = idx if idx is not None else int(len(traj.t) * (1 - UNSETTLED_TAIL))
     sl = slice(start, None)
     sphere_settled = traces.sphere[sl]
-    per_drone = (
-        np.max(sphere_settled, axis=0).tolist() if sphere_settled.shape[1] > 0 else []
-    )
+    per_drone = np.max(sphere_settled, axis=0).tolist() if sphere_settled.shape[1] > 0 else []
     clips = traj.clips
     by_stage = {c.name.lower(): int(np.count_nonzero(clips & (1 << c.value))) for c in Clip}
     ratio = traces.ratio

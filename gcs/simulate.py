@@ -18,11 +18,7 @@ from gcs.trajectories import Trajectory
 from sim_vehicle.dynamics import step as vehicle_step
 from vehicle_link.laws.command import velocity_command
 from vehicle_link.laws.envelope import Clip
-from vehicle_link.laws.guidance import (
-    advance_virtual_centre,
-    centre_acceleration,
-    centre_velocity,
-)
+from vehicle_link.laws.guidance import centre_step
 from vehicle_link.mission.schema import Scenario
 
 Progress = Callable[[float], None]
@@ -30,7 +26,8 @@ Progress = Callable[[float], None]
 
 @dataclass(frozen=True)
 class SimOptions:
-    """duration: simulated seconds (None: the scenario's); dt: physics step (s); seed:
+    """duration: simulated seconds (None: the scenario's); dt: largest physics step (s),
+    shortened where needed so that a whole number of steps fills each control period; seed:
     random seed of the stochastic parts (recorded; the laws themselves are deterministic)."""
 
     duration: float | None = None
@@ -49,13 +46,14 @@ def _clip_bits(clipped: np.ndarray) -> np.ndarray:
     return np.asarray(clipped.astype(np.int64) @ weights)
 
 
-def simulate(scenario: Scenario, options: SimOptions, progress: Progress | None = None) -> Trajectory:
+def simulate(
+    scenario: Scenario, options: SimOptions, progress: Progress | None = None
+) -> Trajectory:
     """Run the scenario and return the trajectory sampled at every control update."""
     duration = options.duration if options.duration is not None else scenario.duration
-    dt = options.dt
-    control_period = max(dt, 1.0 / scenario.formation.setpoint_rate)
-    substeps = max(1, round(control_period / dt))
-    control_period = substeps * dt
+    control_period = 1.0 / scenario.formation.setpoint_rate
+    substeps = max(1, int(np.ceil(control_period / options.dt - 1e-9)))
+    dt = control_period / substeps
     n_updates = int(np.floor(duration / control_period + 1e-9))
 
     laws = scenario.law_set()
@@ -80,12 +78,8 @@ def simulate(scenario: Scenario, options: SimOptions, progress: Progress | None 
         p_t, v_t = target.state_at(t, scenario.terrain_height)
         if leader is not None:
             p_c = p[leader].copy()
-            v_c = centre_velocity(p_c, p_t, v_t, guidance)
-            p_c_next = p_c
-        else:
-            p_c_next, v_c = advance_virtual_centre(p_c, p_t, v_t, guidance, control_period)
-        a_c = centre_acceleration(p_c, p_t, v_t, guidance)
-        command = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
+        centre = centre_step(p_c, p_t, v_t, guidance, control_period)
+        command = velocity_command(p, p_c, centre.v_c, sphere, laws, turn, centre.a_c)
         turn = command.turn
 
         rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t
@@ -97,7 +91,8 @@ def simulate(scenario: Scenario, options: SimOptions, progress: Progress | None 
             p, v = vehicle_step(
                 p, v, command.v, scenario.vehicle, dt, scenario.terrain_height, command.a
             )
-        p_c = p_c_next
+        if leader is None:
+            p_c = centre.p_next
         if progress is not None:
             progress((k + 1) * control_period)
 

@@ -7,13 +7,22 @@ horizontal and vertical acceleration and speed limits, and stays on or above the
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
-from vehicle_link.laws.formation import saturate
 from vehicle_link.mission.schema import VehicleModel
 
 Array = NDArray[np.float64]
+
+
+def _limit_horizontal(x: Array, limit: float) -> None:
+    """Scale rows of x (N, 3) in place so that |(x, y)| <= limit."""
+    norm = np.hypot(x[:, 0], x[:, 1])
+    over = norm > limit
+    if over.any():
+        x[over, :2] *= (limit / norm[over])[:, None]
 
 
 def step(
@@ -32,20 +41,24 @@ def step(
     unconstrained response v' = v* + (v - v*) exp(-dt/τ), v* = v_cmd + τ a_ff, is exact;
     the implied acceleration is then limited (horizontal norm <= max_accel_h, |a_z| <=
     max_accel_v), the speed limited, and p integrated with the mean velocity (trapezoid).
-    A vehicle at the ground (z <= ground) cannot descend.
+    Non-finite setpoint components are ignored (the vehicle keeps its velocity). A vehicle
+    at the ground (z <= ground) cannot descend.
     """
-    v_star = np.where(np.isfinite(v_cmd), v_cmd, v)
+    tau = model.time_constant
+    v_star = np.array(v_cmd, dtype=float)
     if a_ff is not None:
-        v_star = v_star + model.time_constant * np.where(np.isfinite(a_ff), a_ff, 0.0)
-    v_free = v_star + (v - v_star) * np.exp(-dt / model.time_constant)
-    a = (v_free - v) / dt
-    a[:, :2] = saturate(a[:, :2], model.max_accel_h)
-    a[:, 2] = np.clip(a[:, 2], -model.max_accel_v, model.max_accel_v)
+        v_star += tau * a_ff
+    if not np.isfinite(v_star).all():
+        v_star = np.where(np.isfinite(v_star), v_star, v)
+    a = (v_star - v) * ((1.0 - math.exp(-dt / tau)) / dt)
+    _limit_horizontal(a, model.max_accel_h)
+    a[:, 2] = np.minimum(np.maximum(a[:, 2], -model.max_accel_v), model.max_accel_v)
     v_new = v + a * dt
-    v_new[:, :2] = saturate(v_new[:, :2], model.max_speed_h)
-    v_new[:, 2] = np.clip(v_new[:, 2], -model.max_speed_v, model.max_speed_v)
-    p_new = p + 0.5 * (v + v_new) * dt
+    _limit_horizontal(v_new, model.max_speed_h)
+    v_new[:, 2] = np.minimum(np.maximum(v_new[:, 2], -model.max_speed_v), model.max_speed_v)
+    p_new = p + (0.5 * dt) * (v + v_new)
     grounded = p_new[:, 2] <= ground
-    p_new[grounded, 2] = ground
-    v_new[grounded, 2] = np.maximum(v_new[grounded, 2], 0.0)
+    if grounded.any():
+        p_new[grounded, 2] = ground
+        v_new[grounded, 2] = np.maximum(v_new[grounded, 2], 0.0)
     return p_new, v_new

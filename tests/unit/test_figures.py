@@ -41,7 +41,7 @@ def make_trajectory(
     if leader:
         sphere[0] = False
         p[:, 0] = p_c
-    v = np.gradient(p, t, axis=0)
+    v = np.asarray(np.gradient(p, t, axis=0))
     return Trajectory(
         t=t,
         p=p,
@@ -49,7 +49,7 @@ def make_trajectory(
         v_cmd=v,
         p_c=p_c,
         p_t=p_t,
-        v_t=np.gradient(p_t, t, axis=0),
+        v_t=np.asarray(np.gradient(p_t, t, axis=0)),
         sphere=sphere,
         clips=np.zeros((t_len, n), dtype=np.int64),
         obstacle_centres=np.tile([6.0, 4.0, 10.0], (obstacles, 1)) + np.arange(obstacles)[:, None],

@@ -144,8 +144,8 @@ def tangent_direction(P: Array, ab: Array, turn: NDArray[np.int8]) -> Array:
     norm = np.hypot(d[..., 0], d[..., 1])
     q = P / ab
     phi = np.arctan2(q[..., 1], q[..., 0])
-    along = turn[..., None] * np.stack([-ab[..., 0] * np.sin(phi), ab[..., 1] * np.cos(phi)], -1)
-    along = along / np.hypot(along[..., 0], along[..., 1])[..., None]
+    tangent = np.stack([-ab[..., 0] * np.sin(phi), ab[..., 1] * np.cos(phi)], -1)
+    along = turn[..., None] * tangent / np.hypot(tangent[..., 0], tangent[..., 1])[..., None]
     safe = np.where(norm > _TANGENT_EPS, norm, 1.0)[..., None]
     return np.asarray(np.where((norm > _TANGENT_EPS)[..., None], d / safe, along), dtype=float)
 
@@ -198,9 +198,10 @@ def avoidance_velocity(
     speed = np.hypot(v[:, 0], v[:, 1])
 
     tangent = tangent_direction(Pc, abc, np.where(turn[rows, choice] != 0, turn[rows, choice], 1))
-    normal = Pc / abc**2
-    normal = normal / np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-12)[:, None]
-    normal = np.where(np.all(Pc == 0.0, axis=1)[:, None], [1.0, 0.0], normal)
+    grad = Pc / abc**2  # outward normal of x^2/a^2 + y^2/b^2 = R^2 at Pc
+    grad_norm = np.hypot(grad[:, 0], grad[:, 1])
+    flat = grad_norm < 1e-300  # at the very centre: leave east
+    normal = np.where(flat[:, None], [1.0, 0.0], grad / np.where(flat, 1.0, grad_norm)[:, None])
 
     v[:, :2] = np.where(chosen_active[:, None], tangent * speed[:, None], v[:, :2])
     escape = normal * np.maximum(speed, params.escape_speed)[:, None]

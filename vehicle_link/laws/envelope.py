@@ -1,16 +1,18 @@
 """The safety envelope, always applied last to velocity setpoints (SPEC §3).
 
-Velocities are ENU m/s, positions mission-frame metres. Position limits (altitude band,
-geofence) are enforced on the position predicted `horizon` seconds ahead: the velocity
-component that would carry the drone out is removed, and a drone already outside is sent
-back in. Stages run in a fixed priority order; each stage that changes a setpoint sets its
-flag in `EnvelopeResult.clipped`:
+Velocities are ENU m/s, positions mission-frame metres. Position limits are enforced on
+the position predicted `horizon` seconds ahead, q = p + v·horizon: a q outside the altitude
+band or the geofence is replaced by its nearest point inside (so a drone already outside is
+sent back in), and the velocity becomes (q - p)/horizon. Stages run in a fixed order; each
+stage that changes a setpoint sets its flag in `EnvelopeResult.clipped`:
 
     non-finite -> hold (zero)  >  separation  >  geofence  >  altitude  >  speed limits
 
-The speed stage only scales or clips towards zero, so it never undoes the position limits.
-Separation (no closing speed towards a neighbour nearer than `min_separation`) is enforced
-as far as the later, harder limits allow.
+A drone whose position or setpoint is not finite is held (zero velocity) and skips the
+other stages. The speed stage only scales or clips towards zero, so it never undoes the
+position limits (the fences and the band are convex and contain the drone). Separation (no
+closing speed towards a neighbour nearer than `min_separation`) is enforced as far as the
+later, harder limits allow.
 """
 
 from __future__ import annotations
@@ -20,11 +22,14 @@ from enum import IntEnum
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
 
-#: Speed (m/s) at which a drone found outside a polygon geofence is sent back in.
-FENCE_RETURN_SPEED = 1.0
+#: Rounds of cyclic projection before a drone's setpoint falls back to a hold (separation)
+#: or to bisection (two fences at once).
+_PROJECTION_ROUNDS = 4
+_BISECTION_STEPS = 30
 
 Array = NDArray[np.float64]
 
@@ -95,7 +100,9 @@ def _polygon_edges(vertices: Array) -> tuple[Array, Array]:
     if not np.all(np.isfinite(v)):
         raise ValueError("fence_polygon: vertices must be finite")
     edges = np.roll(v, -1, axis=0) - v
-    cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, 0)[:, 0]
+    cross = (
+        edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, 0)[:, 0]
+    )
     if np.any(np.hypot(edges[:, 0], edges[:, 1]) == 0):
         raise ValueError("fence_polygon: has repeated consecutive vertices")
     if not (np.all(cross > 0) or np.all(cross < 0)):
@@ -114,57 +121,84 @@ class EnvelopeResult:
     clipped: NDArray[np.bool_]
 
 
-def _changed(before: Array, after: Array) -> NDArray[np.bool_]:
-    return np.asarray(np.any(np.abs(after - before) > 1e-12, axis=-1))
+def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
+    """Remove the closing components of v towards every neighbour nearer than min_sep.
 
-
-def _separate(p: Array, v: Array, min_sep: float) -> Array:
-    """Remove the closing component of v towards every neighbour nearer than min_sep."""
-    d = p[None, :, :] - p[:, None, :]  # d[n, m] = p_m - p_n
-    r = np.linalg.norm(d, axis=-1)
-    np.fill_diagonal(r, np.inf)
-    close = r < min_sep
-    if not np.any(close):
-        return v
+    Close pairs come from a k-d tree, O(N log N). Each drone's velocity is projected in turn
+    onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour m); if a few rounds leave
+    it still closing on someone, it holds (zero is always safe). Exactly coincident drones
+    are split along ∓x by index order."""
+    flags = np.zeros(p.shape[0], dtype=bool)
+    pairs = cKDTree(p).query_pairs(min_sep, output_type="ndarray")
+    if pairs.size == 0:
+        return v, flags
     v = v.copy()
-    for n, m in zip(*np.nonzero(close), strict=True):
-        e = d[n, m] / r[n, m] if r[n, m] > 0 else np.array([1.0, 0.0, 0.0]) * (1 if n < m else -1)
-        closing = float(v[n] @ e)
-        if closing > 0:
-            v[n] -= closing * e
-    return v
+    directions: dict[int, list[Array]] = {}
+    for i, j in pairs:
+        for n, m in ((int(i), int(j)), (int(j), int(i))):
+            d = p[m] - p[n]
+            r = float(np.sqrt(d @ d))
+            e = d / r if r > 0 else np.array([1.0 if n < m else -1.0, 0.0, 0.0])
+            directions.setdefault(n, []).append(e)
+    for n, es in directions.items():
+        e = np.array(es)
+        original = v[n].copy()
+        for _ in range(_PROJECTION_ROUNDS):
+            for e_m in e:
+                closing = float(v[n] @ e_m)
+                if closing > 0:
+                    v[n] -= closing * e_m
+        if np.any(e @ v[n] > 1e-12):
+            v[n] = 0.0
+        flags[n] = bool(np.any(v[n] != original))
+    return v, flags
 
 
-def _fence(env: Envelope, p: Array, v: Array) -> Array:
-    """Cap the outward horizontal speed so the predicted position stays inside the fence."""
-    v = v.copy()
+def _project_disc(q: Array, centre: tuple[float, float], radius: float) -> Array:
+    """Nearest points of the disc |x - centre| <= radius to the points q (N, 2)."""
+    rel = q - centre
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    scale = np.minimum(1.0, radius / np.maximum(r, 1e-300))
+    return np.asarray(centre + rel * scale[:, None], dtype=float)
+
+
+def _project_polygon(q: Array, vertices: Array, edges: tuple[Array, Array]) -> Array:
+    """Nearest points of a convex polygon (vertices (M, 2)) to the points q (N, 2)."""
+    normals, offsets = edges
+    inside = np.all(q @ normals.T <= offsets, axis=1)
+    a = vertices
+    ab = np.roll(vertices, -1, axis=0) - a
+    t = np.einsum("nmk,mk->nm", q[:, None, :] - a[None], ab) / np.einsum("mk,mk->m", ab, ab)
+    closest = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]  # (N, M, 2)
+    gap = np.einsum("nmk,nmk->nm", closest - q[:, None, :], closest - q[:, None, :])
+    nearest = closest[np.arange(q.shape[0]), np.argmin(gap, axis=1)]
+    return np.asarray(np.where(inside[:, None], q, nearest), dtype=float)
+
+
+def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Keep the predicted horizontal position q = p + v T inside every geofence."""
     xy, T = p[:, :2], env.horizon
-    if env.fence_radius is not None:
-        rel = xy - env.fence_centre
-        r = np.hypot(rel[:, 0], rel[:, 1])
-        e = np.where(r[:, None] > 0, rel / np.where(r > 0, r, 1.0)[:, None], 0.0)
-        v_r = np.einsum("ij,ij->i", v[:, :2], e)
-        cap = (env.fence_radius - r) / T
-        v[:, :2] -= (np.maximum(v_r - cap, 0.0))[:, None] * e
-    if env._edges is not None:
-        normals, offsets = env._edges
-        caps = (offsets[None, :] - xy @ normals.T) / T  # (N, M) allowed n·v per edge
-        for _ in range(3):  # cyclic projections; the scaling below makes the result exact
-            for e_i in range(normals.shape[0]):
-                excess = np.maximum(v[:, :2] @ normals[e_i] - caps[:, e_i], 0.0)
-                v[:, :2] -= excess[:, None] * normals[e_i]
-        inside = np.all(caps >= 0, axis=1)
-        along = v[:, :2] @ normals.T
-        ratio = np.where(along > caps, caps / np.where(along > 0, along, 1.0), 1.0)
-        scale = np.clip(np.min(ratio, axis=1), 0.0, 1.0)
-        v[inside, :2] *= scale[inside, None]
-        outside = ~inside
-        if np.any(outside):
-            centroid = np.mean(env.fence_polygon, axis=0)  # type: ignore[arg-type]
-            home = centroid - xy[outside]
-            dist = np.maximum(np.hypot(home[:, 0], home[:, 1]), 1e-12)
-            v[outside, :2] = home / dist[:, None] * min(env.max_speed_h, FENCE_RETURN_SPEED)
-    return v
+    q = xy + v[:, :2] * T
+    rounds = _PROJECTION_ROUNDS if (env.fence_radius and env.fence_polygon is not None) else 1
+    for _ in range(rounds):
+        if env.fence_radius is not None:
+            q = _project_disc(q, env.fence_centre, env.fence_radius)
+        if env._edges is not None:
+            q = _project_polygon(q, np.asarray(env.fence_polygon, dtype=float), env._edges)
+    stuck = ~env.inside_fence(q) & env.inside_fence(xy)
+    if np.any(stuck):  # two fences: the largest safe fraction of the step, by bisection
+        lo, hi = np.zeros(int(stuck.sum())), np.ones(int(stuck.sum()))
+        start, step = xy[stuck], q[stuck] - xy[stuck]
+        for _ in range(_BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            ok = env.inside_fence(start + mid[:, None] * step)
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        q[stuck] = start + lo[:, None] * step
+    v = v.copy()
+    new = (q - xy) / T
+    flags = np.any(np.abs(new - v[:, :2]) > 1e-12, axis=1)
+    v[flags, :2] = new[flags]
+    return v, flags
 
 
 def apply_envelope(p: Array, v: Array, env: Envelope) -> EnvelopeResult:
@@ -172,33 +206,35 @@ def apply_envelope(p: Array, v: Array, env: Envelope) -> EnvelopeResult:
     p = np.asarray(p, dtype=float)
     v = np.array(v, dtype=float)
     clipped = np.zeros((v.shape[0], len(Clip)), dtype=bool)
-
-    bad = ~np.all(np.isfinite(v), axis=1) | ~np.all(np.isfinite(p), axis=1)
-    v[bad] = 0.0
-    clipped[:, Clip.NONFINITE] = bad
-    p = np.where(np.isfinite(p), p, 0.0)
+    if not (np.isfinite(v).all() and np.isfinite(p).all()):
+        bad = ~(np.all(np.isfinite(v), axis=1) & np.all(np.isfinite(p), axis=1))
+        good = ~bad
+        inner = apply_envelope(p[good], v[good], env)
+        v[bad] = 0.0
+        v[good] = inner.v
+        clipped[good] = inner.clipped
+        clipped[:, Clip.NONFINITE] = bad
+        return EnvelopeResult(v=v, clipped=clipped)
 
     if env.min_separation > 0 and p.shape[0] > 1:
-        after = _separate(p, v, env.min_separation)
-        clipped[:, Clip.SEPARATION] = _changed(v, after)
-        v = after
+        v, clipped[:, Clip.SEPARATION] = _separate(p, v, env.min_separation)
 
     if env.fence_radius is not None or env._edges is not None:
-        after = _fence(env, p, v)
-        clipped[:, Clip.GEOFENCE] = _changed(v, after)
-        v = after
+        v, clipped[:, Clip.GEOFENCE] = _fence(env, p, v)
 
-    lo = (env.altitude_floor - p[:, 2]) / env.horizon
-    hi = (env.altitude_ceiling - p[:, 2]) / env.horizon
-    vz = np.clip(v[:, 2], lo, hi)
-    clipped[:, Clip.ALTITUDE] = np.abs(vz - v[:, 2]) > 1e-12
-    v[:, 2] = vz
+    vz = v[:, 2]
+    lowest = (env.altitude_floor - p[:, 2]) / env.horizon
+    safe_vz = np.minimum(np.maximum(vz, lowest), (env.altitude_ceiling - p[:, 2]) / env.horizon)
+    clipped[:, Clip.ALTITUDE] = safe_vz != vz
+    v[:, 2] = safe_vz
 
     speed_h = np.hypot(v[:, 0], v[:, 1])
     over = speed_h > env.max_speed_h
-    v[over, :2] *= (env.max_speed_h / speed_h[over])[:, None]
-    clipped[:, Clip.SPEED_H] = over
-    vz = np.clip(v[:, 2], -env.max_speed_v, env.max_speed_v)
-    clipped[:, Clip.SPEED_V] = vz != v[:, 2]
-    v[:, 2] = vz
+    if over.any():
+        v[over, :2] *= (env.max_speed_h / speed_h[over])[:, None]
+        clipped[:, Clip.SPEED_H] = over
+    vz = v[:, 2]
+    safe_vz = np.minimum(np.maximum(vz, -env.max_speed_v), env.max_speed_v)
+    clipped[:, Clip.SPEED_V] = safe_vz != vz
+    v[:, 2] = safe_vz
     return EnvelopeResult(v=v, clipped=clipped)

@@ -23,6 +23,7 @@ MIN_PAIR_DISTANCE = 1e-3
 #: Direction assigned to exactly coincident pairs; the lower index is pushed along -x, the
 #: higher along +x, which keeps the law antisymmetric.
 _COINCIDENT_AXIS = np.array([1.0, 0.0, 0.0])
+_TINY = float(np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:
     at_centre = r2 == 0.0
     if np.any(at_centre):
         force[at_centre] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
-    return force
+    return np.asarray(force, dtype=float)
 
 
 def _pair_terms(d: Array, r: Array, k_r: float) -> Array:
@@ -115,9 +116,9 @@ def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     coincident = r == 0.0
     if np.any(coincident):
-        d[coincident] = -MIN_PAIR_DISTANCE * _COINCIDENT_AXIS * np.where(i < j, 1.0, -1.0)[
-            coincident, None
-        ]
+        d[coincident] = (
+            -MIN_PAIR_DISTANCE * _COINCIDENT_AXIS * np.where(i < j, 1.0, -1.0)[coincident, None]
+        )
         r[coincident] = MIN_PAIR_DISTANCE
     terms = _pair_terms(d, r, k_r)
     np.add.at(force, i, terms)
@@ -129,7 +130,7 @@ def saturate(v: Array, limit: float) -> Array:
     """sat(v): scale each row of v (N, D) down to norm <= limit; zero rows stay zero."""
     v = np.asarray(v, dtype=float)
     norm = np.sqrt(np.einsum("ij,ij->i", v, v))
-    scale = np.minimum(1.0, limit / np.maximum(norm, np.finfo(float).tiny))
+    scale = np.minimum(1.0, limit / np.maximum(norm, _TINY))
     return np.asarray(v * scale[:, None], dtype=float)
 
 

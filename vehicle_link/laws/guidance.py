@@ -50,65 +50,73 @@ def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) ->
     the field points east, (k_a v0, 0), which is its limit along +x (radially outward).
     """
     rel = np.asarray(p_c, dtype=float)[..., :2] - np.asarray(p_t, dtype=float)[..., :2]
-    x, y = rel[..., 0], rel[..., 1]
-    r_t = np.hypot(x, y)
+    r_t = np.hypot(rel[..., 0], rel[..., 1])
     on_target = r_t == 0.0
-    r_safe = np.where(on_target, 1.0, r_t)
-    den = r_safe**2 + r_d**2
-    radial = (r_safe**2 - r_d**2) / den
-    circ = 2.0 * r_safe * r_d / den
-    gain = -k_a * v0 / r_safe
-    f = np.stack([gain * (x * radial + y * circ), gain * (y * radial - x * circ)], axis=-1)
-    return np.asarray(np.where(on_target[..., None], [k_a * v0, 0.0], f), dtype=float)
+    # (v0/r_t)(x, y) = v0 (u_x, u_y): written with the unit vector u, no term overflows
+    # for tiny r_t; at r_t = 0, u = +x.
+    u = rel / np.where(on_target, 1.0, r_t)[..., None]
+    if on_target.any():
+        u[on_target] = (1.0, 0.0)
+    den = r_t * r_t + r_d * r_d
+    radial = (r_t * r_t - r_d * r_d) / den
+    circ = (2.0 * r_d) * r_t / den
+    f = np.empty(rel.shape)
+    f[..., 0] = u[..., 0] * radial + u[..., 1] * circ
+    f[..., 1] = u[..., 1] * radial - u[..., 0] * circ
+    f *= -k_a * v0
+    return f
 
 
 def centre_velocity(p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains) -> Array:
     """Centre command v_c = sat(f_c + v̂_t) horizontally, altitude hold vertically.
 
-    p_c: (3,) or (N, 3) centre; p_t, v_t: (2,) estimated target position and velocity;
-    returns v_c with the shape of p_c (m/s, ENU). v_cz = clip(k_z (altitude - z_c)).
+    p_c: (3,) or (N, 3) centre; p_t: (2,) or (N, 2) and v_t: (2,) estimated target position
+    and velocity; returns v_c with the shape of p_c (m/s, ENU).
+    v_cz = clip(k_z (altitude - z_c), ±max_climb).
     """
     p_c = np.asarray(p_c, dtype=float)
-    flat = p_c.ndim == 1
-    pc = np.atleast_2d(p_c)
+    pc = p_c.reshape(-1, 3)
+    v_c = np.empty(pc.shape)
     f = lyapunov_field(pc, np.asarray(p_t, dtype=float), gains.r_d, gains.v0, gains.k_a)
-    horizontal = saturate(f + np.asarray(v_t, dtype=float)[:2], gains.max_speed)
-    climb = np.clip(gains.k_z * (gains.altitude - pc[:, 2]), -gains.max_climb, gains.max_climb)
-    v_c = np.column_stack([horizontal, climb])
-    return v_c[0] if flat else v_c
+    v_c[:, :2] = saturate(f + np.asarray(v_t, dtype=float)[:2], gains.max_speed)
+    climb = gains.k_z * (gains.altitude - pc[:, 2])
+    v_c[:, 2] = np.minimum(np.maximum(climb, -gains.max_climb), gains.max_climb)
+    return v_c.reshape(p_c.shape)
 
 
+@dataclass(frozen=True)
+class CentreStep:
+    """One ground-station guidance step: v_c (3,) m/s, a_c (3,) m/s^2, and p_next (3,) m,
+    the virtual centre dt seconds later."""
 
-def centre_acceleration(
-    p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains, h: float = 1e-3
-) -> Array:
-    """Centre acceleration a_c = dv_c/dt (m/s^2, (3,)) along the centre's own motion.
-
-    For a constant-velocity target the command depends on p_c - p_t only, which moves at
-    w = v_c - v̂_t; a_c is the directional derivative of `centre_velocity` along w, taken
-    by a central difference of step h seconds. Sent as acceleration feed-forward so that
-    the autopilots' velocity loops do not lag the turning centre.
-    """
-    p_c = np.asarray(p_c, dtype=float)
-    v_c = centre_velocity(p_c, p_t, v_t, gains)
-    w = v_c - np.array([*np.asarray(v_t, dtype=float)[:2], 0.0])
-    ahead = centre_velocity(p_c + h * w, p_t, v_t, gains)
-    behind = centre_velocity(p_c - h * w, p_t, v_t, gains)
-    return np.asarray((ahead - behind) / (2.0 * h), dtype=float)
+    v_c: Array
+    a_c: Array
+    p_next: Array
 
 
-def advance_virtual_centre(
-    p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains, dt: float
-) -> tuple[Array, Array]:
-    """Integrate the virtual centre p_c (3,) over dt seconds with Heun's method (RK2).
+def centre_step(
+    p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains, dt: float, h: float = 1e-3
+) -> CentreStep:
+    """Centre command v_c, its acceleration a_c and the virtual centre after dt seconds.
 
-    The target (p_t, v_t: (2,) estimate) is propagated at constant velocity over the step.
-    Returns (p_c after dt, v_c at the start of the step). RK2 keeps the orbit-radius error
-    of the discrete loop O(dt^2) instead of the O(dt) drift of an Euler step.
+    p_c: (3,) centre; p_t, v_t: (2,) or (3,) target estimate (constant-velocity model).
+    * a_c = dv_c/dt along the centre's own motion: the command depends on p_c - p_t only,
+      which moves at w = v_c - v̂_t, so a_c is the directional derivative of
+      `centre_velocity` along w (central difference, step h seconds). It is sent as
+      acceleration feed-forward so that the autopilots' velocity loops do not lag the
+      turning centre.
+    * p_next integrates a virtual centre with Heun's method (RK2), the target propagated at
+      constant velocity; this keeps the discrete loop's orbit-radius error O(dt^2).
     """
     p_c = np.asarray(p_c, dtype=float)
     p_t = np.asarray(p_t, dtype=float)[:2]
     v_t = np.asarray(v_t, dtype=float)[:2]
-    k1 = centre_velocity(p_c, p_t, v_t, gains)
-    k2 = centre_velocity(p_c + dt * k1, p_t + dt * v_t, v_t, gains)
-    return p_c + 0.5 * dt * (k1 + k2), k1
+    v_c = centre_velocity(p_c, p_t, v_t, gains)
+    w = v_c.copy()
+    w[:2] -= v_t
+    probes = np.stack([p_c + h * w, p_c - h * w, p_c + dt * v_c])
+    targets = np.stack([p_t, p_t, p_t + dt * v_t])
+    ahead, behind, k2 = centre_velocity(probes, targets, v_t, gains)
+    return CentreStep(
+        v_c=v_c, a_c=(ahead - behind) / (2.0 * h), p_next=p_c + (0.5 * dt) * (v_c + k2)
+    )

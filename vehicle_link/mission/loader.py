@@ -39,14 +39,23 @@ def _join(prefix: str, key: str) -> str:
 
 
 def _type_name(value: object) -> str:
-    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
+    return {
+        bool: "boolean",
+        int: "integer",
+        float: "number",
+        str: "string",
+        list: "array",
+        dict: "table",
+    }.get(type(value), type(value).__name__)
 
 
 def _number(value: object, key: str, kind: type) -> float | int:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _KeyError(key, f"expected a {'integer' if kind is int else 'number'}, "
-                             f"got {_type_name(value)} {value!r}")
+        raise _KeyError(
+            key,
+            f"expected a {'integer' if kind is int else 'number'}, "
+            f"got {_type_name(value)} {value!r}",
+        )
     if kind is int:
         if not isinstance(value, int):
             raise _KeyError(key, f"expected an integer, got {value!r}")
@@ -147,8 +156,9 @@ def parse_scenario(text: str, source: str) -> Scenario:
 def builtin_names() -> list[str]:
     """Names of the scenarios shipped with the package, sorted."""
     folder = resources.files(BUILTIN_PACKAGE).joinpath(BUILTIN_DIR)
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
-                  if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def load_scenario(spec: str | Path) -> Scenario:

@@ -53,7 +53,9 @@ class FormationConfig:
 
     def __post_init__(self) -> None:
         if self.mode not in FORMATION_MODES:
-            raise ValueError(f"mode: must be one of {', '.join(FORMATION_MODES)}, got {self.mode!r}")
+            raise ValueError(
+                f"mode: must be one of {', '.join(FORMATION_MODES)}, got {self.mode!r}"
+            )
         if self.leader < 0:
             raise ValueError(f"leader: must be a vehicle index >= 0, got {self.leader!r}")
         require_positive(self, "setpoint_rate")

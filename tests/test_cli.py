@@ -1,0 +1,87 @@
+"""The `swarm` command line: scenarios listing, a real `swarm sim` run, bad input -> exit 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli import main
+from gcs.trajectories import Trajectory
+
+CONTRACT = {
+    "orbit_radius_error_mean",
+    "orbit_radius_error_max",
+    "sphere_radius_error_max",
+    "thomson_energy_ratio",
+    "min_separation",
+    "min_obstacle_clearance",
+    "setpoint_clips",
+    "settle_time",
+    "n_vehicles",
+    "scenario",
+}
+
+
+def _swarm(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run the command line in a child process, as a user would."""
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_scenarios_lists_the_builtins(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in ("paper-1", "paper-2", "paper-3", "paper-4"):
+        assert name in out
+
+
+def test_sim_writes_metrics_trajectories_and_figure(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    result = _swarm("sim", "paper-3", "--duration", "4", "--dt", "0.01", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics.keys() >= CONTRACT
+    assert metrics == json.loads(result.stdout)
+    assert metrics["scenario"] == "paper-3" and metrics["n_vehicles"] == 5
+    assert metrics["min_obstacle_clearance"] is not None
+    traj = Trajectory.load(out / "trajectories.npz")
+    assert traj.p.shape == (traj.t.size, 5, 3)
+    assert traj.t[-1] == pytest.approx(4.0)
+    assert np.all(np.isfinite(traj.p))
+    assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sim_without_obstacles_reports_null_clearance(tmp_path: Path) -> None:
+    assert main(["sim", "paper-1", "--duration", "1", "--out", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["min_obstacle_clearance"] is None
+
+
+def test_bad_scenario_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    from importlib import resources
+
+    text = resources.files("vehicle_link.mission").joinpath("scenarios", "paper-1.toml")
+    bad.write_text(text.read_text().replace("r_a = 2.0", "r_a = -1.0"))
+    result = _swarm("sim", str(bad), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert str(bad) in lines[0] and "laws.r_a" in lines[0] and "must be" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_option_is_exit_2(tmp_path: Path) -> None:
+    result = _swarm("sim", "paper-1", "--dt", "-0.1", "--out", str(tmp_path))
+    assert result.returncode == 2
+    assert "--dt" in result.stderr and "> 0" in result.stderr
+    assert _swarm("sim", "no-such-scenario").returncode == 2

@@ -1,0 +1,413 @@
+"""Unit and property tests of the safety envelope (SPEC §3, always applied last)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
+
+SETTINGS = settings(max_examples=200, deadline=None)
+
+TRIANGLE = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 30.0]])
+HEXAGON = np.array(
+    [[10.0, -20.0], [30.0, -5.0], [30.0, 15.0], [5.0, 25.0], [-20.0, 10.0], [-15.0, -15.0]]
+)
+SQUARE = np.array([[0.0, -50.0], [50.0, 0.0], [0.0, 50.0], [-50.0, 0.0]])
+POLYGONS = [TRIANGLE, HEXAGON, SQUARE, TRIANGLE[::-1], HEXAGON[::-1], SQUARE[::-1]]
+
+
+def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
+    """Finite values in ±bound; magnitudes below 1e-9 are flushed to 0."""
+    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
+        lambda x: 0.0 if abs(x) < 1e-9 else x
+    )
+
+
+def maybe_bad(bound: float) -> st.SearchStrategy[float]:
+    return st.one_of(coord(bound), st.sampled_from([math.nan, math.inf, -math.inf]))
+
+
+def rows(n: int, bound: float, bad: bool = False) -> st.SearchStrategy[np.ndarray]:
+    return hnp.arrays(np.float64, (n, 3), elements=maybe_bad(bound) if bad else coord(bound))
+
+
+def edges(polygon: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals and offsets of a convex polygon (independent of the law)."""
+    centroid = polygon.mean(axis=0)
+    normals, offsets = [], []
+    for i in range(len(polygon)):
+        a, b = polygon[i], polygon[(i + 1) % len(polygon)]
+        n = np.array([b[1] - a[1], a[0] - b[0]])
+        n /= np.linalg.norm(n)
+        if n @ (centroid - a) > 0:
+            n = -n
+        normals.append(n)
+        offsets.append(n @ a)
+    return np.array(normals), np.array(offsets)
+
+
+@st.composite
+def envelopes(draw, fence: str | None = None, min_sep: bool = True):
+    floor = draw(st.floats(-50.0, 100.0))
+    kind = fence if fence is not None else draw(st.sampled_from(["none", "cylinder", "polygon"]))
+    kwargs = {}
+    if kind == "cylinder":
+        kwargs["fence_radius"] = draw(st.floats(1.0, 500.0))
+        kwargs["fence_centre"] = (draw(coord(100.0)), draw(coord(100.0)))
+    elif kind == "polygon":
+        kwargs["fence_polygon"] = draw(st.sampled_from(POLYGONS))
+    return Envelope(
+        max_speed_h=draw(st.floats(0.5, 30.0)),
+        max_speed_v=draw(st.floats(0.2, 10.0)),
+        altitude_floor=floor,
+        altitude_ceiling=floor + draw(st.floats(1.0, 200.0)),
+        min_separation=draw(st.one_of(st.just(0.0), st.floats(0.5, 10.0))) if min_sep else 0.0,
+        horizon=draw(st.floats(0.1, 5.0)),
+        **kwargs,
+    )
+
+
+def wide(**kwargs) -> Envelope:
+    """An envelope whose limits are far away unless overridden."""
+    base = {"max_speed_h": 1e6, "max_speed_v": 1e6, "altitude_floor": -1e6, "altitude_ceiling": 1e6}
+    base.update(kwargs)
+    return Envelope(**base)
+
+
+# --------------------------------------------------------------------------- always bounded
+
+
+@SETTINGS
+@given(n=st.integers(1, 6), data=st.data(), env=envelopes())
+def test_output_finite_and_speed_bounded(n, data, env):
+    p = data.draw(rows(n, 1e3, bad=True))
+    v = data.draw(rows(n, 50.0, bad=True))
+    out = apply_envelope(p, v, env)
+    assert out.v.shape == (n, 3)
+    assert out.clipped.shape == (n, len(Clip))
+    assert out.clipped.dtype == np.bool_
+    assert np.all(np.isfinite(out.v))
+    assert np.all(np.hypot(out.v[:, 0], out.v[:, 1]) <= env.max_speed_h + 1e-9)
+    assert np.all(np.abs(out.v[:, 2]) <= env.max_speed_v + 1e-9)
+    bad = ~np.all(np.isfinite(p), axis=1) | ~np.all(np.isfinite(v), axis=1)
+    np.testing.assert_array_equal(out.clipped[:, Clip.NONFINITE], bad)
+
+
+# --------------------------------------------------------------------------- altitude band
+
+
+@SETTINGS
+@given(data=st.data(), env=envelopes(min_sep=False), frac=st.floats(0.0, 1.0))
+def test_inside_band_predicted_altitude_stays_inside(data, env, frac):
+    z = env.altitude_floor + frac * (env.altitude_ceiling - env.altitude_floor)
+    z = min(max(z, env.altitude_floor), env.altitude_ceiling)
+    p = np.array([[data.draw(coord(100.0)), data.draw(coord(100.0)), z]])
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p, v, env).v
+    z_pred = z + out[0, 2] * env.horizon
+    tol = 1e-9 * (abs(env.altitude_floor) + abs(env.altitude_ceiling) + 1.0)
+    assert env.altitude_floor - tol <= z_pred <= env.altitude_ceiling + tol
+
+
+@SETTINGS
+@given(
+    data=st.data(), env=envelopes(min_sep=False), gap=st.floats(1e-6, 500.0), above=st.booleans()
+)
+def test_outside_band_vertical_speed_points_back(data, env, gap, above):
+    z = env.altitude_ceiling + gap if above else env.altitude_floor - gap
+    p = np.array([[data.draw(coord(100.0)), data.draw(coord(100.0)), z]])
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p, v, env)
+    vz = out.v[0, 2]
+    if above:
+        assert vz < 0.0
+    else:
+        assert vz > 0.0
+    # at least as fast as needed to be back within the horizon, as far as max_speed_v allows
+    gap = z - env.altitude_ceiling if above else env.altitude_floor - z
+    assert abs(vz) >= min(env.max_speed_v, gap / env.horizon) * (1 - 1e-9)
+    assert out.clipped[0, Clip.ALTITUDE] or out.clipped[0, Clip.SPEED_V] or vz == v[0, 2]
+
+
+def test_altitude_flags():
+    env = wide(altitude_floor=0.0, altitude_ceiling=100.0, max_speed_v=3.0, horizon=2.0)
+    p = np.array([[0.0, 0.0, 99.0], [0.0, 0.0, -10.0], [0.0, 0.0, 50.0], [0.0, 0.0, 50.0]])
+    v = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, -2.0], [0.0, 0.0, 5.0]])
+    out = apply_envelope(p, v, env)
+    np.testing.assert_allclose(out.v[:, 2], [0.5, 3.0, -2.0, 3.0])
+    np.testing.assert_array_equal(out.clipped[:, Clip.ALTITUDE], [True, True, False, False])
+    np.testing.assert_array_equal(out.clipped[:, Clip.SPEED_V], [False, True, False, True])
+
+
+# --------------------------------------------------------------------------- cylinder fence
+
+
+@st.composite
+def inside_cylinder(draw, env: Envelope):
+    r = draw(st.floats(0.0, 1.0)) * env.fence_radius
+    t = draw(st.floats(-math.pi, math.pi))
+    cx, cy = env.fence_centre
+    return np.array([cx + r * math.cos(t), cy + r * math.sin(t), draw(coord(100.0))])
+
+
+@SETTINGS
+@given(data=st.data(), env=envelopes(fence="cylinder", min_sep=False))
+def test_cylinder_inside_predicted_radial_position_capped(data, env):
+    """What the law does enforce: the radial component of the predicted offset stays <= R."""
+    p = data.draw(inside_cylinder(env))
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p[None, :], v, env).v[0]
+    rel = p[:2] - np.array(env.fence_centre)
+    r = np.linalg.norm(rel)
+    assume(r > 1e-9)
+    e = rel / r
+    assert (rel + out[:2] * env.horizon) @ e <= env.fence_radius * (1 + 1e-9)
+
+
+@SETTINGS
+@given(data=st.data(), env=envelopes(fence="cylinder", min_sep=False))
+@example(data=None, env=None)
+def test_cylinder_inside_predicted_position_stays_inside(data, env):
+    if env is None:  # the explicit counter-example
+        env = Envelope(30.0, 3.0, -100.0, 100.0, fence_radius=10.0, horizon=1.0)
+        p, v = np.array([9.9, 0.0, 0.0]), np.array([[0.0, 5.0, 0.0]])
+    else:
+        p, v = data.draw(inside_cylinder(env)), data.draw(rows(1, 50.0))
+    out = apply_envelope(p[None, :], v, env).v[0]
+    predicted = p[:2] + out[:2] * env.horizon - np.array(env.fence_centre)
+    assert np.linalg.norm(predicted) <= env.fence_radius * (1 + 1e-9)
+
+
+@SETTINGS
+@given(
+    data=st.data(),
+    env=envelopes(fence="cylinder", min_sep=False),
+    excess=st.floats(1e-3, 500.0),
+    t=st.floats(-math.pi, math.pi),
+)
+def test_cylinder_outside_radial_velocity_inward(data, env, excess, t):
+    r = env.fence_radius + excess
+    cx, cy = env.fence_centre
+    p = np.array([[cx + r * math.cos(t), cy + r * math.sin(t), data.draw(coord(100.0))]])
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p, v, env)
+    e = np.array([math.cos(t), math.sin(t)])
+    assert out.v[0, :2] @ e < 0.0
+    assert not env.inside_fence(p[:, :2])[0]
+
+
+# --------------------------------------------------------------------------- polygon fence
+
+
+@st.composite
+def inside_polygon(draw, polygon: np.ndarray):
+    w = np.array([draw(st.floats(0.0, 1.0)) for _ in polygon])
+    assume(w.sum() > 1e-6)
+    xy = (w / w.sum()) @ polygon
+    return np.array([xy[0], xy[1], draw(coord(100.0))])
+
+
+@SETTINGS
+@given(data=st.data(), env=envelopes(fence="polygon", min_sep=False))
+def test_polygon_inside_predicted_position_stays_inside(data, env):
+    p = data.draw(inside_polygon(env.fence_polygon))
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p[None, :], v, env).v[0]
+    normals, offsets = edges(env.fence_polygon)
+    predicted = p[:2] + out[:2] * env.horizon
+    assert np.all(normals @ predicted <= offsets + 1e-9 * (np.abs(offsets) + 1.0))
+
+
+@SETTINGS
+@given(
+    data=st.data(),
+    env=envelopes(fence="polygon", min_sep=False),
+    t=st.floats(-math.pi, math.pi),
+    dist=st.floats(0.01, 1e3),
+)
+def test_polygon_outside_velocity_reduces_every_violation(data, env, t, dist):
+    normals, offsets = edges(env.fence_polygon)
+    # a point outside: push a boundary point outwards along the edge normal, then jitter
+    k = data.draw(st.integers(0, len(normals) - 1))
+    a, b = env.fence_polygon[k], env.fence_polygon[(k + 1) % len(env.fence_polygon)]
+    s = data.draw(st.floats(0.0, 1.0))
+    xy = a + s * (b - a) + normals[k] * dist + 0.5 * dist * np.array([math.cos(t), math.sin(t)])
+    violated = normals @ xy > offsets
+    assume(np.any(violated))
+    p = np.array([[xy[0], xy[1], data.draw(coord(100.0))]])
+    v = data.draw(rows(1, 50.0))
+    out = apply_envelope(p, v, env)
+    assert np.all(normals[violated] @ out.v[0, :2] < 0.0)
+    assert out.clipped[0].any() or np.allclose(out.v[0, :2], v[0, :2])
+
+
+@pytest.mark.parametrize(
+    "polygon",
+    [
+        np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [5.0, 3.0], [0.0, 10.0]]),  # dart
+        np.array([[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]),  # bow tie
+        np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0], [0.0, 10.0]]),  # collinear
+        np.array([[0.0, 0.0], [0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]),  # repeated
+        np.array([[0.0, 0.0], [10.0, 0.0]]),  # too few
+        np.array([[0.0, 0.0], [10.0, math.nan], [0.0, 10.0]]),  # not finite
+        np.array([0.0, 0.0, 10.0, 0.0, 0.0, 10.0]),  # wrong shape
+    ],
+)
+def test_bad_polygon_rejected(polygon):
+    with pytest.raises(ValueError, match="fence_polygon"):
+        Envelope(5.0, 2.0, 0.0, 100.0, fence_polygon=polygon)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_speed_h": 0.0},
+        {"max_speed_v": -1.0},
+        {"horizon": 0.0},
+        {"min_separation": -1.0},
+        {"altitude_floor": 10.0, "altitude_ceiling": 10.0},
+        {"altitude_floor": math.nan},
+        {"fence_radius": 0.0},
+    ],
+)
+def test_bad_envelope_rejected(kwargs):
+    with pytest.raises(ValueError):
+        wide(**kwargs)
+
+
+@pytest.mark.parametrize("polygon", POLYGONS)
+def test_inside_fence_matches_reference(polygon):
+    env = wide(fence_polygon=polygon)
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-60.0, 60.0, (500, 2))
+    normals, offsets = edges(polygon)
+    expected = np.all(xy @ normals.T <= offsets, axis=1)
+    np.testing.assert_array_equal(env.inside_fence(xy), expected)
+
+
+# --------------------------------------------------------------------------- flags
+
+
+def test_in_bounds_setpoint_untouched_and_unflagged():
+    env = Envelope(
+        10.0,
+        3.0,
+        0.0,
+        100.0,
+        min_separation=2.0,
+        horizon=1.0,
+        fence_radius=200.0,
+        fence_polygon=SQUARE,
+    )
+    p = np.array([[0.0, 0.0, 50.0], [10.0, 0.0, 50.0], [0.0, 10.0, 20.0]])
+    v = np.array([[1.0, 2.0, 0.5], [-3.0, 4.0, -2.9], [0.0, 0.0, 0.0]])
+    out = apply_envelope(p, v, env)
+    np.testing.assert_array_equal(out.v, v)
+    assert not np.any(out.clipped)
+
+
+@SETTINGS
+@given(n=st.integers(1, 5), data=st.data(), env=envelopes())
+def test_flags_set_exactly_when_a_stage_changes_the_setpoint(n, data, env):
+    p = data.draw(rows(n, 200.0))
+    v = data.draw(rows(n, 50.0))
+    out = apply_envelope(p, v, env)
+    changed = np.max(np.abs(out.v - v), axis=1)
+    flagged = np.any(out.clipped, axis=1)
+    assert np.all(changed[~flagged] <= 1e-11)
+    # (a flagged setpoint may come out unchanged: e.g. the altitude stage raises vz to get
+    # back into the band and the speed stage clips it back to the input value)
+    assert not np.any(out.clipped[:, Clip.NONFINITE])
+
+
+@SETTINGS
+@given(n=st.integers(1, 5), data=st.data(), max_h=st.floats(0.5, 30.0), max_v=st.floats(0.2, 10.0))
+def test_speed_flags_match_input_speeds(n, data, max_h, max_v):
+    """Without fences, separation or an active altitude band only the speed stages act."""
+    env = wide(max_speed_h=max_h, max_speed_v=max_v)
+    p = data.draw(rows(n, 1e3))
+    v = data.draw(rows(n, 50.0))
+    out = apply_envelope(p, v, env)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    np.testing.assert_array_equal(out.clipped[:, Clip.SPEED_H], speed > max_h)
+    np.testing.assert_array_equal(out.clipped[:, Clip.SPEED_V], np.abs(v[:, 2]) > max_v)
+    for column in (Clip.NONFINITE, Clip.SEPARATION, Clip.GEOFENCE, Clip.ALTITUDE):
+        assert not np.any(out.clipped[:, column])
+    over = speed > max_h
+    np.testing.assert_allclose(out.v[over, :2], v[over, :2] * (max_h / speed[over])[:, None])
+    np.testing.assert_array_equal(out.v[~over, :2], v[~over, :2])
+    np.testing.assert_array_equal(out.v[:, 2], np.clip(v[:, 2], -max_v, max_v))
+
+
+def test_nonfinite_velocity_held_and_flagged():
+    env = wide(altitude_floor=0.0, altitude_ceiling=100.0)
+    p = np.array([[0.0, 0.0, 50.0], [1.0, 0.0, 50.0], [2.0, 0.0, 50.0]])
+    v = np.array([[math.nan, 0.0, 0.0], [1.0, math.inf, 0.0], [1.0, 0.0, 0.0]])
+    out = apply_envelope(p, v, env)
+    np.testing.assert_array_equal(out.v, [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(out.clipped[:, Clip.NONFINITE], [True, True, False])
+    assert not np.any(out.clipped[:, Clip.NONFINITE + 1 :])
+
+
+def test_nonfinite_position_is_held():
+    env = Envelope(10.0, 3.0, 5.0, 100.0)
+    out = apply_envelope(np.array([[math.nan, 0.0, 0.0]]), np.zeros((1, 3)), env)
+    assert out.clipped[0, Clip.NONFINITE]
+    np.testing.assert_array_equal(out.v, 0.0)
+
+
+# --------------------------------------------------------------------------- separation
+
+
+@SETTINGS
+@given(
+    u=hnp.arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)).filter(
+        lambda a: np.linalg.norm(a) > 1e-3
+    ),
+    frac=st.floats(0.01, 0.99),
+    v0=hnp.arrays(np.float64, 3, elements=coord(50.0)),
+    min_sep=st.floats(0.5, 10.0),
+)
+def test_separation_removes_closing_component(u, frac, v0, min_sep):
+    e = u / np.linalg.norm(u)
+    p = np.array([[1.0, 2.0, 50.0], [1.0, 2.0, 50.0] + frac * min_sep * e])
+    e = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    v = np.array([v0, [0.0, 0.0, 0.0]])
+    out = apply_envelope(p, v, wide(min_separation=min_sep))
+    closing = float(v0 @ e)
+    if closing > 0.0:
+        assert out.v[0] @ e <= 1e-9 * np.linalg.norm(v0)
+        np.testing.assert_allclose(out.v[0], v0 - closing * e, atol=1e-9 * np.linalg.norm(v0))
+        assert out.clipped[0, Clip.SEPARATION]
+    else:
+        np.testing.assert_array_equal(out.v[0], v0)
+        assert not out.clipped[0, Clip.SEPARATION]
+    np.testing.assert_array_equal(out.v[1], 0.0)
+    # beyond min_separation nothing happens
+    far = np.array([[1.0, 2.0, 50.0], [1.0, 2.0, 50.0] + 1.01 * min_sep * e])
+    out = apply_envelope(far, v, wide(min_separation=min_sep))
+    np.testing.assert_array_equal(out.v, v)
+
+
+def test_separation_coincident_pair_is_finite_and_split():
+    p = np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 10.0]])
+    v = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+    out = apply_envelope(p, v, wide(min_separation=1.0))
+    assert np.all(np.isfinite(out.v))
+    # the lower index treats the other as lying along +x, the higher along -x
+    np.testing.assert_allclose(out.v, [[0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+
+
+def test_separation_no_closing_towards_any_close_neighbour():
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-0.5, 1.0, 0.0]])
+    v = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    out = apply_envelope(p, v, wide(min_separation=5.0))
+    for m in (1, 2):
+        e = (p[m] - p[0]) / np.linalg.norm(p[m] - p[0])
+        assert out.v[0] @ e <= 1e-12
