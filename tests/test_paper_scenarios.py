@@ -56,6 +56,7 @@ def test_moving_target_is_orbited_while_it_moves() -> None:
 def test_obstacle_passed_and_formation_reforms(name: str) -> None:
     traj, m = _run(name)
     assert m["min_obstacle_clearance"] > 0.0
+    assert m["min_ellipse_radius"] >= 1.0  # never inside the avoidance ellipse (with margin)
     assert m["min_separation"] > 0.5
     assert m["thomson_energy_ratio"] <= 1.01
     # the run really went past the obstacle: every drone ends beyond it, towards the target

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from vehicle_link.laws.guidance import GuidanceGains, centre_velocity, lyapunov_field
+from vehicle_link.laws.guidance import GuidanceGains, centre_step, centre_velocity, lyapunov_field
 
 SETTINGS = settings(max_examples=200, deadline=None)
 
@@ -217,3 +217,42 @@ def test_guidance_gains_reject_bad_values(field, value):
     kwargs[field] = value
     with pytest.raises(ValueError, match=field):
         GuidanceGains(**kwargs)
+
+
+# --------------------------------------------------------------------------- centre step
+
+ORBIT_GAINS = GuidanceGains(r_d=1.5, v0=1.5, k_a=1.0, max_speed=8.0, altitude=10.0)
+
+
+@SETTINGS
+@given(theta=st.floats(-math.pi, math.pi))
+def test_centre_step_acceleration_on_the_orbit_is_centripetal(theta: float) -> None:
+    """On r_t = r_d the centre circles the target at k_a v0: a_c = (k_a v0)^2 / r_d inwards."""
+    e = np.array([math.cos(theta), math.sin(theta)])
+    p_t = np.array([3.0, -2.0])
+    p_c = np.array([*(p_t + ORBIT_GAINS.r_d * e), ORBIT_GAINS.altitude])
+    step = centre_step(p_c, p_t, np.zeros(2), ORBIT_GAINS, dt=0.02)
+    speed = ORBIT_GAINS.k_a * ORBIT_GAINS.v0
+    np.testing.assert_allclose(step.a_c[:2], -(speed**2 / ORBIT_GAINS.r_d) * e, atol=1e-5)
+    assert step.a_c[2] == 0.0
+    np.testing.assert_allclose(step.v_c, centre_velocity(p_c, p_t, np.zeros(2), ORBIT_GAINS))
+
+
+def test_centre_step_acceleration_matches_finite_difference_of_the_flow() -> None:
+    """a_c is dv_c/dt along the centre's motion, also for a moving target."""
+    p_c, p_t, v_t = np.array([7.0, 1.0, 8.0]), np.array([0.0, 0.0]), np.array([1.0, -0.5])
+    step = centre_step(p_c, p_t, v_t, ORBIT_GAINS, dt=0.01)
+    h = 1e-4
+    later = centre_velocity(p_c + h * step.v_c, p_t + h * v_t, v_t, ORBIT_GAINS)
+    np.testing.assert_allclose(step.a_c, (later - step.v_c) / h, atol=1e-3)
+
+
+def test_virtual_centre_integration_keeps_the_orbit() -> None:
+    """RK2 integration of the virtual centre at 50 Hz stays on r_d to well under a millimetre."""
+    p_t, v_t = np.array([0.0, 0.0]), np.array([2.0, -2.0])
+    p_c = np.array([0.0, ORBIT_GAINS.r_d, ORBIT_GAINS.altitude])
+    dt = 0.02
+    for k in range(3000):
+        p_c = centre_step(p_c, p_t + k * dt * v_t, v_t, ORBIT_GAINS, dt).p_next
+    r_t = np.hypot(*(p_c[:2] - (p_t + 3000 * dt * v_t)))
+    assert abs(r_t - ORBIT_GAINS.r_d) < 1e-3

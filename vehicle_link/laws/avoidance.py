@@ -60,15 +60,19 @@ class Obstacles:
 class AvoidanceParams:
     """margin: added to the ellipse semi-axes and to the band half-height (m);
     lookahead: time to contact (s) along the desired velocity that activates avoidance;
-    escape_speed: minimum outward speed (m/s) of a drone found on or inside an ellipse."""
+    escape_speed: minimum outward speed (m/s) of a drone found on or inside an ellipse;
+    guard: width of the guard band 1 < R < 1 + guard (scaled radius, about guard·a metres)
+    in which an active drone's tangent direction is tilted outwards, up to 45° at R = 1, so
+    that an autopilot lagging its setpoint does not cut into the ellipse."""
 
     margin: float = 0.5
     lookahead: float = 4.0
     escape_speed: float = 1.0
+    guard: float = 0.1
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "margin")
-        require_positive(self, "lookahead", "escape_speed")
+        require_positive(self, "lookahead", "escape_speed", "guard")
 
 
 def obstacle_ellipse(half_extents: Array, margin: float = 0.0) -> Array:
@@ -163,8 +167,9 @@ def avoidance_velocity(
     state from the previous call (0 = inactive). A drone in an obstacle's band is active
     for it when its desired velocity reaches the ellipse within `lookahead` seconds, and
     stays active (keeping its turn sense) while the desired path still crosses the ellipse.
-    An active drone flies at its desired speed towards its tangent point; of several
-    obstacles the one with the earliest contact is avoided. A drone on or inside an ellipse
+    An active drone flies at its desired speed towards its tangent point (tilted outwards
+    inside the guard band); of several obstacles the one with the earliest contact is
+    avoided. A drone on or inside an ellipse
     leaves along the outward normal at max(|v_des|, escape_speed). The vertical component
     is never changed. Returns (v, turn) with v: (N, 3) and turn: (N, K).
     """
@@ -203,7 +208,10 @@ def avoidance_velocity(
     flat = grad_norm < 1e-300  # at the very centre: leave east
     normal = np.where(flat[:, None], [1.0, 0.0], grad / np.where(flat, 1.0, grad_norm)[:, None])
 
-    v[:, :2] = np.where(chosen_active[:, None], tangent * speed[:, None], v[:, :2])
+    tilt = np.clip((1.0 + params.guard - R[rows, choice]) / params.guard, 0.0, 1.0)
+    tilted = tangent + tilt[:, None] * normal
+    tilted /= np.hypot(tilted[:, 0], tilted[:, 1])[:, None]
+    v[:, :2] = np.where(chosen_active[:, None], tilted * speed[:, None], v[:, :2])
     escape = normal * np.maximum(speed, params.escape_speed)[:, None]
     v[:, :2] = np.where(chosen_inside[:, None], escape, v[:, :2])
     return v, turn

@@ -23,7 +23,6 @@ MIN_PAIR_DISTANCE = 1e-3
 #: Direction assigned to exactly coincident pairs; the lower index is pushed along -x, the
 #: higher along +x, which keeps the law antisymmetric.
 _COINCIDENT_AXIS = np.array([1.0, 0.0, 0.0])
-_TINY = float(np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -130,7 +129,7 @@ def saturate(v: Array, limit: float) -> Array:
     """sat(v): scale each row of v (N, D) down to norm <= limit; zero rows stay zero."""
     v = np.asarray(v, dtype=float)
     norm = np.sqrt(np.einsum("ij,ij->i", v, v))
-    scale = np.minimum(1.0, limit / np.maximum(norm, _TINY))
+    scale = np.divide(limit, norm, out=np.ones_like(norm), where=norm > limit)
     return np.asarray(v * scale[:, None], dtype=float)
 
 
