@@ -10,6 +10,7 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from tests.strategies import SETTINGS, coord
 from vehicle_link.laws.avoidance import (
     AvoidanceParams,
     Obstacles,
@@ -23,8 +24,6 @@ from vehicle_link.laws.avoidance import (
     turn_direction,
 )
 
-SETTINGS = settings(max_examples=200, deadline=None)
-
 semi_axis = st.floats(0.2, 50.0)
 angle = st.floats(-math.pi, math.pi)
 
@@ -34,13 +33,6 @@ HALF = np.array([2.0, 3.0, 3.0])
 OBSTACLE = Obstacles(CENTRE[None, :], HALF[None, :])
 PARAMS = AvoidanceParams(margin=0.5, lookahead=4.0, escape_speed=1.0)
 AB = np.sqrt(2.0) * HALF[:2] + 0.5
-
-
-def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
-    """Finite coordinates in ±bound; magnitudes below 1e-9 are flushed to 0."""
-    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-9 else x
-    )
 
 
 @st.composite

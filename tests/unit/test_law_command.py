@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from tests.strategies import SETTINGS, coord, vec
 from vehicle_link.laws.avoidance import (
     AvoidanceParams,
     Obstacles,
@@ -23,19 +24,6 @@ from vehicle_link.laws.formation import (
     sphere_attraction,
 )
 from vehicle_link.laws.guidance import GuidanceGains, centre_velocity
-
-SETTINGS = settings(max_examples=200, deadline=None)
-
-
-def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
-    """Finite values in ±bound; magnitudes below 1e-9 are flushed to 0."""
-    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-9 else x
-    )
-
-
-def vec(shape, bound: float = 1e3) -> st.SearchStrategy[np.ndarray]:
-    return hnp.arrays(np.float64, shape, elements=coord(bound))
 
 
 def reference_velocity(p, p_c, v_c, sphere, *, r_a, k_s, k_r, limit):

@@ -6,13 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, example, given, settings
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from tests.strategies import SETTINGS, coord
 from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
-
-SETTINGS = settings(max_examples=200, deadline=None)
 
 TRIANGLE = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 30.0]])
 HEXAGON = np.array(
@@ -20,13 +19,6 @@ HEXAGON = np.array(
 )
 SQUARE = np.array([[0.0, -50.0], [50.0, 0.0], [0.0, 50.0], [-50.0, 0.0]])
 POLYGONS = [TRIANGLE, HEXAGON, SQUARE, TRIANGLE[::-1], HEXAGON[::-1], SQUARE[::-1]]
-
-
-def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
-    """Finite values in ±bound; magnitudes below 1e-9 are flushed to 0."""
-    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-9 else x
-    )
 
 
 def maybe_bad(bound: float) -> st.SearchStrategy[float]:

@@ -10,10 +10,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from tests.strategies import SETTINGS, coord
 from vehicle_link.laws.formation import (
     CENTRE_ESCAPE,
     MIN_PAIR_DISTANCE,
@@ -26,15 +27,6 @@ from vehicle_link.laws.formation import (
     thomson_energy,
     thomson_ratio,
 )
-
-SETTINGS = settings(max_examples=200, deadline=None)
-
-
-def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
-    """Finite coordinates in ±bound (m); magnitudes below 1e-9 are flushed to 0."""
-    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-9 else x
-    )
 
 
 def points(n_min: int = 1, n_max: int = 8, bound: float = 1e3) -> st.SearchStrategy[np.ndarray]:

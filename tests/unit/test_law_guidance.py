@@ -6,25 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 
+from tests.strategies import SETTINGS, coord, vec
 from vehicle_link.laws.guidance import GuidanceGains, centre_step, centre_velocity, lyapunov_field
-
-SETTINGS = settings(max_examples=200, deadline=None)
-
-
-def coord(bound: float = 1e3) -> st.SearchStrategy[float]:
-    """Finite coordinates in ±bound (m); magnitudes below 1e-9 are flushed to 0."""
-    return st.floats(-bound, bound, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-9 else x
-    )
-
-
-def vec(dim: int, bound: float = 1e3) -> st.SearchStrategy[np.ndarray]:
-    return hnp.arrays(np.float64, dim, elements=coord(bound))
-
 
 r_d_st = st.floats(0.1, 100.0)
 v0_st = st.floats(0.1, 50.0)

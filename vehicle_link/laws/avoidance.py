@@ -127,9 +127,9 @@ def time_to_contact(P: Array, v: Array, ab: Array) -> Array:
     P, v, ab: (..., 2). Points on or inside the ellipse return 0."""
     q = P / ab
     w = v / ab
-    ww = np.einsum("...i,...i->...", w, w)
-    qw = np.einsum("...i,...i->...", q, w)
-    c = np.einsum("...i,...i->...", q, q) - 1.0
+    ww = (w * w).sum(axis=-1)
+    qw = (q * w).sum(axis=-1)
+    c = (q * q).sum(axis=-1) - 1.0
     disc = qw**2 - ww * c
     approaching = (qw < 0.0) & (disc >= 0.0) & (ww > 0.0)
     tau = (-qw - np.sqrt(np.maximum(disc, 0.0))) / np.where(ww > 0.0, ww, 1.0)
@@ -169,9 +169,8 @@ def avoidance_velocity(
     stays active (keeping its turn sense) while the desired path still crosses the ellipse.
     An active drone flies at its desired speed towards its tangent point (tilted outwards
     inside the guard band); of several obstacles the one with the earliest contact is
-    avoided. A drone on or inside an ellipse
-    leaves along the outward normal at max(|v_des|, escape_speed). The vertical component
-    is never changed. Returns (v, turn) with v: (N, 3) and turn: (N, K).
+    avoided. A drone on or inside an ellipse leaves along the outward normal at
+    max(|v_des|, escape_speed). The vertical component is never changed. Returns (v, turn) with v: (N, 3) and turn: (N, K).
     """
     p = np.asarray(p, dtype=float)
     v = np.array(v_des, dtype=float)
@@ -189,6 +188,8 @@ def avoidance_velocity(
     crossing = band & (R > 1.0) & np.isfinite(tau)
     active = crossing & ((tau <= params.lookahead) | (turn_prev != 0))
     inside = band & (R <= 1.0)
+    if not (active.any() or inside.any()):
+        return v, np.zeros(turn_prev.shape, dtype=np.int8)
 
     turn = np.where(active, np.where(turn_prev != 0, turn_prev, turn_direction(P, u)), 0)
     turn = np.where(inside, turn_prev, turn).astype(np.int8)

@@ -22,9 +22,9 @@ from enum import IntEnum
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
+from vehicle_link.laws.neighbours import close_pairs
 
 #: Rounds of cyclic projection before a drone's setpoint falls back to a hold (separation)
 #: or to bisection (two fences at once).
@@ -124,12 +124,12 @@ class EnvelopeResult:
 def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
     """Remove the closing components of v towards every neighbour nearer than min_sep.
 
-    Close pairs come from a k-d tree, O(N log N). Each drone's velocity is projected in turn
+    Close pairs come from `close_pairs` (a k-d tree for large N). Each drone's velocity is projected in turn
     onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour m); if a few rounds leave
     it still closing on someone, it holds (zero is always safe). Exactly coincident drones
     are split along ∓x by index order."""
     flags = np.zeros(p.shape[0], dtype=bool)
-    pairs = cKDTree(p).query_pairs(min_sep, output_type="ndarray")
+    pairs = close_pairs(p, min_sep)
     if pairs.size == 0:
         return v, flags
     v = v.copy()
@@ -179,13 +179,18 @@ def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_]]
     """Keep the predicted horizontal position q = p + v T inside every geofence."""
     xy, T = p[:, :2], env.horizon
     q = xy + v[:, :2] * T
+    if env.fence_polygon is None and env.fence_radius is not None:
+        rel = q - env.fence_centre
+        if not ((rel * rel).sum(axis=1) > env.fence_radius**2).any():
+            return v, np.zeros(p.shape[0], dtype=bool)  # every prediction inside the disc
     rounds = _PROJECTION_ROUNDS if (env.fence_radius and env.fence_polygon is not None) else 1
     for _ in range(rounds):
         if env.fence_radius is not None:
             q = _project_disc(q, env.fence_centre, env.fence_radius)
         if env._edges is not None:
             q = _project_polygon(q, np.asarray(env.fence_polygon, dtype=float), env._edges)
-    stuck = ~env.inside_fence(q) & env.inside_fence(xy)
+    both = rounds > 1
+    stuck = (~env.inside_fence(q) & env.inside_fence(xy)) if both else np.zeros(0, dtype=bool)
     if np.any(stuck):  # two fences: the largest safe fraction of the step, by bisection
         lo, hi = np.zeros(int(stuck.sum())), np.ones(int(stuck.sum()))
         start, step = xy[stuck], q[stuck] - xy[stuck]

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from vehicle_link.laws.checks import require_nonnegative, require_positive
+from vehicle_link.laws.neighbours import close_pairs
 
 Array = NDArray[np.float64]
 
@@ -107,7 +107,7 @@ def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
     force = np.zeros_like(p)
     if p.shape[0] < 2:
         return force
-    pairs = cKDTree(p).query_pairs(r_cut, output_type="ndarray")
+    pairs = close_pairs(p, r_cut)
     if pairs.size == 0:
         return force
     i, j = pairs[:, 0], pairs[:, 1]
@@ -127,10 +127,12 @@ def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
 
 def saturate(v: Array, limit: float) -> Array:
     """sat(v): scale each row of v (N, D) down to norm <= limit; zero rows stay zero."""
-    v = np.asarray(v, dtype=float)
-    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
-    scale = np.divide(limit, norm, out=np.ones_like(norm), where=norm > limit)
-    return np.asarray(v * scale[:, None], dtype=float)
+    v = np.array(v, dtype=float)
+    norm2 = (v * v).sum(axis=1)
+    over = norm2 > limit * limit
+    if over.any():
+        v[over] *= (limit / np.sqrt(norm2[over]))[:, None]
+    return v
 
 
 #: Minimum Thomson energies Σ_{i<j} 1/|u_i - u_j| of N unit charges (N = 1 … 20).
