@@ -97,7 +97,7 @@ BROKEN = [
     ),
     (("duration = 60.0", "duration = -1.0"), "duration", "must be a finite number > 0"),
     (("time_constant = 0.3", "time_constant = 0"), "vehicle.time_constant", "> 0"),
-    (("ratio_tol = 1.01", "ratio_tol = 0.9"), "metrics.ratio_tol", ">= 1"),
+    (("ratio_tol = 1.001", "ratio_tol = 0.9"), "metrics.ratio_tol", ">= 1"),
     (("margin = 0.5", "margin = -0.5"), "avoidance.margin", ">= 0"),
 ]
 
