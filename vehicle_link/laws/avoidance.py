@@ -170,7 +170,8 @@ def avoidance_velocity(
     An active drone flies at its desired speed towards its tangent point (tilted outwards
     inside the guard band); of several obstacles the one with the earliest contact is
     avoided. A drone on or inside an ellipse leaves along the outward normal at
-    max(|v_des|, escape_speed). The vertical component is never changed. Returns (v, turn) with v: (N, 3) and turn: (N, K).
+    max(|v_des|, escape_speed). The vertical component is never changed.
+    Returns (v, turn) with v: (N, 3) and turn: (N, K).
     """
     p = np.asarray(p, dtype=float)
     v = np.array(v_des, dtype=float)

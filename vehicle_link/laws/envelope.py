@@ -124,9 +124,10 @@ class EnvelopeResult:
 def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
     """Remove the closing components of v towards every neighbour nearer than min_sep.
 
-    Close pairs come from `close_pairs` (a k-d tree for large N). Each drone's velocity is projected in turn
-    onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour m); if a few rounds leave
-    it still closing on someone, it holds (zero is always safe). Exactly coincident drones
+    Close pairs come from `close_pairs` (a k-d tree for large N). Each drone's velocity is
+    projected in turn onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour m); if
+    a few rounds leave it still closing on someone, it holds (zero is always safe). Exactly
+    coincident drones
     are split along ∓x by index order."""
     flags = np.zeros(p.shape[0], dtype=bool)
     pairs = close_pairs(p, min_sep)
