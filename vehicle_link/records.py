@@ -10,6 +10,7 @@ checks ranges, raising ValueError("field: reason"), which is mapped to the dotte
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from collections.abc import Mapping
@@ -99,14 +100,20 @@ def _convert(tp: Any, value: object, key: str, strict: bool) -> object:
     raise TypeError(f"schema field {key} has an unsupported type {tp!r}")  # pragma: no cover
 
 
+@functools.cache
+def _schema(cls: type) -> tuple[dict[str, dataclasses.Field[Any]], dict[str, Any]]:
+    """The settable fields of dataclass cls and their resolved annotations (cached)."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    return fields, typing.get_type_hints(cls)
+
+
 def _field_key(cls: type, message: str, prefix: str) -> tuple[str, str]:
     """Split a validator message "field: reason" into the dotted key and the reason."""
-    names = {f.name: f for f in dataclasses.fields(cls)}
+    fields, hints = _schema(cls)
     head, sep, rest = message.partition(": ")
-    if not sep or head not in names:
+    if not sep or head not in fields:
         return prefix or "(top level)", message
     key = _join(prefix, head)
-    hints = typing.get_type_hints(cls)
     sub = hints.get(head)
     if sub is not None and dataclasses.is_dataclass(sub):
         return _field_key(typing.cast(type, sub), rest, key)
@@ -121,14 +128,13 @@ def build_record(
     Values are checked against the field annotations; the dataclass's own validation then
     runs. strict: unknown keys are an error (else they are ignored, for additive fields).
     Raises RecordError naming the dotted key."""
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    fields, hints = _schema(cls)
     unknown = sorted(set(table) - set(fields))
     if unknown and strict:
         raise RecordError(
             _join(prefix, unknown[0]),
             f"unknown key (expected one of: {', '.join(sorted(fields))})",
         )
-    hints = typing.get_type_hints(cls)
     kwargs: dict[str, object] = {}
     for name, f in fields.items():
         if name in table:

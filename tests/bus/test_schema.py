@@ -1,0 +1,148 @@
+"""Bus wire schema: every message survives a round trip; every bad payload is one reason."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import msgpack
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tests.strategies import SETTINGS
+from vehicle_link.bus.schema import (
+    SCHEMA_VERSION,
+    BusDecodeError,
+    FormationCommand,
+    Observation,
+    StatusEvent,
+    TargetEstimate,
+    VehicleState,
+    decode,
+    encode,
+)
+
+STATE = VehicleState(
+    id=3,
+    t=12.5,
+    seq=7,
+    p=(1.0, -2.0, 10.0),
+    v=(0.5, 0.0, -0.1),
+    autopilot="ardupilot",
+    mode="GUIDED",
+    armed=True,
+    status="flying",
+    battery=0.8,
+)
+COMMAND = FormationCommand(
+    t=1.0,
+    seq=1,
+    centre=(0.0, 0.0, 10.0),
+    v_c=(1.0, 0.0, 0.0),
+    a_c=(0.0, 0.1, 0.0),
+    members=(1, 2, 3, 4),
+    r_a=2.0,
+    k_s=5.0,
+    k_r=5.0,
+    saturation=3.0,
+    leader=None,
+    obstacles=((20.0, 6.0, 10.0, 3.0, 2.0, 10.0),),
+)
+EXAMPLES = [
+    STATE,
+    Observation(observer=2, t=3.0, seq=9, p=(5.0, 5.0), h_acc=0.5),
+    Observation(observer=2, t=3.0, seq=9, p=(5.0, 5.0), h_acc=0.5, v=(1.0, 0.0), vel_acc=0.2),
+    COMMAND,
+    TargetEstimate(
+        t=2.0,
+        seq=3,
+        x=(1.0, 2.0, 0.1, 0.2),
+        cov=tuple(float(i == j) for i in range(4) for j in range(4)),
+        status="confirmed",
+    ),
+    StatusEvent(id=1, t=4.0, seq=2, status="holding", detail="no formation command for 1.0 s"),
+]
+
+
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(message: object) -> None:
+    assert decode(encode(message), type(message)) == message  # type: ignore[arg-type]
+
+
+@SETTINGS
+@given(
+    p=st.tuples(*[st.floats(-1e5, 1e5)] * 3),
+    v=st.tuples(*[st.floats(-100, 100)] * 3),
+    t=st.floats(0, 1e10),
+    seq=st.integers(0, 2**63 - 1),
+)
+def test_state_round_trip_is_exact(p, v, t, seq) -> None:  # type: ignore[no-untyped-def]
+    state = VehicleState(
+        id=1, t=t, seq=seq, p=p, v=v, autopilot="px4", mode="OFFBOARD", armed=False, status="ready"
+    )
+    assert decode(encode(state), VehicleState) == state
+
+
+def _payload(**changes: object) -> bytes:
+    data = {"_schema": SCHEMA_VERSION, "_type": "state", **STATE.__dict__}
+    data.update(changes)
+    return bytes(msgpack.packb(data))
+
+
+BAD = [
+    (b"", "not msgpack"),
+    (b"\xc1garbage", "not msgpack"),
+    (encode(STATE)[:-5], "not msgpack"),
+    (msgpack.packb([1, 2, 3]), "not a map"),
+    (_payload(_schema=2), "wrong version"),
+    (_payload(_type="observation"), "wrong type"),
+    (_payload(id=0), "id: vehicle ids are 1..65535"),
+    (_payload(p=[1.0, 2.0]), "p: expected an array of 3 numbers, got 2 items"),
+    (_payload(p=[math.nan, 0.0, 0.0]), "p[0]: must be a finite number"),
+    (_payload(v=None), "v: expected an array of 3 numbers"),
+    (_payload(status="dancing"), "status: unknown status"),
+    (_payload(battery=1.5), "battery: must be a fraction"),
+    (_payload(armed="yes"), "armed: expected true or false"),
+    (_payload(p=[1e7, 0.0, 0.0]), "p: magnitude over"),
+    (_payload(seq=-1), "seq: out of range"),
+    (b"\x00" * 70000, "too large"),
+]
+
+
+@pytest.mark.parametrize(("payload", "reason"), BAD, ids=[r for _, r in BAD])
+def test_bad_payload_is_dropped_with_a_reason(payload: bytes, reason: str) -> None:
+    with pytest.raises(BusDecodeError) as info:
+        decode(payload, VehicleState)
+    assert str(info.value).startswith(reason), str(info.value)
+
+
+def test_missing_field_is_named() -> None:
+    data = {"_schema": SCHEMA_VERSION, "_type": "state", **STATE.__dict__}
+    del data["mode"]
+    with pytest.raises(BusDecodeError, match=r"^mode: missing required key"):
+        decode(msgpack.packb(data), VehicleState)
+
+
+def test_unknown_extra_fields_are_ignored() -> None:
+    assert decode(_payload(colour="red"), VehicleState) == STATE
+
+
+def test_command_checks() -> None:
+    data = {"_schema": SCHEMA_VERSION, "_type": "formation-command", **COMMAND.__dict__}
+    for change, reason in [
+        ({"members": [1, 1]}, "members: repeated"),
+        ({"r_a": 0.0}, "r_a: must be in"),
+        ({"obstacles": [[0, 0, 0, 0, 1, 1]]}, "obstacles: a box needs"),
+        ({"leader": 70000}, "leader: vehicle ids"),
+    ]:
+        with pytest.raises(BusDecodeError, match=rf"^{reason}"):
+            decode(msgpack.packb({**data, **change}), FormationCommand)
+
+
+@SETTINGS
+@given(st.binary(max_size=400))
+def test_random_bytes_never_raise_anything_else(payload: bytes) -> None:
+    for kind in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent):
+        with contextlib.suppress(BusDecodeError):
+            decode(payload, kind)

@@ -1,0 +1,1 @@
+"""The swarm bus: wire schema (`schema`), key expressions (`keys`) and Zenoh I/O (`zenoh_io`)."""
