@@ -106,6 +106,12 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_emulate(args: argparse.Namespace) -> int:
+    from sim_vehicle.command import run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm", description="Formation tracking of a ground target with MAVLink drones."
@@ -122,6 +128,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("--out", help="output folder (default runs/SCENARIO)")
     p_sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p_sim.set_defaults(func=_cmd_sim)
+
+    from sim_vehicle.command import add_arguments
+
+    p_emu = sub.add_parser("emulate", help="emulate N MAVLink vehicles (ArduPilot or PX4 SITL)")
+    add_arguments(p_emu)
+    p_emu.set_defaults(func=_cmd_emulate)
     return parser
 
 

@@ -9,10 +9,11 @@ and raises `BusDecodeError` with a short reason; it never returns a half-checked
 Unknown extra fields are ignored, so fields may be added within a version; anything that
 changes the meaning of a field needs a new version.
 
-Why msgpack: for a vehicle state (the most frequent message) it measured 2.3 µs to encode
-and 3.7 µs to decode, 171 bytes, against JSON's 11.0 µs, 9.7 µs and 227 bytes on the
-development machine (`bench/bus_encoding.py` repeats the measurement), and unlike a fixed
-struct layout it lets fields be added without breaking older readers.
+Why msgpack: for a vehicle state (the most frequent message) the bare codec measured
+2.4 µs to encode and 3.7 µs to decode, 176 bytes, against JSON's 11.3 µs, 9.6 µs and
+232 bytes on the development machine (`bench/bus_encoding.py` repeats the measurement);
+unlike a fixed struct layout it lets fields be added without breaking older readers. The
+schema validation of `decode` costs more than the codec itself (about 80 µs a state).
 """
 
 from __future__ import annotations
