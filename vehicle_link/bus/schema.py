@@ -18,7 +18,6 @@ schema validation of `decode` costs more than the codec itself (about 80 µs a s
 
 from __future__ import annotations
 
-import functools
 import math
 import typing
 from dataclasses import dataclass, fields
@@ -229,19 +228,16 @@ def _any_large(values: tuple[float, ...]) -> bool:
 
 Message = VehicleState | Observation | FormationCommand | TargetEstimate | StatusEvent
 M = TypeVar("M", VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
+MESSAGE_TYPES = (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
+_FIELD_NAMES = {kind.TYPE: tuple(f.name for f in fields(kind)) for kind in MESSAGE_TYPES}
 
 
 def encode(message: Message) -> bytes:
     """The wire form of a message."""
     data: dict[str, Any] = {"_schema": SCHEMA_VERSION, "_type": message.TYPE}
-    for name in _field_names(type(message)):
+    for name in _FIELD_NAMES[message.TYPE]:
         data[name] = getattr(message, name)
     return bytes(msgpack.packb(data))
-
-
-@functools.cache
-def _field_names(kind: type) -> tuple[str, ...]:
-    return tuple(f.name for f in fields(kind))
 
 
 def decode(payload: bytes, kind: type[M]) -> M:

@@ -1,0 +1,129 @@
+"""The agent's pure control step and failsafe decisions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vehicle_link.bus.schema import FormationCommand, VehicleState
+from vehicle_link.control import ControlParams, OwnState, centre_at, formation_setpoint
+from vehicle_link.failsafe import Action, FailsafeParams, decide
+from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
+from vehicle_link.laws.command import LawSet, velocity_command
+from vehicle_link.laws.envelope import Envelope
+from vehicle_link.laws.formation import FormationGains
+
+ENV = Envelope(
+    max_speed_h=10.0, max_speed_v=3.0, altitude_floor=1.0, altitude_ceiling=60.0, min_separation=0.5
+)
+PARAMS = ControlParams(envelope=ENV, avoidance=AvoidanceParams())
+
+
+def _command(**changes: object) -> FormationCommand:
+    base = dict(
+        t=10.0,
+        seq=1,
+        centre=(0.0, 0.0, 10.0),
+        v_c=(1.0, 0.0, 0.0),
+        a_c=(0.0, 0.5, 0.0),
+        members=(1, 2, 3, 4),
+        r_a=2.0,
+        k_s=5.0,
+        k_r=5.0,
+        saturation=3.0,
+    )
+    base.update(changes)
+    return FormationCommand(**base)  # type: ignore[arg-type]
+
+
+def _state(vid: int, t: float, p: tuple[float, float, float]) -> VehicleState:
+    return VehicleState(
+        id=vid,
+        t=t,
+        seq=0,
+        p=p,
+        v=(0.0, 0.0, 0.0),
+        autopilot="px4",
+        mode="OFFBOARD",
+        armed=True,
+        status="flying",
+    )
+
+
+def test_centre_is_extrapolated_with_velocity_and_acceleration() -> None:
+    p, v = centre_at(_command(), 10.2, horizon=0.5)
+    np.testing.assert_allclose(p, [0.2, 0.5 * 0.5 * 0.04, 10.0])
+    np.testing.assert_allclose(v, [1.0, 0.1, 0.0])
+    p_far, _ = centre_at(_command(), 99.0, horizon=0.5)  # clipped at the horizon
+    np.testing.assert_allclose(p_far, [0.5, 0.0625, 10.0])
+
+
+def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
+    """The networked agent computes exactly what the headless simulator computes."""
+    own = OwnState(id=1, t=10.0, p=(2.0, 0.5, 10.2), v=(0.0, 0.0, 0.0))
+    others = {
+        2: _state(2, 10.0, (-1.0, 1.5, 9.0)),
+        3: _state(3, 10.0, (0.0, -2.0, 11.0)),
+        4: _state(4, 10.0, (0.3, 0.2, 8.0)),
+    }
+    cmd = formation_setpoint(own, _command(), others, PARAMS, np.zeros((1, 0), np.int8))
+    p = np.array([own.p, *(others[k].p for k in (2, 3, 4))])
+    laws = LawSet(FormationGains(2.0, 5.0, 5.0, 3.0), AvoidanceParams(), Obstacles.none(), ENV)
+    ref = velocity_command(
+        p,
+        np.array([0.0, 0.0, 10.0]),
+        np.array([1.0, 0.0, 0.0]),
+        np.array([True, False, False, False]),
+        laws,
+        np.zeros((4, 0), np.int8),
+        np.array([0.0, 0.5, 0.0]),
+    )
+    np.testing.assert_allclose(cmd.v[0], ref.v[0])
+    np.testing.assert_allclose(cmd.a[0], ref.a[0])
+
+
+def test_stale_neighbours_are_ignored() -> None:
+    own = OwnState(id=1, t=10.0, p=(2.0, 0.0, 10.0), v=(0.0, 0.0, 0.0))
+    near = {2: _state(2, 10.0 - 5.0, (2.1, 0.0, 10.0))}  # 5 s old, would repel strongly
+    alone = formation_setpoint(own, _command(), {}, PARAMS, np.zeros((1, 0), np.int8))
+    stale = formation_setpoint(own, _command(), near, PARAMS, np.zeros((1, 0), np.int8))
+    np.testing.assert_allclose(stale.v, alone.v)
+
+
+def test_leader_flies_the_centre_command_and_non_members_hold() -> None:
+    cmd = _command(leader=5, members=(1, 2, 3, 4))
+    leader = OwnState(id=5, t=10.0, p=(0.0, 0.0, 10.0), v=(0.0, 0.0, 0.0))
+    out = formation_setpoint(leader, cmd, {}, PARAMS, np.zeros((1, 0), np.int8))
+    np.testing.assert_allclose(out.v[0], [1.0, 0.0, 0.0])
+    stranger = OwnState(id=9, t=10.0, p=(5.0, 5.0, 10.0), v=(0.0, 0.0, 0.0))
+    out = formation_setpoint(stranger, _command(), {}, PARAMS, np.zeros((1, 0), np.int8))
+    np.testing.assert_allclose(out.v[0], [0.0, 0.0, 0.0])
+
+
+def test_obstacles_in_the_command_are_avoided_with_persistent_turn_state() -> None:
+    cmd = _command(
+        members=(1,),
+        centre=(30.0, 0.0, 10.0),
+        v_c=(0.0, 0.0, 0.0),
+        a_c=(0.0, 0.0, 0.0),
+        obstacles=((10.0, 0.0, 10.0, 2.0, 2.0, 5.0),),
+    )
+    own = OwnState(id=1, t=10.0, p=(3.0, 0.1, 10.0), v=(0.0, 0.0, 0.0))
+    out = formation_setpoint(own, cmd, {}, PARAMS, np.zeros((1, 1), np.int8))
+    assert out.turn.shape == (1, 1) and out.turn[0, 0] != 0
+    assert abs(out.v[0, 1]) > 0.1  # deflected sideways, not straight through the box
+
+
+def test_failsafe_chain() -> None:
+    fs = FailsafeParams(t_cmd=1.0, t_lost=10.0, heartbeat_timeout=3.0, lost_action="rtl")
+    assert decide(100.0, 99.5, 99.9, fs).action is Action.FORMATION
+    held = decide(100.0, 98.5, 99.9, fs)
+    assert held.action is Action.HOLD and held.status == "holding"
+    assert decide(100.0, 80.0, 99.9, fs).action is Action.RTL
+    assert decide(100.0, None, 99.9, fs).action is Action.RTL
+    lost = decide(100.0, 99.9, 96.0, fs)
+    assert lost.action is Action.LINK_LOST and "4.0 s" in lost.reason
+    with pytest.raises(ValueError, match="t_lost: must exceed"):
+        FailsafeParams(t_cmd=5.0, t_lost=2.0)
+    with pytest.raises(ValueError, match="lost_action"):
+        FailsafeParams(lost_action="explode")

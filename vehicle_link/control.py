@@ -1,0 +1,118 @@
+"""One agent's control step: from the latest formation command, its neighbours' states and
+its own state to the velocity setpoint of SPEC §3 (pure functions, mission frame ENU).
+
+The command is extrapolated to the agent's own time with the centre's velocity and
+acceleration, neighbours' positions with their velocities, so that transport delay does
+not show up as a lag of the formation. Neighbours older than `max_age` are ignored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vehicle_link.bus.schema import FormationCommand, VehicleState
+from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState
+from vehicle_link.laws.checks import require_positive
+from vehicle_link.laws.command import Command, LawSet, velocity_command
+from vehicle_link.laws.envelope import Envelope
+from vehicle_link.laws.formation import FormationGains
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """max_age: neighbour states older than this are ignored (s); max_extrapolation: the
+    command and neighbour states are extrapolated at most this far ahead (s)."""
+
+    envelope: Envelope
+    avoidance: AvoidanceParams
+    max_age: float = 1.0
+    max_extrapolation: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_positive(self, "max_age", "max_extrapolation")
+
+
+@dataclass(frozen=True)
+class OwnState:
+    """The agent's own vehicle: id, time t (s), position p (m) and velocity v (m/s), ENU."""
+
+    id: int
+    t: float
+    p: tuple[float, float, float]
+    v: tuple[float, float, float]
+
+
+def centre_at(command: FormationCommand, t: float, horizon: float) -> tuple[Array, Array]:
+    """Centre position and velocity at time t: p_c + v_c τ + a_c τ²/2 and v_c + a_c τ, with
+    τ = t - command.t clipped to [0, horizon] s."""
+    tau = min(max(t - command.t, 0.0), horizon)
+    p_c, v_c, a_c = (np.asarray(x, dtype=float) for x in (command.centre, command.v_c, command.a_c))
+    return p_c + v_c * tau + 0.5 * a_c * tau * tau, v_c + a_c * tau
+
+
+def _command_laws(command: FormationCommand, params: ControlParams) -> LawSet:
+    boxes = np.asarray(command.obstacles, dtype=float).reshape(-1, 6)
+    return LawSet(
+        gains=FormationGains(command.r_a, command.k_s, command.k_r, command.saturation),
+        avoidance=params.avoidance,
+        obstacles=Obstacles(boxes[:, :3], boxes[:, 3:]) if len(boxes) else Obstacles.none(),
+        envelope=params.envelope,
+    )
+
+
+def formation_setpoint(
+    own: OwnState,
+    command: FormationCommand,
+    neighbours: Mapping[int, VehicleState],
+    params: ControlParams,
+    turn_prev: TurnState,
+) -> Command:
+    """The agent's setpoint: row 0 of `velocity_command` over itself and its fresh
+    neighbours. Returns a one-row Command (v, a, turn, clipped); turn_prev is the agent's
+    own (1, K) avoidance state (reset when the obstacle count changes). A leader flies the
+    centre command; a vehicle that is neither the leader nor in `command.members` holds
+    (zero velocity) until the ground station takes it in, avoiding and enveloped as always.
+    """
+    t = own.t
+    fresh = [
+        s
+        for vid, s in sorted(neighbours.items())
+        if vid != own.id and 0.0 <= t - s.t <= params.max_age
+    ]
+    horizon = params.max_extrapolation
+    rows = [np.asarray(own.p, dtype=float)]
+    for s in fresh:
+        age = min(t - s.t, horizon)
+        rows.append(np.asarray(s.p, dtype=float) + np.asarray(s.v, dtype=float) * age)
+    p = np.array(rows)
+    p_c, v_c = centre_at(command, t, horizon)
+    is_leader = command.leader == own.id
+    if command.leader is not None and not is_leader and command.leader in neighbours:
+        leader = neighbours[command.leader]
+        if 0.0 <= t - leader.t <= params.max_age:
+            p_c = np.asarray(leader.p, dtype=float) + v_c * min(t - leader.t, horizon)
+    sphere = np.zeros(len(p), dtype=bool)
+    sphere[0] = own.id in command.members and not is_leader
+    a_c = np.asarray(command.a_c, dtype=float)
+    if is_leader:
+        p_c = p[0]
+    elif not sphere[0]:
+        v_c, a_c = np.zeros(3), np.zeros(3)
+    laws = _command_laws(command, params)
+    turn = np.zeros((len(p), len(laws.obstacles)), dtype=np.int8)
+    if turn_prev.shape == (1, len(laws.obstacles)):
+        turn[0] = turn_prev[0]
+    result = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
+    return Command(
+        v=result.v[:1],
+        a=result.a[:1],
+        turn=result.turn[:1],
+        clipped=result.clipped[:1],
+        v_formation=result.v_formation[:1],
+    )
