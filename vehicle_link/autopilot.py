@@ -1,0 +1,252 @@
+"""What differs between autopilots: one `Autopilot` subclass per autopilot, in a registry
+keyed by the HEARTBEAT's `autopilot` field, over one `MavlinkLink`.
+
+Frames: the agent speaks mission ENU; setpoints leave as SET_POSITION_TARGET_LOCAL_NED in
+MAV_FRAME_LOCAL_NED (velocity, optionally acceleration), converted here.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, MavlinkLink, Message
+
+# type_mask bits of SET_POSITION_TARGET_*: ignore position, yaw and yaw rate (and
+# acceleration unless it is sent): 0b110111000111 / 0b110000000111.
+_IGNORE_POS = 0b111
+_IGNORE_ACC = 0b111 << 6
+_IGNORE_YAW = 0b11 << 10
+VELOCITY_MASK = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW
+VELOCITY_ACCEL_MASK = _IGNORE_POS | _IGNORE_YAW
+
+
+class UnsupportedAutopilotError(ValueError):
+    """A HEARTBEAT from an autopilot this agent has no profile for."""
+
+
+class Autopilot(ABC):
+    """The autopilot-specific half of an agent; subclasses register themselves."""
+
+    name: ClassVar[str]
+    mav_autopilot: ClassVar[int]
+    registry: ClassVar[dict[str, type[Autopilot]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        Autopilot.registry[cls.name] = cls
+
+    def __init__(self, link: MavlinkLink) -> None:
+        self.link = link
+
+    @staticmethod
+    def for_heartbeat(heartbeat: Message) -> type[Autopilot]:
+        """The profile for a HEARTBEAT's autopilot field."""
+        for profile in Autopilot.registry.values():
+            if profile.mav_autopilot == heartbeat.autopilot:
+                return profile
+        raise UnsupportedAutopilotError(
+            f"autopilot: MAV_AUTOPILOT {heartbeat.autopilot} is not supported"
+        )
+
+    @staticmethod
+    def named(name: str) -> type[Autopilot]:
+        try:
+            return Autopilot.registry[name]
+        except KeyError:
+            known = ", ".join(sorted(Autopilot.registry))
+            raise UnsupportedAutopilotError(f"autopilot: one of {known}, got {name!r}") from None
+
+    # --- per autopilot --------------------------------------------------------------------
+    @abstractmethod
+    def mode_name(self, heartbeat: Message) -> str:
+        """The mode's name, as the autopilot's own ground stations show it."""
+
+    @abstractmethod
+    def in_offboard(self, heartbeat: Message) -> bool:
+        """True in the mode that obeys external setpoints (GUIDED, OFFBOARD)."""
+
+    @abstractmethod
+    async def enter_offboard(self) -> int:
+        """Switch to the setpoint-following mode; the MAV_RESULT. PX4 requires setpoints to
+        be streaming already (> 2 Hz) when this is called."""
+
+    @abstractmethod
+    async def hold(self) -> int:
+        """Switch to the autopilot's own position hold; the MAV_RESULT."""
+
+    @abstractmethod
+    async def takeoff(self, altitude: float) -> int:
+        """Start a take-off to `altitude` m above home (after arming); the MAV_RESULT."""
+
+    # --- common MAVLink ---------------------------------------------------------------------
+    async def arm(self, arm: bool = True) -> int:
+        return await self.link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+
+    async def land(self) -> int:
+        return await self.link.command(mavlink.MAV_CMD_NAV_LAND)
+
+    async def rtl(self) -> int:
+        return await self.link.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    async def request_streams(self, rates: Mapping[int, float]) -> dict[int, int]:
+        """Ask for each message id at its rate (Hz) with SET_MESSAGE_INTERVAL; where that
+        is not accepted, fall back to REQUEST_DATA_STREAM (all streams at the highest rate).
+        Returns the MAV_RESULT per message id."""
+        results: dict[int, int] = {}
+        for msg_id, hz in rates.items():
+            results[msg_id] = await self.link.command(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz
+            )
+        if any(r != MAV_RESULT_ACCEPTED for r in results.values()) and self.link.target_system:
+            self.link.send(
+                self.link.mav.request_data_stream_encode(
+                    self.link.target_system,
+                    mavlink.MAV_COMP_ID_AUTOPILOT1,
+                    mavlink.MAV_DATA_STREAM_ALL,
+                    round(max(rates.values())),
+                    1,
+                )
+            )
+        return results
+
+    def send_velocity(self, v_enu: NDArray[np.float64], a_enu: NDArray[np.float64] | None) -> None:
+        """Stream one velocity (+ acceleration feed-forward) setpoint, ENU in, NED out."""
+        if self.link.target_system is None:
+            return
+        vx, vy, vz = float(v_enu[1]), float(v_enu[0]), -float(v_enu[2])
+        if a_enu is not None and np.all(np.isfinite(a_enu)):
+            ax, ay, az, mask = (
+                float(a_enu[1]),
+                float(a_enu[0]),
+                -float(a_enu[2]),
+                VELOCITY_ACCEL_MASK,
+            )
+        else:
+            ax = ay = az = 0.0
+            mask = VELOCITY_MASK
+        self.link.send(
+            self.link.mav.set_position_target_local_ned_encode(
+                0,
+                self.link.target_system,
+                mavlink.MAV_COMP_ID_AUTOPILOT1,
+                mavlink.MAV_FRAME_LOCAL_NED,
+                mask,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                ax,
+                ay,
+                az,
+                0.0,
+                0.0,
+            )
+        )
+
+    async def _set_custom_mode(self, main: float, sub: float = 0.0) -> int:
+        return await self.link.command(
+            mavlink.MAV_CMD_DO_SET_MODE, float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), main, sub
+        )
+
+
+class ArduPilot(Autopilot):
+    """ArduCopter: GUIDED obeys setpoints; velocity setpoints time out after GUID_TIMEOUT."""
+
+    name = "ardupilot"
+    mav_autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    MODES: ClassVar[dict[int, str]] = {
+        0: "STABILIZE",
+        2: "ALT_HOLD",
+        3: "AUTO",
+        4: "GUIDED",
+        5: "LOITER",
+        6: "RTL",
+        9: "LAND",
+        16: "POSHOLD",
+        17: "BRAKE",
+    }
+    GUIDED, LOITER = 4, 5
+
+    def mode_name(self, heartbeat: Message) -> str:
+        return self.MODES.get(heartbeat.custom_mode, f"MODE({heartbeat.custom_mode})")
+
+    def in_offboard(self, heartbeat: Message) -> bool:
+        return bool(heartbeat.custom_mode == self.GUIDED)
+
+    async def enter_offboard(self) -> int:
+        return await self._set_custom_mode(self.GUIDED)
+
+    async def hold(self) -> int:
+        return await self._set_custom_mode(self.LOITER)
+
+    async def takeoff(self, altitude: float) -> int:
+        return await self.link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
+
+
+class PX4(Autopilot):
+    """PX4: OFFBOARD obeys setpoints, entered only while they stream; custom_mode packs
+    main << 16 | sub << 24."""
+
+    name = "px4"
+    mav_autopilot = mavlink.MAV_AUTOPILOT_PX4
+    MAIN: ClassVar[dict[int, str]] = {
+        1: "MANUAL",
+        2: "ALTCTL",
+        3: "POSCTL",
+        4: "AUTO",
+        5: "ACRO",
+        6: "OFFBOARD",
+        7: "STABILIZED",
+    }
+    AUTO_SUB: ClassVar[dict[int, str]] = {
+        1: "READY",
+        2: "TAKEOFF",
+        3: "LOITER",
+        4: "MISSION",
+        5: "RTL",
+        6: "LAND",
+    }
+    AUTO, OFFBOARD, LOITER = 4, 6, 3
+
+    def mode_name(self, heartbeat: Message) -> str:
+        main, sub = (heartbeat.custom_mode >> 16) & 0xFF, (heartbeat.custom_mode >> 24) & 0xFF
+        name = self.MAIN.get(main, f"MAIN({main})")
+        return f"{name}.{self.AUTO_SUB.get(sub, sub)}" if main == self.AUTO else name
+
+    def in_offboard(self, heartbeat: Message) -> bool:
+        return bool((heartbeat.custom_mode >> 16) & 0xFF == self.OFFBOARD)
+
+    async def enter_offboard(self) -> int:
+        return await self._set_custom_mode(self.OFFBOARD)
+
+    async def hold(self) -> int:
+        return await self._set_custom_mode(self.AUTO, self.LOITER)
+
+    async def takeoff(self, altitude: float) -> int:
+        """PX4 takes its take-off altitude from MIS_TAKEOFF_ALT (set first, as MAVSDK does)."""
+        target = self.link.target_system
+        if target is None:
+            return -1
+        echo = self.link.expect("PARAM_VALUE", lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+        self.link.send(
+            self.link.mav.param_set_encode(
+                target,
+                mavlink.MAV_COMP_ID_AUTOPILOT1,
+                b"MIS_TAKEOFF_ALT",
+                altitude,
+                mavlink.MAV_PARAM_TYPE_REAL32,
+            )
+        )
+        await self.link.wait_expected(echo, 2.0)
+        return await self.link.command(
+            mavlink.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, math.nan, math.nan, math.nan, math.nan
+        )

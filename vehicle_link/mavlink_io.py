@@ -1,0 +1,236 @@
+"""MAVLink I/O of an agent: one connection to one autopilot, with exactly one reader.
+
+The reader is a thread that blocks in pymavlink and hands every parsed message to the
+asyncio loop (`call_soon_threadsafe`); everything else subscribes to what it parsed, on the
+loop. Sending happens on the loop only. Connection strings are the ones users know from
+MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`, and serial
+`DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+Message = Any  # pymavlink messages are untyped
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+#: Result reported when no COMMAND_ACK arrived after every retry (not a MAV_RESULT value).
+RESULT_TIMEOUT = -1
+_URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "udp:")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """url: connection string; source_system/source_component: this agent's MAVLink ids
+    (a companion computer, 191, by default); target_system: the autopilot's system id, None
+    to take the first autopilot heard; signing_key: 32-byte MAVLink 2 signing key."""
+
+    url: str
+    source_system: int = 250
+    source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int | None = None
+    signing_key: bytes | None = None
+
+    def __post_init__(self) -> None:
+        parse_url(self.url)
+        if not 1 <= self.source_system <= 255:
+            raise ValueError(f"source_system: 1..255, got {self.source_system}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError("signing_key: must be 32 bytes")
+
+
+def parse_url(url: str) -> tuple[str, int | None]:
+    """(pymavlink device string, serial baud or None) of a connection string."""
+    if url.startswith(_URL_PREFIXES):
+        host_port = url.split(":", 1)[1]
+        host, sep, port = host_port.rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"url: expected PREFIX:HOST:PORT, got {url!r}")
+        return url, None
+    device, sep, baud = url.rpartition(",")
+    if sep and device and baud.isdigit():
+        return device, int(baud)
+    raise ValueError(
+        f"url: {url!r} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD"
+    )
+
+
+class MavlinkLink:
+    """One MAVLink connection. Use `async with MavlinkLink(config) as link:`."""
+
+    def __init__(self, config: LinkConfig) -> None:
+        self.config = config
+        self.target_system = config.target_system
+        self.received: Counter[str] = Counter()
+        self.last: dict[str, Message] = {}
+        self.last_heartbeat: float | None = None  # monotonic s
+        self.heartbeat: Message | None = None
+        self._conn: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        self._subscribers: dict[str, list[Callable[[Message], None]]] = {}
+        self._waiters: list[tuple[str, Callable[[Message], bool], asyncio.Future[Message]]] = []
+
+    async def __aenter__(self) -> MavlinkLink:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def open(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        device, baud = parse_url(self.config.url)
+        kwargs: dict[str, Any] = {
+            "source_system": self.config.source_system,
+            "source_component": self.config.source_component,
+            "dialect": "ardupilotmega",
+            "autoreconnect": True,
+        }
+        if baud is not None:
+            kwargs["baud"] = baud
+        self._conn = await asyncio.to_thread(mavutil.mavlink_connection, device, **kwargs)
+        if self.config.signing_key is not None:
+            self._conn.setup_signing(self.config.signing_key, sign_outgoing=True)
+        self._reader = threading.Thread(target=self._read, name=f"mavlink {device}", daemon=True)
+        self._reader.start()
+
+    async def close(self) -> None:
+        self._stop.set()
+        if self._reader is not None:
+            await asyncio.to_thread(self._reader.join, 2.0)
+        if self._conn is not None:
+            self._conn.close()
+        for _, _, future in self._waiters:
+            future.cancel()
+        self._waiters.clear()
+
+    # --- the one reader -------------------------------------------------------------------
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self._conn.recv_match(blocking=True, timeout=0.2)
+            except (OSError, ValueError):  # a closed or resetting socket: retry
+                if self._stop.wait(0.2):
+                    return
+                continue
+            if msg is None:
+                continue
+            loop = self._loop
+            if loop is None or loop.is_closed():
+                return
+            loop.call_soon_threadsafe(self._dispatch, msg)
+
+    def _dispatch(self, msg: Message) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.received["BAD_DATA"] += 1
+            return
+        if kind == "HEARTBEAT" and self._is_autopilot(msg):
+            if self.target_system is None:
+                self.target_system = msg.get_srcSystem()
+            if msg.get_srcSystem() == self.target_system:
+                self.heartbeat = msg
+                self.last_heartbeat = time.monotonic()
+        if self.target_system is not None and msg.get_srcSystem() != self.target_system:
+            self.received["other-system"] += 1
+            return
+        self.received[kind] += 1
+        self.last[kind] = msg
+        for callback in self._subscribers.get(kind, ()):
+            callback(msg)
+        for waiter in list(self._waiters):
+            want, predicate, future = waiter
+            if want == kind and not future.done() and predicate(msg):
+                future.set_result(msg)
+                self._waiters.remove(waiter)
+
+    @staticmethod
+    def _is_autopilot(msg: Message) -> bool:
+        return bool(
+            msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+            and msg.type != mavlink.MAV_TYPE_GCS
+            and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+        )
+
+    # --- what the rest of the agent uses --------------------------------------------------
+    @property
+    def mav(self) -> Any:
+        """The pymavlink encoder (`link.mav.command_long_encode(...)`, ...)."""
+        return self._conn.mav
+
+    def subscribe(self, kind: str, callback: Callable[[Message], None]) -> None:
+        """Call callback(msg) on the loop for every message of type kind from the target."""
+        self._subscribers.setdefault(kind, []).append(callback)
+
+    def send(self, msg: Message) -> None:
+        """Send a message (on the loop thread only)."""
+        self._conn.mav.send(msg)
+
+    def heartbeat_age(self) -> float:
+        """Seconds since the autopilot's last heartbeat (inf before the first)."""
+        if self.last_heartbeat is None:
+            return float("inf")
+        return time.monotonic() - self.last_heartbeat
+
+    async def wait_message(
+        self, kind: str, timeout: float, predicate: Callable[[Message], bool] = lambda m: True
+    ) -> Message | None:
+        """The next message of type kind satisfying predicate, or None after timeout s."""
+        return await self.wait_expected(self.expect(kind, predicate), timeout)
+
+    def expect(
+        self, kind: str, predicate: Callable[[Message], bool]
+    ) -> tuple[str, Callable[[Message], bool], asyncio.Future[Message]]:
+        """Register interest in a message before causing it (no reply can be missed)."""
+        if self._loop is None:
+            raise RuntimeError("the link is not open")
+        waiter = (kind, predicate, self._loop.create_future())
+        self._waiters.append(waiter)
+        return waiter
+
+    async def wait_expected(
+        self, waiter: tuple[str, Callable[[Message], bool], asyncio.Future[Message]], timeout: float
+    ) -> Message | None:
+        try:
+            return await asyncio.wait_for(waiter[2], timeout)
+        except TimeoutError:
+            return None
+        finally:
+            if waiter in self._waiters:
+                self._waiters.remove(waiter)
+
+    async def wait_autopilot(self, timeout: float) -> Message | None:
+        """The first heartbeat of the target autopilot, or None after timeout s."""
+        if self.heartbeat is not None:
+            return self.heartbeat
+        return await self.wait_message("HEARTBEAT", timeout, self._is_autopilot)
+
+    async def command(
+        self, command: int, *params: float, retries: int = 3, timeout: float = 1.0
+    ) -> int:
+        """Send COMMAND_LONG and return the MAV_RESULT of its COMMAND_ACK; RESULT_TIMEOUT if
+        no ACK came after `retries` attempts of `timeout` s each (confirmation counts up)."""
+        if self.target_system is None:
+            return RESULT_TIMEOUT
+        values = [*params, *([0.0] * (7 - len(params)))]
+        for attempt in range(retries):
+            waiter = self.expect("COMMAND_ACK", lambda m: m.command == command)
+            self.send(
+                self.mav.command_long_encode(
+                    self.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, command, attempt, *values
+                )
+            )
+            ack = await self.wait_expected(waiter, timeout)
+            if ack is not None and ack.result != mavlink.MAV_RESULT_IN_PROGRESS:
+                return int(ack.result)
+        return RESULT_TIMEOUT
