@@ -7,6 +7,7 @@ MAV_FRAME_LOCAL_NED (velocity, optionally acceleration), converted here.
 
 from __future__ import annotations
 
+import asyncio
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
@@ -84,6 +85,21 @@ class Autopilot(ABC):
     @abstractmethod
     async def takeoff(self, altitude: float) -> int:
         """Start a take-off to `altitude` m above home (after arming); the MAV_RESULT."""
+
+    @abstractmethod
+    async def launch(self, altitude: float) -> int:
+        """From armed on the ground to flying on setpoints; the first failing MAV_RESULT or
+        MAV_RESULT_ACCEPTED. Setpoints must already be streaming (PX4 needs them)."""
+
+    async def arm_when_ready(self, timeout: float) -> int:
+        """Arm, retrying while the autopilot refuses because its estimate is not ready
+        (retries are paced by its SYS_STATUS); the last MAV_RESULT."""
+        deadline = asyncio.get_running_loop().time() + timeout
+        while True:
+            result = await self.arm()
+            if result == MAV_RESULT_ACCEPTED or asyncio.get_running_loop().time() > deadline:
+                return result
+            await self.link.wait_message("SYS_STATUS", 2.0)
 
     # --- common MAVLink ---------------------------------------------------------------------
     async def arm(self, arm: bool = True) -> int:
@@ -191,6 +207,14 @@ class ArduPilot(Autopilot):
     async def takeoff(self, altitude: float) -> int:
         return await self.link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
 
+    async def launch(self, altitude: float) -> int:
+        """GUIDED, then NAV_TAKEOFF: ArduCopter does not climb off the ground on velocity
+        setpoints alone."""
+        result = await self.enter_offboard()
+        if result != MAV_RESULT_ACCEPTED:
+            return result
+        return await self.takeoff(altitude)
+
 
 class PX4(Autopilot):
     """PX4: OFFBOARD obeys setpoints, entered only while they stream; custom_mode packs
@@ -230,6 +254,11 @@ class PX4(Autopilot):
 
     async def hold(self) -> int:
         return await self._set_custom_mode(self.AUTO, self.LOITER)
+
+    async def launch(self, altitude: float) -> int:
+        """OFFBOARD while the setpoints stream: the setpoints themselves climb the vehicle
+        (a NAV_TAKEOFF would leave it in AUTO.TAKEOFF, then AUTO.LOITER)."""
+        return await self.enter_offboard()
 
     async def takeoff(self, altitude: float) -> int:
         """PX4 takes its take-off altitude from MIS_TAKEOFF_ALT (set first, as MAVSDK does)."""
