@@ -2,14 +2,17 @@
 
 The reader is a thread that blocks in pymavlink and hands every parsed message to the
 asyncio loop (`call_soon_threadsafe`); everything else subscribes to what it parsed, on the
-loop. Sending happens on the loop only. Connection strings are the ones users know from
-MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`, and serial
-`DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`).
+loop. Sending queues the message for a writer thread, so the loop never blocks on a link
+that is down (pymavlink's TCP reconnect sleeps inside its write). Connection strings are
+the ones users know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
+`tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import queue
 import threading
 import time
 from collections import Counter
@@ -25,6 +28,10 @@ MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 #: Result reported when no COMMAND_ACK arrived after every retry (not a MAV_RESULT value).
 RESULT_TIMEOUT = -1
 _URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "udp:")
+#: What pymavlink raises while a connection is down or reconnecting (its TCP reconnect
+#: briefly leaves the socket None, hence AttributeError).
+_LINK_DOWN = (OSError, ValueError, AttributeError)
+_OUTBOX = 200  # messages: 10 s of setpoints at 20 Hz
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,9 @@ class MavlinkLink:
         self.last: dict[str, Message] = {}
         self.last_heartbeat: float | None = None  # monotonic s
         self.heartbeat: Message | None = None
+        self.send_errors = 0
+        self._outbox: queue.Queue[Message] = queue.Queue(maxsize=_OUTBOX)
+        self._writer: threading.Thread | None = None
         self._conn: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = threading.Event()
@@ -103,13 +113,19 @@ class MavlinkLink:
             self._conn.setup_signing(self.config.signing_key, sign_outgoing=True)
         self._reader = threading.Thread(target=self._read, name=f"mavlink {device}", daemon=True)
         self._reader.start()
+        self._writer = threading.Thread(
+            target=self._write, name=f"mavlink out {device}", daemon=True
+        )
+        self._writer.start()
 
     async def close(self) -> None:
         self._stop.set()
-        if self._reader is not None:
-            await asyncio.to_thread(self._reader.join, 2.0)
+        for thread in (self._reader, self._writer):
+            if thread is not None:
+                await asyncio.to_thread(thread.join, 5.0)
         if self._conn is not None:
-            self._conn.close()
+            with contextlib.suppress(*_LINK_DOWN):
+                self._conn.close()
         for _, _, future in self._waiters:
             future.cancel()
         self._waiters.clear()
@@ -119,7 +135,7 @@ class MavlinkLink:
         while not self._stop.is_set():
             try:
                 msg = self._conn.recv_match(blocking=True, timeout=0.2)
-            except (OSError, ValueError):  # a closed or resetting socket: retry
+            except _LINK_DOWN:  # a closed or resetting socket: retry
                 if self._stop.wait(0.2):
                     return
                 continue
@@ -173,8 +189,23 @@ class MavlinkLink:
         self._subscribers.setdefault(kind, []).append(callback)
 
     def send(self, msg: Message) -> None:
-        """Send a message (on the loop thread only)."""
-        self._conn.mav.send(msg)
+        """Queue a message for the writer thread; never blocks. A full queue (link down
+        for a while) drops the message and counts it in `send_errors`."""
+        try:
+            self._outbox.put_nowait(msg)
+        except queue.Full:
+            self.send_errors += 1
+
+    def _write(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self._outbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                self._conn.mav.send(msg)
+            except _LINK_DOWN:  # the failsafe reacts to the missing heartbeat
+                self.send_errors += 1
 
     def heartbeat_age(self) -> float:
         """Seconds since the autopilot's last heartbeat (inf before the first)."""
