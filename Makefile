@@ -28,6 +28,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+	$(BIN)/python bench/bus_encoding.py
+	$(BIN)/python bench/agent_step.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
