@@ -1,0 +1,160 @@
+"""The constant-velocity (CV) target model and its Kalman-filter maths (SPEC §4).
+
+State x = [x, y, vx, vy]: position (m) and velocity (m/s) in the mission frame (local ENU,
+x east, y north). Times in seconds. Process noise is continuous white noise acceleration
+(CWNA) with power spectral density q (m²/s³) on each axis, independent between axes.
+
+Derivation of Q. Per axis, with s = [p, v] and ds/dt = A s + G w, A = [[0, 1], [0, 0]],
+G = [0, 1]ᵀ, E[w(t) w(τ)] = q δ(t - τ):
+
+    F(dt) = exp(A dt) = [[1, dt], [0, 1]]
+    Q(dt) = ∫₀^dt F(u) G q Gᵀ F(u)ᵀ du = q ∫₀^dt [[u², u], [u, 1]] du
+          = q [[dt³/3, dt²/2], [dt²/2, dt]].
+
+With the state ordered [x, y, vx, vy] both matrices are Kronecker products with I₂. The
+CWNA Q composes exactly: F(a) Q(b) F(a)ᵀ + Q(a) = Q(a + b).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+Array = NDArray[np.float64]
+
+DIM_X = 4
+_I2 = np.eye(2)
+
+
+def transition_matrix(dt: float) -> Array:
+    """F(dt) (4, 4): x_k+1 = F x_k for the CV model, dt in s (may be negative)."""
+    return np.array(
+        [
+            [1.0, 0.0, dt, 0.0],
+            [0.0, 1.0, 0.0, dt],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def process_noise(dt: float, q: float) -> Array:
+    """Q(dt) (4, 4) of CWNA with PSD q (m²/s³) over |dt| s: q [[dt³/3, dt²/2], [dt²/2, dt]] ⊗ I₂.
+
+    A negative dt (retrodiction) uses |dt|, so Q stays positive semi-definite."""
+    d = abs(dt)
+    pp, pv, vv = q * d**3 / 3.0, q * d**2 / 2.0, q * d
+    return np.array(
+        [
+            [pp, 0.0, pv, 0.0],
+            [0.0, pp, 0.0, pv],
+            [pv, 0.0, vv, 0.0],
+            [0.0, pv, 0.0, vv],
+        ]
+    )
+
+
+def measurement_matrix(with_velocity: bool) -> Array:
+    """H: (2, 4) picking the position, or (4, 4) = I picking position and velocity."""
+    return np.eye(DIM_X) if with_velocity else np.eye(2, DIM_X)
+
+
+def measurement_noise(h_acc: float, vel_acc: float | None = None) -> Array:
+    """R from reported 1-σ accuracies: h_acc² I₂ (m²), block-diagonal with vel_acc² I₂
+    ((m/s)²) when a velocity is measured (vel_acc not None)."""
+    if vel_acc is None:
+        return np.asarray(h_acc**2 * _I2)
+    return np.diag([h_acc**2, h_acc**2, vel_acc**2, vel_acc**2])
+
+
+def predict(x: Array, P: Array, dt: float, q: float) -> tuple[Array, Array]:
+    """CV prediction over dt s: (F x, F P Fᵀ + Q(dt)); x (4,), P (4, 4). Pure."""
+    F = transition_matrix(dt)
+    Q = process_noise(dt, q)
+    return F @ x, F @ P @ F.T + Q
+
+
+def innovation(x: Array, P: Array, z: Array, H: Array, R: Array) -> tuple[Array, Array]:
+    """Innovation y = z - H x (m,) and its covariance S = H P Hᵀ + R (m, m)."""
+    return z - H @ x, H @ P @ H.T + R
+
+
+def nis(y: Array, S: Array) -> float:
+    """Normalised innovation squared yᵀ S⁻¹ y (χ² with dim y degrees of freedom).
+
+    A singular or non-finite S gives inf (the observation cannot be trusted)."""
+    try:
+        value = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return math.inf
+    return value if math.isfinite(value) else math.inf
+
+
+@lru_cache(maxsize=64)
+def gate_threshold(dim: int, probability: float) -> float:
+    """χ² quantile for `dim` degrees of freedom: an innovation with NIS above it lies
+    outside the gate holding `probability` of the correct observations."""
+    return float(chi2.ppf(probability, dim))
+
+
+def ellipse_axes(P_pos: Array) -> tuple[float, float, float]:
+    """1-σ ellipse of a (2, 2) position covariance: (semi_major, semi_minor, orientation).
+
+    Semi-axes in m; orientation (rad) of the major axis, counter-clockwise from east, in
+    (-π/2, π/2]."""
+    S = 0.5 * (P_pos + P_pos.T)
+    w, V = np.linalg.eigh(S)
+    w = np.maximum(w, 0.0)
+    major = V[:, 1]
+    angle = math.atan2(float(major[1]), float(major[0]))
+    if angle <= -math.pi / 2:
+        angle += math.pi
+    elif angle > math.pi / 2:
+        angle -= math.pi
+    return math.sqrt(float(w[1])), math.sqrt(float(w[0])), angle
+
+
+# --------------------------------------------------------------------------- IMM of CV models
+
+
+def markov_matrix(dt: float, sojourn: Sequence[float]) -> Array:
+    """Mode transition matrix M[i, j] = P(mode j at t + dt | mode i at t) for modes with mean
+    sojourn times `sojourn` (s): mode i is left with probability 1 - exp(-dt/τ_i), evenly
+    towards the other modes."""
+    n = len(sojourn)
+    leave = 1.0 - np.exp(-abs(dt) / np.asarray(sojourn, dtype=float))
+    M = np.repeat((leave / (n - 1))[:, None], n, axis=1)
+    np.fill_diagonal(M, 1.0 - leave)
+    return np.asarray(M)
+
+
+def combine(xs: Array, Ps: Array, w: Array) -> tuple[Array, Array]:
+    """Moment-matched Gaussian of a mixture: x = Σ w_i x_i, P = Σ w_i (P_i + (x_i - x)(x_i - x)ᵀ).
+
+    xs: (n, 4), Ps: (n, 4, 4), w: (n,) weights summing to 1."""
+    x = w @ xs
+    d = xs - x
+    return x, np.einsum("i,ijk->jk", w, Ps + d[:, :, None] * d[:, None, :])
+
+
+def imm_predict(
+    xs: Array, Ps: Array, mu: Array, dt: float, qs: Sequence[float], sojourn: Sequence[float]
+) -> tuple[Array, Array, Array]:
+    """IMM prediction of CV models with PSDs qs over dt s. Pure.
+
+    Mixing: c_j = Σ_i M_ij μ_i, ω_ij = M_ij μ_i / c_j, then each model j is predicted from
+    its mixed initial condition (x0_j, P0_j) = combine(xs, Ps, ω[:, j]).
+    Returns the predicted xs (n, 4), Ps (n, 4, 4) and mode probabilities c (n,)."""
+    M = markov_matrix(dt, sojourn)
+    c = mu @ M
+    omega = M * mu[:, None] / c[None, :]
+    out_x, out_P = np.empty_like(xs), np.empty_like(Ps)
+    for j, q in enumerate(qs):
+        x0, P0 = combine(xs, Ps, omega[:, j])
+        out_x[j], out_P[j] = predict(x0, P0, dt, q)
+    return out_x, out_P, c

@@ -1,0 +1,373 @@
+"""The stateful target tracker: sequential fusion, gating, late arrivals, track life cycle.
+
+Observations of every drone are fused one at a time in timestamp order (ties broken by
+observer id) with a filterpy `KalmanFilter` on the CV model of `estimator.cv_model`.
+
+Late arrivals. Each processed observation is kept for `max_lag` s behind the filter time
+(the latest observation time seen) together with the track state after it. An observation
+older than the filter time but within `max_lag` rewinds the track to the state stored just
+before it and re-runs the filter over it and the later held observations in order (gating
+them afresh), so the result equals in-order processing. Older ones are rejected "too_late".
+
+Life cycle. The first observation (or the first after the track is lost) initialises a
+tentative track: position from it, velocity from it when given, else 0 with 1-σ
+`init_vel_std`. `confirm_count` fused observations within `confirm_window` s of the
+initialisation confirm it; a tentative track not confirmed in time is replaced by the next
+observation. A track with no fused observation for `coast_after` s is coasting, for
+`lost_after` s lost. Gated observations do not keep a track alive. A track whose last
+`diverged_after` observations, from at least two observers, were all gated has diverged
+(or lost a manoeuvring target): the observation completing that run re-initialises it.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left, bisect_right
+from collections import Counter
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from filterpy.kalman import IMMEstimator, KalmanFilter
+
+from estimator.cv_model import (
+    DIM_X,
+    Array,
+    combine,
+    gate_threshold,
+    imm_predict,
+    innovation,
+    markov_matrix,
+    measurement_matrix,
+    measurement_noise,
+    nis,
+    predict,
+    process_noise,
+    transition_matrix,
+)
+from estimator.datatypes import (
+    Estimate,
+    Observation,
+    ObserverCounts,
+    Outcome,
+    Reject,
+    TrackerConfig,
+    TrackStatus,
+    Verdict,
+)
+
+
+@dataclass(frozen=True)
+class _Track:
+    """Immutable track state: posterior x (4,), P (4, 4) at t (s, the latest fused
+    observation), initialisation time, fused count towards confirmation, confirmation flag,
+    the current run of consecutive gated observations and their observers; with the IMM
+    also each model's xs (n, 4), Ps (n, 4, 4) and mode probabilities mu (n,)."""
+
+    x: Array
+    P: Array
+    t: float
+    t_init: float
+    n_fused: int = 1
+    confirmed: bool = False
+    gated_run: int = 0
+    gated_by: frozenset[int] = frozenset()
+    xs: Array | None = None
+    Ps: Array | None = None
+    mu: Array | None = None
+
+
+@dataclass
+class _Entry:
+    """A held observation, its current decision and the track state after it."""
+
+    obs: Observation
+    outcome: Outcome
+    detail: str
+    nis: float
+    track: _Track | None
+
+
+@dataclass
+class _Tally:
+    accepted: int = 0
+    gated: int = 0
+    late_refiltered: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    last_reason: str = ""
+
+    def add(self, outcome: Outcome, sign: int) -> None:
+        if outcome is Outcome.ACCEPTED:
+            self.accepted += sign
+        elif outcome is Outcome.GATED:
+            self.gated += sign
+
+
+#: Floor of an IMM mode probability, so that a mode can always come back.
+_MU_FLOOR = 1e-9
+
+#: Counter key of the rejects whose observer id is not an int.
+MALFORMED_OBSERVER = -1
+
+
+class TargetTracker:
+    """Multi-drone target tracker. `submit` observations in any order, read `estimate_at`.
+
+    Not thread-safe: one caller (the ground station's estimator loop) at a time."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config if config is not None else TrackerConfig()
+        self._kf = KalmanFilter(dim_x=DIM_X, dim_z=2)
+        m = self.config.manoeuvre
+        self._qs = (self.config.q, m.q_manoeuvre) if m is not None else ()
+        self._sojourn = (m.sojourn_quiet, m.sojourn_manoeuvre) if m is not None else ()
+        self._imm_filters = [KalmanFilter(dim_x=DIM_X, dim_z=2) for _ in self._qs]
+        self._tallies: dict[int, _Tally] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the track, the history and the counters."""
+        self._entries: list[_Entry] = []
+        self._keys: list[tuple[float, int]] = []
+        self._held: set[tuple[int, float]] = set()
+        self._base: _Track | None = None  # the track before the first held entry
+        self._t_filter = -math.inf
+        self._tallies.clear()
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def filter_time(self) -> float:
+        """Latest observation time processed (s); -inf before the first."""
+        return self._t_filter
+
+    def submit(self, obs: Observation, now: float | None = None) -> Verdict:
+        """Fuse one observation; never raises on bad input.
+
+        now: arrival time on the ground-station clock (s); when given, an observation more
+        than `max_future` s ahead of it is rejected "future" (a non-finite `now` is
+        ignored)."""
+        problem = self._screen(obs, now)
+        if problem is not None:
+            return self._reject(obs, *problem)
+
+        key = (float(obs.t), obs.observer)
+        index = bisect_left(self._keys, key)
+        late = index < len(self._keys)
+        self._keys.insert(index, key)
+        self._entries.insert(index, _Entry(obs, Outcome.REJECTED, "", math.nan, None))
+        self._held.add((obs.observer, obs.t))
+        tally = self._tally(obs.observer)
+        if late:
+            tally.late_refiltered += 1
+        self._refilter(index)
+        entry = self._entries[index]
+        self._t_filter = max(self._t_filter, float(obs.t))
+        self._prune()
+        return Verdict(
+            outcome=entry.outcome,
+            reason="gate" if entry.outcome is Outcome.GATED else "",
+            detail=entry.detail,
+            nis=entry.nis,
+            refiltered=late,
+        )
+
+    def estimate_at(self, t: float) -> Estimate:
+        """The estimate at time t (s), predicted from the latest track state at or before t
+        (between observations, e.g. for 10 Hz publishing). Does not change the tracker.
+        A t before the held history is retrodicted from the oldest state (approximate)."""
+        if not math.isfinite(t):
+            raise ValueError(f"t: must be finite, got {t!r}")
+        track = self._track_at(t)
+        if track is None:
+            nan4 = np.full(DIM_X, math.nan)
+            return Estimate(t, nan4, np.full((DIM_X, DIM_X), math.nan), TrackStatus.NONE)
+        dt = t - track.t
+        if track.mu is None:
+            x, P = predict(track.x, track.P, dt, self.config.q)
+            return Estimate(t, x, P, self._status(track, t), track.t)
+        assert track.xs is not None and track.Ps is not None
+        xs, Ps, c = imm_predict(track.xs, track.Ps, track.mu, dt, self._qs, self._sojourn)
+        x, P = combine(xs, Ps, c)
+        return Estimate(t, x, P, self._status(track, t), track.t, float(c[1]))
+
+    def counts(self) -> dict[int, ObserverCounts]:
+        """Per-observer tallies, by observer id."""
+        return {
+            k: ObserverCounts(
+                v.accepted, v.gated, v.late_refiltered, dict(v.rejected), v.last_reason
+            )
+            for k, v in sorted(self._tallies.items())
+        }
+
+    # ------------------------------------------------------------------ internals
+
+    def _tally(self, observer: int) -> _Tally:
+        tally = self._tallies.get(observer)
+        if tally is None:
+            tally = self._tallies[observer] = _Tally()
+        return tally
+
+    def _screen(self, obs: Observation, now: float | None) -> tuple[Reject, str] | None:
+        """The reject reason of an observation, or None when it may be fused."""
+        problem = obs.problem()
+        if problem is not None:
+            return problem
+        t = float(obs.t)
+        if now is not None and math.isfinite(now) and t > now + self.config.max_future:
+            return Reject.FUTURE, f"t: {t - now:.3f} s ahead of the arrival time"
+        if t < self._t_filter - self.config.max_lag:
+            return Reject.TOO_LATE, f"t: {self._t_filter - t:.3f} s behind the filter time"
+        if (obs.observer, t) in self._held:
+            return Reject.DUPLICATE, f"t: observer {obs.observer} already sent t={t}"
+        return None
+
+    def _reject(self, obs: Observation, code: Reject, detail: str) -> Verdict:
+        valid = isinstance(obs.observer, int) and not isinstance(obs.observer, bool)
+        observer = obs.observer if valid else MALFORMED_OBSERVER
+        tally = self._tally(observer)
+        tally.rejected[code.value] += 1
+        tally.last_reason = detail
+        return Verdict(Outcome.REJECTED, code.value, detail)
+
+    def _refilter(self, start: int) -> None:
+        """Re-run the filter over the held entries from `start` on."""
+        track = self._entries[start - 1].track if start > 0 else self._base
+        for entry in self._entries[start:]:
+            track, outcome, detail, value = self._fuse(track, entry.obs)
+            if outcome is not entry.outcome:
+                tally = self._tally(entry.obs.observer)
+                tally.add(entry.outcome, -1)
+                tally.add(outcome, +1)
+                if outcome is Outcome.GATED:
+                    tally.last_reason = detail
+            entry.outcome, entry.detail, entry.nis, entry.track = outcome, detail, value, track
+
+    def _prune(self) -> None:
+        """Drop the entries older than max_lag behind the filter time."""
+        cut = bisect_left(self._keys, (self._t_filter - self.config.max_lag, -math.inf))
+        if cut > 0:
+            self._base = self._entries[cut - 1].track
+            for entry in self._entries[:cut]:
+                self._held.discard((entry.obs.observer, entry.obs.t))
+            del self._entries[:cut]
+            del self._keys[:cut]
+
+    def _track_at(self, t: float) -> _Track | None:
+        i = bisect_right(self._keys, (t, math.inf))
+        return self._entries[i - 1].track if i > 0 else self._base
+
+    def _status(self, track: _Track, t: float) -> TrackStatus:
+        silence = t - track.t
+        if silence > self.config.lost_after:
+            return TrackStatus.LOST
+        if not track.confirmed:
+            return TrackStatus.TENTATIVE
+        if silence > self.config.coast_after:
+            return TrackStatus.COASTING
+        return TrackStatus.CONFIRMED
+
+    def _initialise(self, obs: Observation) -> _Track:
+        cfg = self.config
+        h2 = float(obs.h_acc) ** 2
+        if obs.has_velocity:
+            v = (float(obs.vx), float(obs.vy))  # type: ignore[arg-type]
+            v2 = float(obs.vel_acc) ** 2  # type: ignore[arg-type]
+        else:
+            v, v2 = (0.0, 0.0), cfg.init_vel_std**2
+        x = np.array([float(obs.x), float(obs.y), *v])
+        P = np.diag([h2, h2, v2, v2])
+        t = float(obs.t)
+        track = _Track(x, P, t, t, confirmed=cfg.confirm_count <= 1)
+        if cfg.manoeuvre is not None:
+            p = cfg.manoeuvre.p_initial
+            mu = np.array([1.0 - p, p])
+            track = replace(track, xs=np.stack([x, x]), Ps=np.stack([P, P]), mu=mu)
+        return track
+
+    def _fuse(self, track: _Track | None, obs: Observation) -> tuple[_Track, Outcome, str, float]:
+        """One sequential step: (track after, outcome, detail, NIS). Observations reach it
+        in timestamp order, so obs.t >= track.t."""
+        cfg = self.config
+        t = float(obs.t)
+        if (
+            track is None
+            or t - track.t > cfg.lost_after
+            or (not track.confirmed and t - track.t_init > cfg.confirm_window)
+        ):
+            return self._initialise(obs), Outcome.ACCEPTED, "initialised", math.nan
+
+        if obs.has_velocity:
+            z = np.array([obs.x, obs.y, obs.vx, obs.vy], dtype=float)
+            R = measurement_noise(float(obs.h_acc), float(obs.vel_acc))  # type: ignore[arg-type]
+        else:
+            z = np.array([obs.x, obs.y], dtype=float)
+            R = measurement_noise(float(obs.h_acc))
+        H = measurement_matrix(obs.has_velocity)
+        limit = gate_threshold(len(z), cfg.gate_probability)
+        step = self._step_cv if cfg.manoeuvre is None else self._step_imm
+        new, value = step(track, t - track.t, z, H, R, limit)
+        if new is None:
+            run, by = track.gated_run + 1, track.gated_by | {obs.observer}
+            if cfg.diverged_after and run >= cfg.diverged_after and len(by) >= 2:
+                return self._initialise(obs), Outcome.ACCEPTED, "re-initialised", value
+            gated = replace(track, gated_run=run, gated_by=by)
+            return gated, Outcome.GATED, f"gate: NIS {value:.3g} > {limit:.3g}", value
+
+        fused = track.n_fused + 1 if t - track.t_init <= cfg.confirm_window else track.n_fused
+        confirmed = track.confirmed or fused >= cfg.confirm_count
+        new = replace(
+            new, t=t, n_fused=fused, confirmed=confirmed, gated_run=0, gated_by=frozenset()
+        )
+        return new, Outcome.ACCEPTED, "", value
+
+    def _step_cv(
+        self, track: _Track, dt: float, z: Array, H: Array, R: Array, limit: float
+    ) -> tuple[_Track | None, float]:
+        """Kalman predict over dt, gate, update: (track with the posterior, or None when
+        gated; NIS)."""
+        kf = self._kf
+        kf.x = track.x.reshape(DIM_X, 1).copy()
+        kf.P = track.P.copy()
+        kf.predict(F=transition_matrix(dt), Q=process_noise(dt, self.config.q))
+        y, S = innovation(kf.x.ravel(), kf.P, z, H, R)
+        value = nis(y, S)
+        if not value <= limit:
+            return None, value
+        kf.update(z.reshape(-1, 1), R=R, H=H)
+        return replace(track, x=kf.x.ravel().copy(), P=kf.P.copy()), value
+
+    def _step_imm(
+        self, track: _Track, dt: float, z: Array, H: Array, R: Array, limit: float
+    ) -> tuple[_Track | None, float]:
+        """IMM predict over dt (filterpy's IMMEstimator), gate on the combined prior,
+        update: (track with the posterior, or None when gated; NIS). The mode probabilities
+        are floored at _MU_FLOOR."""
+        assert track.xs is not None and track.Ps is not None and track.mu is not None
+        F = transition_matrix(dt)
+        for f, x, P, q in zip(self._imm_filters, track.xs, track.Ps, self._qs, strict=True):
+            f.x = x.reshape(DIM_X, 1).copy()
+            f.P = P.copy()
+            f.F = F
+            f.Q = process_noise(dt, q)
+        imm = IMMEstimator(self._imm_filters, track.mu, markov_matrix(dt, self._sojourn))
+        imm.predict()
+        # the combined prior with the predicted mode probabilities c̄ (IMMEstimator's own
+        # x_prior weights by the previous μ)
+        x_prior, P_prior = combine(
+            np.stack([f.x.ravel() for f in self._imm_filters]),
+            np.stack([f.P for f in self._imm_filters]),
+            np.asarray(imm.cbar, dtype=float),
+        )
+        y, S = innovation(x_prior, P_prior, z, H, R)
+        value = nis(y, S)
+        if not value <= limit:
+            return None, value
+        for f in self._imm_filters:
+            f.H, f.R, f.dim_z = H, R, len(z)
+        imm.update(z.reshape(-1, 1))
+        mu = np.maximum(np.asarray(imm.mu, dtype=float), _MU_FLOOR)
+        mu /= mu.sum()
+        xs = np.stack([f.x.ravel() for f in self._imm_filters])
+        Ps = np.stack([f.P for f in self._imm_filters])
+        x, P = combine(xs, Ps, mu)
+        return replace(track, x=x, P=P, xs=xs, Ps=Ps, mu=mu), value
