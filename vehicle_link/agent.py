@@ -12,15 +12,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState
+from vehicle_link.bus.schema import FormationCommand, Observation, StatusEvent, VehicleState
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams, OwnState, formation_setpoint
 from vehicle_link.failsafe import Action, Decision, FailsafeParams, decide
@@ -83,6 +86,7 @@ class Agent:
         self._link: MavlinkLink | None = None
         self._flying = False
         self._final_action_sent = False
+        self.observations_dropped: Counter[str] = Counter()
 
     # --- bus -----------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -128,6 +132,27 @@ class Agent:
             v=v,
         )
 
+    def _on_camera(self, msg: Message) -> None:
+        """CAMERA_TRACKING_GEO_STATUS -> an Observation on the bus (mission frame); one that
+        is not active or not valid is dropped and counted in `observations_dropped`."""
+        if msg.tracking_status != mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE:
+            return
+        p = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, self.config.origin)
+        has_velocity = all(math.isfinite(x) for x in (msg.vel_n, msg.vel_e, msg.vel_acc))
+        try:
+            observation = Observation(
+                observer=self.config.vehicle_id, t=self.clock(), seq=self._next_seq(),
+                p=(float(p[0]), float(p[1])), h_acc=float(msg.h_acc),
+                v=(float(msg.vel_e), float(msg.vel_n)) if has_velocity else None,
+                vel_acc=float(msg.vel_acc) if has_velocity else None,
+                dist=float(msg.dist) if math.isfinite(msg.dist) and msg.dist >= 0 else None,
+            )
+        except ValueError as exc:
+            self.observations_dropped[str(exc).partition(":")[0]] += 1
+            return
+        key = keys.vehicle(self.config.mission, self.config.vehicle_id, "observation")
+        self.bus.publish(key, observation)
+
     def _publish_state(self, autopilot: Autopilot, link: MavlinkLink) -> None:
         if self.own is None or link.heartbeat is None:
             return
@@ -164,6 +189,7 @@ class Agent:
         results = await autopilot.request_streams(STREAMS)
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
         link.subscribe("GLOBAL_POSITION_INT", self._on_position)
+        link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)
         position = await link.wait_message("GLOBAL_POSITION_INT", self.config.connect_timeout)
         if position is None:
             raise TimeoutError("no GLOBAL_POSITION_INT: the position estimate is not streaming")
