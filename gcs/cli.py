@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from vehicle_link import command as agent_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
 
 EXIT_BAD_INPUT = 2
@@ -128,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("--out", help="output folder (default runs/SCENARIO)")
     p_sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p_sim.set_defaults(func=_cmd_sim)
+
+    p_agent = sub.add_parser("agent", help="run one vehicle's agent, or every agent (--all)")
+    agent_command.add_arguments(p_agent)
+    p_agent.set_defaults(func=agent_command.run)
 
     from sim_vehicle.command import add_arguments
 

@@ -23,7 +23,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import FormationCommand, Observation, StatusEvent, VehicleState
+from vehicle_link.bus.schema import (
+    MAX_ID,
+    FormationCommand,
+    Observation,
+    StatusEvent,
+    VehicleState,
+)
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams, OwnState, formation_setpoint
 from vehicle_link.failsafe import Action, Decision, FailsafeParams, decide
@@ -58,6 +64,8 @@ class AgentConfig:
     def __post_init__(self) -> None:
         require_positive(self, "rate", "takeoff_altitude", "connect_timeout")
         keys.check_mission(self.mission)
+        if not 1 <= self.vehicle_id <= MAX_ID:
+            raise ValueError(f"id: vehicle ids are 1..{MAX_ID}, got {self.vehicle_id}")
 
 
 def bus_clock() -> float:

@@ -27,7 +27,7 @@ LAYOUTS = {
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--id", type=int, help="vehicle id on the bus (default: the MAVLink sysid)")
+    p.add_argument("--id", type=int, help="vehicle id on the bus, 1..65535 (default 1)")
     p.add_argument("--mavlink", help="connection string: udpin:H:P, udpout:H:P, tcp:H:P, DEV,BAUD")
     p.add_argument("--all", action="store_true", help="every vehicle of --scenario, one process")
     p.add_argument(
