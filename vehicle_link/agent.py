@@ -41,6 +41,8 @@ from vehicle_link.mission.schema import Origin
 
 log = logging.getLogger(__name__)
 
+#: Seconds between attempts to open a MAVLink connection that refuses.
+RECONNECT_DELAY = 1.0
 #: Telemetry the agent needs, message id -> Hz.
 STREAMS = {33: 20.0, 32: 10.0, 1: 2.0, 245: 2.0}  # GPI, LOCAL_POSITION_NED, SYS_STATUS, EXT
 
@@ -149,8 +151,11 @@ class Agent:
         has_velocity = all(math.isfinite(x) for x in (msg.vel_n, msg.vel_e, msg.vel_acc))
         try:
             observation = Observation(
-                observer=self.config.vehicle_id, t=self.clock(), seq=self._next_seq(),
-                p=(float(p[0]), float(p[1])), h_acc=float(msg.h_acc),
+                observer=self.config.vehicle_id,
+                t=self.clock(),
+                seq=self._next_seq(),
+                p=(float(p[0]), float(p[1])),
+                h_acc=float(msg.h_acc),
                 v=(float(msg.vel_e), float(msg.vel_n)) if has_velocity else None,
                 vel_acc=float(msg.vel_acc) if has_velocity else None,
                 dist=float(msg.dist) if math.isfinite(msg.dist) and msg.dist >= 0 else None,
@@ -274,7 +279,18 @@ class Agent:
         self.bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
         self.bus.subscribe(keys.vehicle(mission, "*", "state"), VehicleState, self._on_neighbour)
         self.bus.declare_presence(keys.vehicle_presence(mission, vid))
-        async with MavlinkLink(self.config.link) as link:
+        link = MavlinkLink(self.config.link)
+        while True:  # an autopilot that is not up yet: keep trying, as a GCS does
+            try:
+                await link.open()
+                break
+            except OSError as exc:
+                self._set_status("connecting", f"{self.config.link.url}: {exc.strerror or exc}")
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), RECONNECT_DELAY)
+                if stop.is_set():
+                    return
+        try:
             self._link = link
             self._autopilot = await self._connect(link)
             async with asyncio.TaskGroup() as tasks:
@@ -283,3 +299,5 @@ class Agent:
                 await stop.wait()
                 await loop
             self._set_status("stopped", "agent stopped")
+        finally:
+            await link.close()

@@ -8,6 +8,7 @@ import argparse
 import asyncio
 import logging
 import signal
+import sys
 from pathlib import Path
 
 from vehicle_link.agent import Agent, AgentConfig
@@ -69,7 +70,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
         if not args.mavlink:
             raise ScenarioError("--mavlink: required without --all")
         link = LinkConfig(args.mavlink, signing_key=key)
-        links = [(args.id or 1, link)]
+        links = [(1 if args.id is None else args.id, link)]
     return [
         AgentConfig(
             vehicle_id=vid,
@@ -108,5 +109,11 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         raise ScenarioError(f"--{exc}") from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    asyncio.run(_main(configs, bus_config))
-    return 0
+    failures: list[BaseException] = []
+    try:
+        asyncio.run(_main(configs, bus_config))
+    except* (OSError, TimeoutError, RuntimeError) as group:
+        failures.extend(group.exceptions)
+    for failure in failures:
+        print(f"swarm agent: error: {failure}", file=sys.stderr)
+    return 1 if failures else 0
