@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/run.py
 	$(BIN)/python bench/bus_encoding.py
 	$(BIN)/python bench/agent_step.py
+	$(BIN)/python -m sim_vehicle.bench
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

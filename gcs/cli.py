@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from sim_vehicle import command as emulate_command
 from vehicle_link import command as agent_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
 
@@ -107,12 +108,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_emulate(args: argparse.Namespace) -> int:
-    from sim_vehicle.command import run
-
-    return run(args)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm", description="Formation tracking of a ground target with MAVLink drones."
@@ -134,11 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     agent_command.add_arguments(p_agent)
     p_agent.set_defaults(func=agent_command.run)
 
-    from sim_vehicle.command import add_arguments
-
     p_emu = sub.add_parser("emulate", help="emulate N MAVLink vehicles (ArduPilot or PX4 SITL)")
-    add_arguments(p_emu)
-    p_emu.set_defaults(func=_cmd_emulate)
+    emulate_command.add_arguments(p_emu)
+    p_emu.set_defaults(func=emulate_command.run)
     return parser
 
 

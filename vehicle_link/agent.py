@@ -92,6 +92,7 @@ class Agent:
         self._seq = 0
         self._turn = np.zeros((1, 0), dtype=np.int8)
         self._wake = asyncio.Event()
+        self._commanded = asyncio.Event()  # a ground station is there: time to launch
         self._autopilot: Autopilot | None = None
         self._link: MavlinkLink | None = None
         self._flying = False
@@ -125,6 +126,7 @@ class Agent:
         ):
             return  # an older or repeated command
         self.command, self.command_time = command, self.clock()
+        self._commanded.set()
         self._wake.set()
 
     def _on_neighbour(self, _key: str, state: VehicleState) -> None:
@@ -274,7 +276,8 @@ class Agent:
                 await asyncio.wait_for(self._wake.wait(), period)
 
     async def run(self, stop: asyncio.Event) -> None:
-        """Connect, launch and fly the formation until stop is set."""
+        """Connect, wait on the ground for the first formation command (a ground station
+        is up), launch, and fly the formation until stop is set."""
         mission, vid = self.config.mission, self.config.vehicle_id
         self.bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
         self.bus.subscribe(keys.vehicle(mission, "*", "state"), VehicleState, self._on_neighbour)
@@ -295,7 +298,13 @@ class Agent:
             self._autopilot = await self._connect(link)
             async with asyncio.TaskGroup() as tasks:
                 loop = tasks.create_task(self._loop(stop))
-                await self._launch(self._autopilot)
+                waiting = tasks.create_task(self._commanded.wait())
+                await asyncio.wait(
+                    [waiting, tasks.create_task(stop.wait())], return_when=asyncio.FIRST_COMPLETED
+                )
+                if self._commanded.is_set() and not stop.is_set():
+                    await self._launch(self._autopilot)
+                waiting.cancel()
                 await stop.wait()
                 await loop
             self._set_status("stopped", "agent stopped")

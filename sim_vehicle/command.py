@@ -1,0 +1,89 @@
+"""`swarm emulate`: options, the endpoint table, and a clean stop on Ctrl-C / SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+from pathlib import Path
+
+from sim_vehicle.codec import read_key
+from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
+from sim_vehicle.vehicle import VehicleOptions
+from vehicle_link.mission.loader import ScenarioError, load_scenario
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--count", type=int, help="number of vehicles (default: the scenario's, or 1)")
+    p.add_argument("--scenario", help="scenario (name or path): origin, start positions, model")
+    p.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
+    p.add_argument(
+        "--base-port",
+        type=int,
+        help=f"first port (default {DEFAULT_BASE_PORT['ardupilot']} TCP, vehicle i at +10 i, "
+        f"or {DEFAULT_BASE_PORT['px4']} UDP for px4, vehicle i at +i)",
+    )
+    p.add_argument("--bind", default="127.0.0.1", help="local address (default 127.0.0.1)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated clock rate (default 1)")
+    p.add_argument("--ready-delay", type=float, default=3.0, help="s until arming is possible")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, hex or text)")
+    p.add_argument("--record", help="write targets' ground truth and camera reports (.npz)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the cameras (default 0)")
+
+
+def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    key = None
+    if args.signing_key:
+        try:
+            key = read_key(Path(args.signing_key).read_bytes())
+        except OSError as exc:
+            raise ScenarioError(f"--signing-key: cannot read {args.signing_key}: {exc}") from None
+    count = args.count or (scenario.n_vehicles if scenario else 1)
+    try:
+        return EmulatorConfig(
+            count=count,
+            flavour=args.flavour,
+            base_port=args.base_port,
+            bind=args.bind,
+            speedup=args.speedup,
+            signing_key=key,
+            scenario=scenario,
+            vehicle=VehicleOptions(ready_delay=args.ready_delay),
+            seed=args.seed,
+            record=bool(args.record),
+        )
+    except ValueError as exc:
+        raise ScenarioError(f"--{exc}") from None
+
+
+async def _main(config: EmulatorConfig, record: str | None) -> None:
+    emulator = Emulator(config)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    await emulator.start()
+    try:
+        print(f"{'sysid':>5}  {'mode':<12} endpoint  ({config.flavour}, x{config.speedup:g})")
+        for sysid, mode, url in emulator.table():
+            print(f"{sysid:>5}  {mode:<12} {url}")
+        print("emulating; Ctrl-C stops", flush=True)
+        await emulator.serve(stop)
+    finally:
+        await emulator.close()
+        if record:
+            emulator.world.record.save(record)
+            print(f"wrote {record}", flush=True)
+        print("stopped", flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    try:
+        asyncio.run(_main(config, args.record))
+    except OSError as exc:
+        print(f"swarm emulate: error: {exc}", file=sys.stderr)
+        return 1
+    return 0

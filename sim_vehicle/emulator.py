@@ -1,0 +1,224 @@
+"""The emulator: N vehicles, their endpoints, the fleet physics and the telemetry schedule.
+
+One asyncio task steps the whole fleet at 1/dt Hz of simulated time (50 Hz by default) and
+sends every stream that is due; the simulated clock runs `speedup` times faster than the wall
+clock, and every rate and timeout is in simulated time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_vehicle.codec import Encoder, Message
+from sim_vehicle.flavours import FLAVOURS
+from sim_vehicle.fleet import Fleet
+from sim_vehicle.telemetry import Geo, camera_tracking_geo_status
+from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
+from sim_vehicle.vehicle import Vehicle, VehicleOptions
+from sim_vehicle.world import CameraConfig, World
+from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
+
+DEFAULT_BASE_PORT = {"ardupilot": 5760, "px4": 14540}
+DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
+#: Spacing (m) of the default parking grid, 10 vehicles per row.
+GRID_SPACING = 5.0
+#: A message whose fields make the protocol handler fail is counted as bad, never fatal.
+HANDLER_ERRORS = (ValueError, TypeError, OverflowError, KeyError, IndexError, AttributeError)
+#: A wall-clock lag (s) beyond which the clock stops trying to catch up.
+MAX_LAG = 0.5
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """count vehicles of `flavour`; base_port 0 = ephemeral ports (tests). px4_local_base:
+    first local UDP port of the PX4 layout (None = base_port + 40, 0 = ephemeral)."""
+
+    count: int = 1
+    flavour: str = "ardupilot"
+    base_port: int | None = None
+    bind: str = "127.0.0.1"
+    remote_host: str = "127.0.0.1"
+    px4_local_base: int | None = None
+    speedup: float = 1.0
+    dt: float = 0.02
+    signing_key: bytes | None = None
+    scenario: Scenario | None = None
+    vehicle: VehicleOptions = field(default_factory=VehicleOptions)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    seed: int = 0
+    #: keep ground truth and observations in memory (grows with the run; off for long runs)
+    record: bool = True
+
+    def __post_init__(self) -> None:
+        if self.count < 1:
+            raise ValueError(f"count: must be >= 1, got {self.count}")
+        if self.flavour not in FLAVOURS:
+            raise ValueError(f"flavour: must be one of {', '.join(FLAVOURS)}")
+        if not self.speedup > 0:
+            raise ValueError(f"speedup: must be > 0, got {self.speedup}")
+
+    @property
+    def port(self) -> int:
+        return DEFAULT_BASE_PORT[self.flavour] if self.base_port is None else self.base_port
+
+
+def parking(config: EmulatorConfig) -> tuple[Origin, np.ndarray, float, VehicleModel]:
+    """Origin, (N, 3) home positions on the ground (m, ENU), terrain height, model."""
+    s = config.scenario
+    ground = s.terrain_height if s else 0.0
+    homes = np.zeros((config.count, 3))
+    for i in range(config.count):
+        if s is not None and i < s.n_vehicles:
+            homes[i, :2] = s.vehicles[i].position[:2]
+        else:
+            homes[i, :2] = (GRID_SPACING * (i % 10), GRID_SPACING * (i // 10))
+    homes[:, 2] = ground
+    return (s.origin if s else DEFAULT_ORIGIN), homes, ground, (s.vehicle if s else VehicleModel())
+
+
+class Emulator:
+    """The whole emulated fleet. `start`, then `serve` until the stop event, then `close`."""
+
+    def __init__(self, config: EmulatorConfig) -> None:
+        self.config = config
+        flavour = FLAVOURS[config.flavour]
+        origin, homes, ground, model = parking(config)
+        self.fleet = Fleet(homes, model, ground, config.dt)
+        self.geo = Geo(self.fleet, origin)
+        self.vehicles = [
+            Vehicle(i, i % 254 + 1, flavour, self.fleet, self.geo, origin, config.vehicle)
+            for i in range(config.count)
+        ]
+        self.origin = origin
+        s = config.scenario
+        self.world = World(
+            s.targets if s else (),
+            ground,
+            config.camera,
+            config.seed,
+            s.obstacles if s else (),
+            config.record,
+        )
+        self.encoders = [Encoder(v.sysid, config.signing_key) for v in self.vehicles]
+        self.endpoints: list[Endpoint] = []
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Open every vehicle's endpoint (raises OSError if a port is taken)."""
+        c = self.config
+        try:
+            for v in self.vehicles:
+                sink = self._sink(v.i)
+                if c.flavour == "ardupilot":
+                    tcp = TcpEndpoint(sink, v.counters, c.signing_key)
+                    self.endpoints.append(tcp)
+                    await tcp.open(c.bind, c.port + 10 * v.i if c.port else 0)
+                else:
+                    udp = UdpEndpoint(sink, v.counters, c.signing_key)
+                    self.endpoints.append(udp)
+                    local = c.port + 40 if c.px4_local_base is None else c.px4_local_base
+                    remote = (c.remote_host, c.port + v.i)
+                    await udp.open(c.bind, local + v.i if local else 0, remote)
+        except BaseException:
+            await self.close()
+            raise
+
+    async def serve(self, stop: asyncio.Event) -> None:
+        """Run the physics and telemetry until stop is set."""
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._clock(stop))
+
+    async def close(self) -> None:
+        for ep in self.endpoints:
+            with contextlib.suppress(Exception):
+                await ep.close()
+
+    async def run(self, stop: asyncio.Event) -> None:
+        await self.start()
+        try:
+            await self.serve(stop)
+        finally:
+            await self.close()
+
+    def table(self) -> list[tuple[int, str, str]]:
+        """(sysid, mode, connection string for a client) per vehicle."""
+        rows = []
+        for v, ep in zip(self.vehicles, self.endpoints, strict=True):
+            host, port = ep.address
+            if isinstance(ep, UdpEndpoint):
+                url = f"udpin://0.0.0.0:{ep.remote[1]}  (vehicle on udp {host}:{port})"
+            else:
+                url = f"tcp://{host}:{port}"
+            rows.append((v.sysid, v.mode_name, url))
+        return rows
+
+    # -- I/O ---------------------------------------------------------------------------------
+
+    def _sink(self, i: int) -> Callable[[Link, list[Message]], None]:
+        vehicle, encoder = self.vehicles[i], self.encoders[i]
+
+        def receive(link: Link, msgs: list[Message]) -> None:
+            out: list[bytes] = []
+            for msg in msgs:
+                try:
+                    replies = vehicle.handle(msg, self.fleet.t)
+                except (
+                    ValueError,
+                    TypeError,
+                    OverflowError,
+                    KeyError,
+                    IndexError,
+                    AttributeError,
+                ) as exc:
+                    vehicle.counters.bad += 1
+                    reason = f"handler {type(exc).__name__}"
+                    vehicle.counters.reasons[reason] = vehicle.counters.reasons.get(reason, 0) + 1
+                    continue
+                out.append(encoder.pack_all(replies))
+            data = b"".join(out)
+            if data:
+                link.send(data)
+
+        return receive
+
+    def _send(self, i: int, msgs: list[Message]) -> None:
+        if msgs and i < len(self.endpoints):
+            self.endpoints[i].broadcast(self.encoders[i].pack_all(msgs))
+
+    def tick(self) -> None:
+        """One physics step of the whole fleet, its events, and the telemetry due."""
+        events = self.fleet.step()
+        t = self.fleet.t
+        for i in events.arrived:
+            self._send(int(i), self.vehicles[int(i)].on_arrived(t))
+        for i in events.touched_down:
+            self._send(int(i), self.vehicles[int(i)].on_touchdown(t))
+        for i in events.expired:
+            self._send(int(i), self.vehicles[int(i)].on_deadline(t))
+        if self.world.targets or len(self.world.box_centres):
+            sigma_vel = self.config.camera.sigma_vel
+            for obs in self.world.observe(self.fleet):
+                msg = camera_tracking_geo_status(obs, self.origin, sigma_vel)
+                self._send(obs.vehicle, [msg])
+        for i, (v, ep) in enumerate(zip(self.vehicles, self.endpoints, strict=False)):
+            if t >= v.next_any and ep.links:
+                self._send(i, v.due(t))
+
+    async def _clock(self, stop: asyncio.Event) -> None:
+        loop = asyncio.get_running_loop()
+        period = self.config.dt / self.config.speedup
+        start, ticks0 = loop.time(), self.fleet.ticks
+        while not stop.is_set():
+            self.tick()
+            wake = start + (self.fleet.ticks - ticks0) * period
+            lag = loop.time() - wake
+            if lag > MAX_LAG:
+                start += lag
+                wake += lag
+            await asyncio.sleep(max(wake - loop.time(), 0.0))

@@ -1,0 +1,171 @@
+"""The whole fleet's physical state as arrays, advanced together by the shared point mass.
+
+Every array has one row per vehicle; positions/velocities are mission-frame ENU (m, m/s),
+`heading` is rad clockwise from north (the MAVLink yaw). Each vehicle's low-level controller
+is one of the CTL_* kinds; `step` turns them all into velocity commands at once and calls
+`sim_vehicle.dynamics.step` for the fleet: there is no per-vehicle loop in the physics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_vehicle.dynamics import Array, step
+from vehicle_link.mission.schema import VehicleModel
+
+IntArray = NDArray[np.int8]
+BoolArray = NDArray[np.bool_]
+
+CTL_IDLE = 0  # on the ground or holding still: v_cmd = 0
+CTL_VEL = 1  # track vel_sp (+ acc_sp feed-forward)
+CTL_POS = 2  # fly to target (+ vel_sp, acc_sp feed-forward)
+CTL_ACC = 3  # follow acc_sp only
+CTL_LAND = 4  # hold target (x, y), descend at land_speed
+
+#: Position loop gain (1/s) and arrival tolerance (m).
+POS_GAIN = 1.0
+ARRIVAL_TOL = 0.2
+#: Electrical model: current drawn while armed (A), pack voltage full/empty (V).
+ARMED_CURRENT = 15.0
+VOLTS_FULL, VOLTS_EMPTY = 16.8, 14.0
+
+
+@dataclass(frozen=True)
+class Events:
+    """Indices of the vehicles for which something happened during one step."""
+
+    arrived: NDArray[np.intp]  # reached `target` while watched
+    touched_down: NDArray[np.intp]  # landed under CTL_LAND
+    expired: NDArray[np.intp]  # passed `deadline` (s, simulated)
+
+
+class Fleet:
+    """N vehicles' state; `t` is the simulated clock (s), advanced only by `step`."""
+
+    def __init__(
+        self, home: Array, model: VehicleModel, ground: float = 0.0, dt: float = 0.02
+    ) -> None:
+        n = home.shape[0]
+        self.n, self.model, self.ground, self.dt = n, model, ground, dt
+        self.t = 0.0
+        self.ticks = 0
+        self.home = np.array(home, dtype=float)
+        self.p = self.home.copy()
+        self.v = np.zeros((n, 3))
+        self.heading = np.zeros(n)
+        self.armed = np.zeros(n, dtype=bool)
+        self.ctl: IntArray = np.zeros(n, dtype=np.int8)
+        self.target = self.home.copy()
+        self.vel_sp = np.zeros((n, 3))
+        self.acc_sp = np.zeros((n, 3))
+        self.speed_h = np.full(n, model.max_speed_h)
+        self.speed_up = np.full(n, model.max_speed_v)
+        self.speed_dn = np.full(n, model.max_speed_v)
+        self.land_speed = np.full(n, 0.5)
+        self.deadline = np.full(n, np.inf)
+        self.watch: BoolArray = np.zeros(n, dtype=bool)
+        self.consumed_mah = np.zeros(n)
+        self.capacity_mah = np.full(n, 5000.0)
+
+    # -- commands (one vehicle at a time, from the protocol layer) ---------------------------
+
+    def hold(self, i: int) -> None:
+        """Hold vehicle i where it is (or idle on the ground)."""
+        self.set_position(i, self.p[i].copy())
+        if self.on_ground(i):
+            self.ctl[i] = CTL_IDLE
+
+    def brake(self, i: int) -> None:
+        """Stop vehicle i (velocity 0) and keep it there."""
+        self.ctl[i] = CTL_VEL
+        self.vel_sp[i] = 0.0
+        self.acc_sp[i] = 0.0
+        self.deadline[i] = np.inf
+        self.watch[i] = False
+
+    def set_position(
+        self, i: int, target: Array, vel: Array | None = None, acc: Array | None = None
+    ) -> None:
+        self.ctl[i] = CTL_POS
+        self.target[i] = target
+        self.vel_sp[i] = 0.0 if vel is None else vel
+        self.acc_sp[i] = 0.0 if acc is None else acc
+        self.watch[i] = False
+
+    def set_velocity(self, i: int, vel: Array, acc: Array | None = None) -> None:
+        self.ctl[i] = CTL_VEL
+        self.vel_sp[i] = vel
+        self.acc_sp[i] = 0.0 if acc is None else acc
+        self.watch[i] = False
+
+    def set_acceleration(self, i: int, acc: Array) -> None:
+        self.ctl[i] = CTL_ACC
+        self.acc_sp[i] = acc
+        self.watch[i] = False
+
+    def land(self, i: int) -> None:
+        self.ctl[i] = CTL_LAND
+        self.target[i] = self.p[i]
+        self.vel_sp[i] = 0.0
+        self.acc_sp[i] = 0.0
+        self.watch[i] = False
+
+    def on_ground(self, i: int) -> bool:
+        return bool(self.p[i, 2] <= self.ground + 0.05)
+
+    def height(self, i: int) -> float:
+        """Height above home (m)."""
+        return float(self.p[i, 2] - self.home[i, 2])
+
+    # -- physics -----------------------------------------------------------------------------
+
+    def velocity_command(self) -> tuple[Array, Array]:
+        """(v_cmd, a_ff), both (N, 3) ENU, for the current controller of every vehicle."""
+        ctl = self.ctl
+        err = self.target - self.p
+        v_pos = self.vel_sp + POS_GAIN * err
+        h = np.hypot(v_pos[:, 0], v_pos[:, 1])
+        scale = np.minimum(1.0, self.speed_h / np.maximum(h, 1e-9))
+        v_pos[:, :2] *= scale[:, None]
+        v_pos[:, 2] = np.clip(v_pos[:, 2], -self.speed_dn, self.speed_up)
+        land = ctl == CTL_LAND
+        v_pos[land, 2] = -self.land_speed[land]
+        v_cmd = np.where((ctl == CTL_POS)[:, None] | land[:, None], v_pos, self.vel_sp)
+        v_cmd = np.where((ctl == CTL_ACC)[:, None], self.v, v_cmd)
+        idle = (ctl == CTL_IDLE) | ~self.armed
+        v_cmd[idle] = 0.0
+        a_ff = np.where(idle[:, None] | land[:, None], 0.0, self.acc_sp)
+        return v_cmd, a_ff
+
+    def step(self) -> Events:
+        """Advance every vehicle by dt (simulated s); return what happened."""
+        v_cmd, a_ff = self.velocity_command()
+        self.p, self.v = step(self.p, self.v, v_cmd, self.model, self.dt, self.ground, a_ff)
+        self.ticks += 1
+        self.t = self.ticks * self.dt
+        self.consumed_mah += self.armed * (ARMED_CURRENT * 1000.0 / 3600.0 * self.dt)
+        dist = np.linalg.norm(self.target - self.p, axis=1)
+        arrived = np.flatnonzero(self.watch & (self.ctl == CTL_POS) & (dist < ARRIVAL_TOL))
+        self.watch[arrived] = False
+        down = np.flatnonzero(
+            (self.ctl == CTL_LAND) & (self.p[:, 2] <= self.ground + 0.01) & self.armed
+        )
+        self.p[down, 2] = self.ground  # landed: sit on the ground
+        self.v[down] = 0.0
+        expired = np.flatnonzero(self.t >= self.deadline)
+        self.deadline[expired] = np.inf
+        return Events(arrived, down, expired)
+
+    def battery_fraction(self) -> Array:
+        """(N,) remaining charge, 0..1."""
+        frac: Array = np.clip(1.0 - self.consumed_mah / self.capacity_mah, 0.0, 1.0)
+        return frac
+
+    def battery_volts(self) -> Array:
+        return VOLTS_EMPTY + (VOLTS_FULL - VOLTS_EMPTY) * self.battery_fraction()
+
+    def current_amps(self) -> Array:
+        return self.armed * ARMED_CURRENT

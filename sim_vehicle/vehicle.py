@@ -1,0 +1,591 @@
+"""One emulated autopilot's protocol state machine.
+
+`Vehicle.handle` takes a decoded message (and the simulated time, s) and returns the replies
+for the sender; physics events and telemetry come in through `on_*` and `due`. The vehicle
+commands its row of the shared `Fleet`; it never moves itself.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sim_vehicle import flavours as fl
+from sim_vehicle import setpoints as sp
+from sim_vehicle.codec import MAV, Counters, Message
+from sim_vehicle.flavours import Behaviour, Flavour
+from sim_vehicle.fleet import CTL_LAND, Fleet
+from sim_vehicle.telemetry import (
+    BUILDERS,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    Geo,
+)
+from vehicle_link.mission.schema import Origin
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_CMD
+CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
+CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED = 176, 178
+CMD_GET_HOME_POSITION = 410
+CMD_ARM_DISARM = 400
+CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+FORCE_MAGIC = 21196
+#: Default interval (s) of a stream switched on with "default rate" (interval 0).
+DEFAULT_INTERVAL = 0.25
+#: PX4 OFFBOARD needs setpoints faster than 2 Hz: every gap shorter than this (s).
+OFFBOARD_MAX_GAP = 0.5
+SEVERITY_WARNING, SEVERITY_INFO = 4, 6
+#: Speed parameters are floored at this (m/s).
+MIN_SPEED = 0.1
+
+
+@dataclass(frozen=True)
+class VehicleOptions:
+    """ready_delay: simulated s after boot before the position estimate is ready (arming,
+    GUIDED and home are refused/absent before that)."""
+
+    ready_delay: float = 3.0
+
+
+class Vehicle:
+    """Protocol state for fleet row i, system id sysid."""
+
+    def __init__(
+        self,
+        i: int,
+        sysid: int,
+        flavour: Flavour,
+        fleet: Fleet,
+        geo: Geo,
+        origin: Origin,
+        options: VehicleOptions,
+    ) -> None:
+        self.i, self.sysid, self.flavour = i, sysid, flavour
+        self.fleet, self.geo, self.origin, self.options = fleet, geo, origin, options
+        self.counters = Counters()
+        self.mode = flavour.initial_mode
+        self.params = {name: p.value for name, p in flavour.params.items()}
+        for key in ("SYSID_THISMAV", "MAV_SYS_ID"):
+            if key in self.params:
+                self.params[key] = sysid
+        self.param_names = list(self.params)
+        self.streams: dict[int, float] = dict(flavour.streams)
+        self.next_due: dict[int, float] = dict.fromkeys(self.streams, 0.0)
+        self.next_any = 0.0
+        self.taking_off = False
+        self.rtl_phase = 0
+        self.sp_times: list[float] = []
+        self.last_setpoint: sp.Setpoint | None = None
+        self.setpoints_ignored = 0
+        self.setpoints_rejected = 0
+        self.statustext: list[str] = []
+        self._apply_params()
+        self._commands: dict[int, Callable[[list[float], float, Any], int]] = {
+            CMD_ARM_DISARM: self._cmd_arm,
+            CMD_TAKEOFF: self._cmd_takeoff,
+            CMD_LAND: self._cmd_land,
+            CMD_RTL: self._cmd_rtl,
+            CMD_DO_SET_MODE: self._cmd_set_mode,
+            CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
+            CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
+            CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
+            CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+            CMD_GET_HOME_POSITION: self._cmd_home,
+        }
+        self._pending: list[Message] = []
+
+    # -- state -------------------------------------------------------------------------------
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.fleet.armed[self.i])
+
+    @property
+    def behaviour(self) -> Behaviour:
+        return self.flavour.behaviour(self.mode)
+
+    @property
+    def mode_name(self) -> str:
+        return self.flavour.mode_name(self.mode)
+
+    @property
+    def ardupilot(self) -> bool:
+        return self.flavour is fl.ARDUPILOT
+
+    def ready(self, t: float) -> bool:
+        return t >= self.options.ready_delay
+
+    def landed_state(self) -> int:
+        if self.taking_off:
+            return LANDED_TAKEOFF
+        if not self.armed or self.fleet.on_ground(self.i):
+            return LANDED_ON_GROUND
+        if self.fleet.ctl[self.i] == CTL_LAND:
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    def _text(self, text: str, severity: int = SEVERITY_WARNING) -> None:
+        self.statustext.append(text)
+        self._pending.append(MAV.statustext_encode(severity, text.encode()[:50]))
+
+    # -- parameters --------------------------------------------------------------------------
+
+    def _apply_params(self) -> None:
+        f, i, p = self.fleet, self.i, self.params
+
+        def speed(name: str, scale: float = 1.0) -> float:
+            return max(p[name] * scale, MIN_SPEED)  # a non-positive limit would reverse
+
+        if self.ardupilot:
+            f.speed_h[i] = speed("WPNAV_SPEED", 0.01)
+            f.speed_up[i] = speed("WPNAV_SPEED_UP", 0.01)
+            f.speed_dn[i] = speed("WPNAV_SPEED_DN", 0.01)
+            f.land_speed[i] = speed("LAND_SPEED", 0.01)
+            f.capacity_mah[i] = max(p["BATT_CAPACITY"], 1.0)
+        else:
+            f.speed_h[i] = speed("MPC_XY_VEL_MAX")
+            f.speed_up[i] = speed("MPC_Z_VEL_MAX_UP")
+            f.speed_dn[i] = speed("MPC_Z_VEL_MAX_DN")
+            f.land_speed[i] = speed("MPC_LAND_SPEED")
+            f.capacity_mah[i] = max(p["BAT1_CAPACITY"], 1.0)
+
+    def _param_value(self, name: str) -> Message:
+        kind = self.flavour.params[name].kind
+        value = self.params[name]
+        if kind == fl.MAV_PARAM_TYPE_INT32 and self.flavour.int_params_bytewise:
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        else:
+            wire = float(value)
+        return MAV.param_value_encode(
+            name.encode(), wire, kind, len(self.param_names), self.param_names.index(name)
+        )
+
+    def _param_set(self, msg: Any) -> list[Message]:
+        name = str(msg.param_id)
+        if name not in self.params:
+            return []
+        kind = self.flavour.params[name].kind
+        raw = float(msg.param_value)
+        if kind == fl.MAV_PARAM_TYPE_INT32:
+            if self.flavour.int_params_bytewise:
+                value = float(struct.unpack("<i", struct.pack("<f", raw))[0])
+            else:
+                value = float(round(raw)) if math.isfinite(raw) else math.nan
+        else:
+            value = raw
+        if math.isfinite(value):
+            self.params[name] = value
+            self._apply_params()
+            if name in fl.SR_PARAMS:
+                self._data_stream(fl.SR_PARAMS[name], value, int(value > 0))
+        return [self._param_value(name)]
+
+    # -- message dispatch --------------------------------------------------------------------
+
+    def _for_me(self, target_system: int, target_component: int = 0) -> bool:
+        if target_system in (0, self.sysid) and target_component in (0, 1):
+            return True
+        self.counters.foreign += 1
+        return False
+
+    def handle(self, msg: Any, t: float) -> list[Message]:
+        """Replies to one decoded message received at simulated time t (s)."""
+        kind = msg.get_type()
+        out: list[Message] = []
+        self._pending = out
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_me(msg.target_system, msg.target_component):
+                out.append(self._command(msg, t))
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            if self._for_me(msg.target_system):
+                self._setpoint(msg, t)
+        elif kind == "SET_MODE":
+            if self._for_me(msg.target_system):
+                result = self._change_mode(int(msg.custom_mode), t)
+                out.append(self._ack(11, result, msg))
+        elif kind == "REQUEST_DATA_STREAM":
+            if self._for_me(msg.target_system, msg.target_component):
+                self._data_stream(int(msg.req_stream_id), msg.req_message_rate, msg.start_stop)
+        elif kind == "PARAM_REQUEST_LIST":
+            if self._for_me(msg.target_system, msg.target_component):
+                out.extend(self._param_value(n) for n in self.param_names)
+        elif kind == "PARAM_REQUEST_READ":
+            if self._for_me(msg.target_system, msg.target_component):
+                name = str(msg.param_id)
+                if 0 <= msg.param_index < len(self.param_names):
+                    name = self.param_names[msg.param_index]
+                if name in self.params:
+                    out.append(self._param_value(name))
+        elif kind == "PARAM_SET":
+            if self._for_me(msg.target_system, msg.target_component):
+                out.extend(self._param_set(msg))
+        elif kind == "MISSION_REQUEST_LIST":
+            if self._for_me(msg.target_system, msg.target_component):
+                out.append(
+                    MAV.mission_count_encode(
+                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+                    )
+                )
+        elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
+            if self._for_me(msg.target_system, msg.target_component):
+                accepted = kind == "MISSION_CLEAR_ALL" or msg.count == 0
+                out.append(
+                    MAV.mission_ack_encode(
+                        msg.get_srcSystem(),
+                        msg.get_srcComponent(),
+                        0 if accepted else 3,  # MAV_MISSION_ACCEPTED / UNSUPPORTED
+                        msg.mission_type,
+                    )
+                )
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                out.append(MAV.timesync_encode(int(t * 1e9), msg.ts1))
+        elif kind == "FILE_TRANSFER_PROTOCOL" and self._for_me(
+            msg.target_system, msg.target_component
+        ):
+            out.append(self._ftp_nak(msg))
+        return out
+
+    def _ack(self, command: int, result: int, msg: Any) -> Message:
+        return MAV.command_ack_encode(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+
+    def _ftp_nak(self, msg: Any) -> Message:
+        """MAVFTP is not offered: NAK every request (FileNotFound), clients fall back."""
+        req = bytes(msg.payload)
+        seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
+        payload = bytearray(251)
+        payload[0:2] = seq.to_bytes(2, "little")
+        payload[2] = req[2] if len(req) > 2 else 0
+        payload[3], payload[4] = 129, 1  # NAK, size 1
+        payload[5] = req[3] if len(req) > 3 else 0
+        payload[12] = 10  # FileNotFound
+        return MAV.file_transfer_protocol_encode(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(payload)
+        )
+
+    # -- commands ----------------------------------------------------------------------------
+
+    def _command(self, msg: Any, t: float) -> Message:
+        if msg.get_type() == "COMMAND_INT":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4]
+            params += [msg.x * 1e-7, msg.y * 1e-7, msg.z]
+        else:
+            params = [getattr(msg, f"param{k}") for k in range(1, 8)]
+        handler = self._commands.get(int(msg.command))
+        if handler is None:
+            self.counters.unsupported += 1
+            result = UNSUPPORTED
+        else:
+            try:
+                result = handler([float(x) for x in params], t, msg)
+            except (ValueError, OverflowError):  # a NaN/inf/out-of-range parameter
+                result = DENIED
+        return self._ack(int(msg.command), result, msg)
+
+    def _cmd_arm(self, p: list[float], t: float, msg: Any) -> int:
+        force = p[1] == FORCE_MAGIC
+        f, i = self.fleet, self.i
+        if p[0] == 1.0:
+            if self.armed:
+                return ACCEPTED
+            if not self.ready(t) and not force:
+                self._text("PreArm: Need Position Estimate" if self.ardupilot else "Arming denied")
+                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+            if self.behaviour in (Behaviour.LAND, Behaviour.RTL) and not force:
+                self._text("Arm: Mode not armable")
+                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+            f.armed[i] = True
+            self._enter(self.behaviour, t)
+            return ACCEPTED
+        if p[0] == 0.0:
+            if not self.armed:
+                return ACCEPTED
+            if self.landed_state() != LANDED_ON_GROUND and not force:
+                self._text("Disarm: not landed")
+                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+            self._disarm()
+            return ACCEPTED
+        return DENIED
+
+    def _disarm(self) -> None:
+        self.fleet.armed[self.i] = False
+        self.fleet.hold(self.i)
+        self.taking_off = False
+        self.rtl_phase = 0
+
+    def _cmd_takeoff(self, p: list[float], t: float, msg: Any) -> int:
+        alt = p[6]
+        if msg.get_type() == "COMMAND_INT" and msg.frame in (0, 5):  # AMSL
+            alt -= self.origin.alt + float(self.fleet.home[self.i, 2])
+        if not math.isfinite(alt) or alt <= 0.0:
+            alt = self.params.get("MIS_TAKEOFF_ALT", 2.5)
+        if not self.armed:
+            self._text("Takeoff: vehicle not armed")
+            return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+        if self.ardupilot:
+            if self.behaviour != Behaviour.GUIDED:
+                return FAILED
+            if not self.fleet.on_ground(self.i):
+                return FAILED
+        else:
+            self.params["MIS_TAKEOFF_ALT"] = alt
+            self.mode = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_TAKEOFF)
+        self._takeoff(alt)
+        return ACCEPTED
+
+    def _takeoff(self, alt: float) -> None:
+        f, i = self.fleet, self.i
+        target = f.p[i].copy()
+        target[2] = f.home[i, 2] + alt
+        f.set_position(i, target)
+        f.watch[i] = True
+        f.deadline[i] = np.inf
+        self.taking_off = True
+
+    def _cmd_land(self, p: list[float], t: float, msg: Any) -> int:
+        name = "LAND" if self.ardupilot else "AUTO.LAND"
+        return self._change_mode(self.flavour.mode_number(name), t)
+
+    def _cmd_rtl(self, p: list[float], t: float, msg: Any) -> int:
+        name = "RTL" if self.ardupilot else "AUTO.RTL"
+        return self._change_mode(self.flavour.mode_number(name), t)
+
+    def _cmd_set_mode(self, p: list[float], t: float, msg: Any) -> int:
+        if not int(p[0]) & fl.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return DENIED
+        if self.ardupilot:
+            custom = int(p[1])
+        else:
+            main, sub = int(p[1]), int(p[2])
+            if main == fl.PX4_MAIN_AUTO and sub == 0:
+                sub = fl.PX4_AUTO_LOITER
+            custom = fl.px4_mode(main, sub if main == fl.PX4_MAIN_AUTO else 0)
+        return self._change_mode(custom, t)
+
+    def _cmd_change_speed(self, p: list[float], t: float, msg: Any) -> int:
+        if p[1] > 0.0 and math.isfinite(p[1]):
+            self.fleet.speed_h[self.i] = min(p[1], self.fleet.model.max_speed_h)
+        return ACCEPTED
+
+    def _cmd_set_interval(self, p: list[float], t: float, msg: Any) -> int:
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return DENIED
+        msg_id, interval_us = int(p[0]), p[1]
+        if msg_id not in BUILDERS:
+            return FAILED
+        if interval_us < 0:
+            self.streams.pop(msg_id, None)
+        else:
+            default = self.flavour.streams.get(msg_id, DEFAULT_INTERVAL)
+            self.streams[msg_id] = default if interval_us == 0 else interval_us * 1e-6
+            self.next_due[msg_id] = t
+            self.next_any = min(self.next_any, t)
+        return ACCEPTED
+
+    def _cmd_get_interval(self, p: list[float], t: float, msg: Any) -> int:
+        if not 0 <= p[0] <= 65535:
+            return DENIED
+        msg_id = int(p[0])
+        interval = self.streams.get(msg_id)
+        us = -1 if interval is None else int(interval * 1e6)
+        self._pending.append(MAV.message_interval_encode(msg_id, us))
+        return ACCEPTED
+
+    def _cmd_request_message(self, p: list[float], t: float, msg: Any) -> int:
+        builder = BUILDERS.get(int(p[0])) if math.isfinite(p[0]) else None
+        if builder is None:
+            return FAILED
+        reply = builder(self, t)
+        if reply is None:
+            return FAILED
+        self._pending.append(reply)
+        return ACCEPTED
+
+    def _cmd_capabilities(self, p: list[float], t: float, msg: Any) -> int:
+        self._pending.append(BUILDERS[fl.AUTOPILOT_VERSION](self, t))
+        return ACCEPTED
+
+    def _cmd_home(self, p: list[float], t: float, msg: Any) -> int:
+        return self._cmd_request_message([float(fl.HOME_POSITION)], t, msg)
+
+    def _data_stream(self, stream: int, rate_hz: float, start: int) -> None:
+        for msg_id in fl.DATA_STREAMS.get(stream, ()):
+            if start and 0 < rate_hz < math.inf:
+                self.streams[msg_id] = 1.0 / rate_hz
+                self.next_due[msg_id] = self.fleet.t
+                self.next_any = min(self.next_any, self.fleet.t)
+            else:
+                self.streams.pop(msg_id, None)
+
+    # -- modes -------------------------------------------------------------------------------
+
+    def _change_mode(self, custom: int, t: float) -> int:
+        if custom not in self.flavour.modes:
+            return FAILED if self.ardupilot else DENIED
+        behaviour = self.flavour.behaviour(custom)
+        if behaviour in (Behaviour.GUIDED, Behaviour.RTL) and not self.ready(t):
+            self._text("Mode change failed: requires position")
+            return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+        if behaviour == Behaviour.OFFBOARD and not self._streaming(t):
+            self._text("Offboard: no setpoint stream")
+            return TEMPORARILY_REJECTED
+        if behaviour == Behaviour.TAKEOFF and not self.armed:
+            self.mode = custom
+            return ACCEPTED
+        self.mode = custom
+        self._enter(behaviour, t)
+        return ACCEPTED
+
+    def _enter(self, behaviour: Behaviour, t: float) -> None:
+        """Start flying the behaviour of the mode just entered."""
+        f, i = self.fleet, self.i
+        self.taking_off = False
+        self.rtl_phase = 0
+        f.deadline[i] = np.inf
+        airborne = not f.on_ground(i)
+        if behaviour == Behaviour.OFFBOARD and self.last_setpoint is not None:
+            self._apply(self.last_setpoint)
+            f.deadline[i] = self.sp_times[-1] + self.params["COM_OF_LOSS_T"]
+        elif behaviour == Behaviour.TAKEOFF:
+            self._takeoff(self.params.get("MIS_TAKEOFF_ALT", 2.5))
+        elif behaviour == Behaviour.LAND and airborne:
+            f.land(i)
+        elif behaviour == Behaviour.RTL and airborne:
+            alt_param = self.params["RTL_ALT"] / 100.0 if self.ardupilot else None
+            rtl_alt = alt_param if alt_param is not None else self.params["RTL_RETURN_ALT"]
+            target = f.p[i].copy()
+            target[2] = max(target[2], f.home[i, 2] + rtl_alt)
+            f.set_position(i, target)
+            f.watch[i] = True
+            self.rtl_phase = 1
+        else:
+            f.hold(i)
+
+    def _streaming(self, t: float) -> bool:
+        times = self.sp_times
+        return (
+            len(times) >= 2
+            and t - times[-1] < OFFBOARD_MAX_GAP
+            and times[-1] - times[-2] < OFFBOARD_MAX_GAP
+        )
+
+    # -- setpoints ---------------------------------------------------------------------------
+
+    def _setpoint(self, msg: Any, t: float) -> None:
+        f, i = self.fleet, self.i
+        if self.ardupilot and (
+            self.behaviour != Behaviour.GUIDED or self.landed_state() == LANDED_ON_GROUND
+        ):  # ArduCopter: only in GUIDED, and not while landed (take off first)
+            self.setpoints_ignored += 1
+            return
+        decoded = sp.decode(msg, f.home[i], f.p[i], float(f.heading[i]), self.origin)
+        if isinstance(decoded, sp.Rejected):
+            self.setpoints_rejected += 1
+            if self.ardupilot:
+                self.taking_off = False
+                f.brake(i)
+            return
+        self.sp_times = [*self.sp_times[-1:], t]
+        if self.ardupilot:
+            self.taking_off = False
+            self._apply(decoded)
+            if decoded.velocity is not None or decoded.acceleration is not None:
+                f.deadline[i] = t + self.params["GUID_TIMEOUT"]
+            else:
+                f.deadline[i] = np.inf
+        else:
+            self.last_setpoint = decoded
+            if self.behaviour == Behaviour.OFFBOARD:
+                self._apply(decoded)
+                f.deadline[i] = t + self.params["COM_OF_LOSS_T"]
+
+    def _apply(self, s: sp.Setpoint) -> None:
+        f, i = self.fleet, self.i
+        if s.yaw is not None:
+            f.heading[i] = s.yaw
+        if s.position is not None:
+            f.set_position(i, s.position, s.velocity, s.acceleration)
+        elif s.velocity is not None:
+            f.set_velocity(i, s.velocity, s.acceleration)
+        elif s.acceleration is not None:
+            f.set_acceleration(i, s.acceleration)
+
+    # -- physics events ----------------------------------------------------------------------
+
+    def on_arrived(self, t: float) -> list[Message]:
+        out: list[Message] = []
+        self._pending = out
+        f, i = self.fleet, self.i
+        if self.taking_off:
+            self.taking_off = False
+            if not self.ardupilot:
+                self.mode = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
+        elif self.rtl_phase == 1:
+            target = f.home[i].copy()
+            target[2] = f.p[i, 2]
+            f.set_position(i, target)
+            f.watch[i] = True
+            self.rtl_phase = 2
+        elif self.rtl_phase == 2:
+            self.rtl_phase = 0
+            f.land(i)
+        return out
+
+    def on_touchdown(self, t: float) -> list[Message]:
+        out: list[Message] = []
+        self._pending = out
+        self._disarm()
+        self._text("Landed, disarmed", SEVERITY_INFO)
+        return out
+
+    def on_deadline(self, t: float) -> list[Message]:
+        """The setpoint watchdog fired: GUID_TIMEOUT (ArduPilot) or COM_OF_LOSS_T (PX4)."""
+        out: list[Message] = []
+        self._pending = out
+        f, i = self.fleet, self.i
+        if self.ardupilot:
+            if self.behaviour == Behaviour.GUIDED:
+                if f.ctl[i] == 2:  # position + feed-forward: keep the position target
+                    f.set_position(i, f.target[i].copy())
+                else:
+                    f.brake(i)
+        elif self.behaviour == Behaviour.OFFBOARD:
+            action = int(self.params["COM_OBL_RC_ACT"])
+            name = {3: "AUTO.RTL", 4: "AUTO.LAND"}.get(action, "AUTO.LOITER")
+            self._text(f"Failsafe: offboard lost, {name}")
+            self.mode = self.flavour.mode_number(name)
+            self._enter(self.behaviour, t)
+        return out
+
+    # -- telemetry ---------------------------------------------------------------------------
+
+    def due(self, t: float) -> list[Message]:
+        """Stream messages due at simulated time t (s)."""
+        if t < self.next_any:
+            return []
+        out: list[Message] = []
+        nxt = math.inf
+        for msg_id, interval in self.streams.items():
+            due = self.next_due.get(msg_id, t)
+            if t >= due:
+                m = BUILDERS[msg_id](self, t)
+                if m is not None:
+                    out.append(m)
+                due = due + interval if due + interval > t else t + interval
+                self.next_due[msg_id] = due
+            nxt = min(nxt, due)
+        self.next_any = nxt
+        return out

@@ -1,0 +1,176 @@
+"""One agent over real sockets: the emulator (MAVLink over TCP/UDP loopback) and real Zenoh
+peers on 127.0.0.1. A test publisher plays the ground station's formation command."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+
+import numpy as np
+import pytest
+
+from sim_vehicle.emulator import Emulator, EmulatorConfig
+from sim_vehicle.vehicle import VehicleOptions
+from tests.netutil import free_port, zenoh_endpoint
+from vehicle_link.agent import Agent, AgentConfig, bus_clock
+from vehicle_link.bus import keys
+from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState, encode
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.control import ControlParams
+from vehicle_link.failsafe import FailsafeParams
+from vehicle_link.mavlink_io import LinkConfig
+from vehicle_link.mission.loader import load_scenario
+
+pytestmark = pytest.mark.timeout(120)
+MISSION = "agent-test"
+SCENARIO = load_scenario("paper-1")
+CENTRE = np.array([0.0, 0.0, 10.0])
+R_A = 2.0
+#: Radial stiffness 2 k_s r_a^2 = 8 1/s: stable with a 20 Hz loop on 20 Hz telemetry (the
+#: paper's k_s = 5 gives 40 1/s, which needs the 50 Hz loop of the reference scenarios).
+K_S = 1.0
+
+
+T0 = bus_clock()
+V_C = np.array([0.5, 0.0, 0.0])  # the centre drifts east, so a holding vehicle is visible
+
+
+def centre_at(t: float) -> np.ndarray:
+    return CENTRE + V_C * (t - T0)
+
+
+def _command(seq: int) -> FormationCommand:
+    t = bus_clock()
+    return FormationCommand(
+        t=t,
+        seq=seq,
+        centre=tuple(centre_at(t)),
+        v_c=tuple(V_C),
+        a_c=(0.0, 0.0, 0.0),
+        members=(1,),
+        r_a=R_A,
+        k_s=K_S,
+        k_r=SCENARIO.laws.k_r,
+        saturation=SCENARIO.laws.saturation,
+    )
+
+
+async def _publish_commands(bus: Bus, running: asyncio.Event) -> None:
+    """The ground station's command at 10 Hz while `running` is set."""
+    seq = 0
+    while True:
+        await running.wait()
+        seq += 1
+        bus.publish(keys.formation_command(MISSION), _command(seq))
+        await asyncio.sleep(0.1)  # the command rate
+
+
+async def _fly_to_formation_then_hold(flavour: str) -> None:
+    kind = socket.SOCK_STREAM if flavour == "ardupilot" else socket.SOCK_DGRAM
+    port = free_port(kind)
+    emulator = Emulator(
+        EmulatorConfig(
+            count=1,
+            flavour=flavour,
+            base_port=port,
+            px4_local_base=0,
+            scenario=SCENARIO,
+            vehicle=VehicleOptions(1.0),
+        )
+    )
+    url = f"tcp:127.0.0.1:{port}" if flavour == "ardupilot" else f"udpin:127.0.0.1:{port}"
+    endpoint = zenoh_endpoint()
+    failsafe = FailsafeParams(t_cmd=1.0, t_lost=30.0)
+    config = AgentConfig(
+        vehicle_id=1,
+        mission=MISSION,
+        link=LinkConfig(url),
+        origin=SCENARIO.origin,
+        control=ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance),
+        failsafe=failsafe,
+    )
+    await emulator.start()
+    stop, publishing = asyncio.Event(), asyncio.Event()
+    states: asyncio.Queue[VehicleState] = asyncio.Queue()
+    events: asyncio.Queue[StatusEvent] = asyncio.Queue()
+    try:
+        async with (
+            Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
+            Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+            asyncio.TaskGroup() as tasks,
+        ):
+            gcs_bus.subscribe(
+                keys.vehicle(MISSION, 1, "state"), VehicleState, lambda _k, s: states.put_nowait(s)
+            )
+            gcs_bus.subscribe(
+                keys.vehicle(MISSION, 1, "status"), StatusEvent, lambda _k, e: events.put_nowait(e)
+            )
+            tasks.create_task(emulator.serve(stop))
+            agent = Agent(config, agent_bus)
+            tasks.create_task(agent.run(stop))
+            publisher = tasks.create_task(_publish_commands(gcs_bus, publishing))
+            publishing.set()
+            try:
+                # the vehicle reaches the sphere around the commanded centre and stays there
+                on_sphere = 0
+                async with asyncio.timeout(60):
+                    while on_sphere < 20:
+                        state = await states.get()
+                        r = np.linalg.norm(np.array(state.p) - centre_at(state.t))
+                        on_sphere = on_sphere + 1 if abs(r - R_A) < 0.15 else 0
+                assert state.status == "flying" and state.armed
+                # the ground station goes quiet: the agent holds within T_cmd + 0.5 s
+                publishing.clear()
+                quiet = asyncio.get_running_loop().time()
+                async with asyncio.timeout(10):
+                    while (await events.get()).status != "holding":
+                        pass
+                assert asyncio.get_running_loop().time() - quiet < failsafe.t_cmd + 0.5
+                assert np.linalg.norm(state.v) > 0.3  # it was following the centre
+                async with asyncio.timeout(10):
+                    while (state := await states.get()).status != "holding" or (
+                        np.linalg.norm(state.v) > 0.1
+                    ):
+                        pass
+                # the command comes back: the formation resumes
+                publishing.set()
+                async with asyncio.timeout(10):
+                    while (await events.get()).status != "flying":
+                        pass
+                assert agent.setpoints_sent > 0
+                assert gcs_bus.drops == {}
+                # garbage, truncated and wrong-version payloads on every key the agent reads
+                command_key = keys.formation_command(MISSION)
+                state_key = keys.vehicle(MISSION, 9, "state")
+                good = encode(_command(10**6))
+                for key in (command_key, state_key):
+                    gcs_bus.put_raw(key, b"\x00\xff garbage")
+                    gcs_bus.put_raw(key, good[:-3])
+                    gcs_bus.put_raw(key, good.replace(b"_schema\x01", b"_schema\x07"))
+                async with asyncio.timeout(10):
+                    while sum(agent_bus.drops.values()) < 6:
+                        await states.get()
+                assert agent_bus.drops[(command_key, "not msgpack")] == 2
+                assert agent_bus.drops[(command_key, "wrong version")] == 1
+                assert agent_bus.drops[(state_key, "not msgpack")] == 2
+                assert agent_bus.drops[(state_key, "wrong version")] == 1
+                assert (await states.get()).status == "flying"  # and it keeps flying
+                # the vehicle goes silent: link-lost within 3.5 s
+                await emulator.close()
+                silent = asyncio.get_running_loop().time()
+                async with asyncio.timeout(10):
+                    while (await events.get()).status != "link-lost":
+                        pass
+                assert asyncio.get_running_loop().time() - silent < 3.5
+            finally:
+                publisher.cancel()
+                stop.set()
+    finally:
+        with contextlib.suppress(Exception):
+            await emulator.close()
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_agent_flies_to_the_formation_holds_and_resumes(flavour: str) -> None:
+    asyncio.run(_fly_to_formation_then_hold(flavour))

@@ -1,0 +1,91 @@
+"""MAVProxy (a test extra: pip install MAVProxy), scripted over its stdin, against the emulator."""
+
+from __future__ import annotations
+
+import queue
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from sim_vehicle.emulator import EmulatorConfig
+from sim_vehicle.vehicle import VehicleOptions
+from tests.emulator.support import running
+
+pytest.importorskip("MAVProxy")
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+
+
+class Console:
+    """MAVProxy's console: commands in, output lines out (read by a thread into a queue)."""
+
+    def __init__(self, url: str, cwd: Path) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, str(MAVPROXY), f"--master={url}", "--no-state", "--nowait"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, cwd=cwd,
+        )  # fmt: skip
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line)
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, text: str, timeout: float) -> str | None:
+        """The first output line containing text within timeout (wall s), else None."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            self.seen.append(line)
+            if text in line:
+                return line
+        return None
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.send("exit")
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+@pytest.mark.timeout(90)
+def test_mavproxy_reports_heartbeat_mode_and_position(tmp_path: Path) -> None:
+    config = EmulatorConfig(count=1, base_port=0, vehicle=VehicleOptions(ready_delay=1.0))
+    with running(config) as em:
+        host, port = em.endpoints[0].address
+        console = Console(f"tcp:{host}:{port}", tmp_path)
+        try:
+            assert console.expect("Detected vehicle 1:1", 30)
+            assert console.expect("Mode STABILIZE", 30)
+            assert console.expect("Received", 30)  # parameters (after its MAVFTP try is NAKed)
+            console.send("set streamrate 5")
+            for _ in range(20):
+                console.send("status GLOBAL_POSITION_INT")
+                line = console.expect("GLOBAL_POSITION_INT {", 1.0)
+                if line:
+                    break
+            assert line is not None and "lat : 4739" in line
+            console.send("mode GUIDED")
+            assert console.expect("Mode GUIDED", 30)
+        finally:
+            console.close()
+        output = "".join(console.seen)
+        assert "fence breach" not in output.lower()
+        assert em.vehicles[0].mode_name == "GUIDED"

@@ -1,0 +1,297 @@
+"""The protocol core without sockets: commands, modes, setpoints, params, streams."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from sim_vehicle import flavours as fl
+from tests.emulator.harness import ACC_MASK, POS_MASK, VEL_ACC_MASK, VEL_MASK, Bench
+
+ACCEPTED, TEMP_REJECTED, UNSUPPORTED, FAILED = 0, 1, 3, 4
+
+
+def test_unknown_command_is_unsupported_and_acked_to_sender() -> None:
+    b = Bench()
+    assert b.command(0, 31999) == UNSUPPORTED
+    assert b.em.vehicles[0].counters.unsupported == 1
+
+
+def test_commands_for_another_system_are_ignored() -> None:
+    b = Bench()
+    replies = b.send(0, b.gcs.command_long_encode(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert replies == [] and b.em.vehicles[0].counters.foreign == 1
+
+
+def test_arming_refused_until_position_ready_then_accepted() -> None:
+    b = Bench(ready=2.0)
+    assert b.command(0, 400, 1) == FAILED
+    assert "PreArm" in b.em.vehicles[0].statustext[-1]
+    b.run(2.0)
+    assert b.command(0, 400, 1) == ACCEPTED and b.em.vehicles[0].armed
+
+
+def test_takeoff_refused_while_disarmed_and_outside_guided() -> None:
+    b = Bench()
+    b.run(1.0)
+    assert b.command(0, 22, 0, 0, 0, 0, 0, 0, 5) == FAILED  # disarmed
+    assert b.command(0, 400, 1) == ACCEPTED  # in STABILIZE
+    assert b.command(0, 22, 0, 0, 0, 0, 0, 0, 5) == FAILED  # not GUIDED
+
+
+def test_local_ned_is_relative_to_each_vehicles_home() -> None:
+    b = Bench(count=2)
+    for i in (0, 1):
+        b.airborne(i)
+        b.local(i, POS_MASK, pos=(10.0, 0.0, -5.0))
+    b.run(20.0)
+    for i in (0, 1):
+        np.testing.assert_allclose(b.fleet.p[i], b.fleet.home[i] + [0, 10, 5], atol=0.05)
+    assert not np.allclose(b.fleet.p[0], b.fleet.p[1])
+
+
+def test_position_targets_never_time_out() -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    b.local(0, POS_MASK, pos=(0.0, 40.0, -5.0))
+    b.run(12.0)  # well past GUID_TIMEOUT
+    assert b.fleet.p[0, 0] > b.fleet.home[0, 0] + 20.0
+
+
+def test_offset_and_body_frames() -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    start = b.fleet.p[0].copy()
+    b.local(0, POS_MASK, pos=(5.0, 0.0, 0.0), frame=7)  # LOCAL_OFFSET_NED: 5 m north of here
+    b.run(15.0)
+    np.testing.assert_allclose(b.fleet.p[0], start + np.array([0, 5, 0]), atol=0.05)
+    # Face east (yaw 90°), then fly "forward" in BODY_NED: the vehicle goes east.
+    b.local(0, POS_MASK & ~fl_yaw(), pos=(0.0, 0.0, 0.0), frame=7, yaw=math.pi / 2)
+    b.local(0, VEL_MASK, vel=(2.0, 0.0, 0.0), frame=8)
+    b.run(2.0)
+    assert b.fleet.v[0, 0] > 1.8 and abs(b.fleet.v[0, 1]) < 0.05
+
+
+def fl_yaw() -> int:
+    return 1 << 10
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"mask": 0b110111111110},  # only x of the position ignored: partial group
+        {"mask": VEL_MASK, "vel": (math.nan, 0.0, 0.0)},
+        {"mask": VEL_MASK, "frame": 12},  # unsupported frame
+        {"mask": VEL_MASK | (1 << 9)},  # force
+    ],
+)
+def test_bad_setpoints_brake_to_hold(bad: dict[str, object]) -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    b.local(0, VEL_MASK, vel=(2.0, 0.0, 0.0))
+    b.run(2.0)
+    assert b.speed(0) > 1.9
+    b.local(0, **bad)  # type: ignore[arg-type]
+    b.run(2.0)
+    assert b.speed(0) < 0.05
+    assert b.em.vehicles[0].setpoints_rejected == 1
+
+
+def test_velocity_timeout_is_guid_timeout_param() -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    b.send(0, b.gcs.param_set_encode(1, 1, b"GUID_TIMEOUT", 1.0, 9))
+    b.local(0, VEL_MASK, vel=(0.0, 2.0, 0.0))
+    b.run(0.9)
+    assert b.speed(0) > 1.8
+    took = b.run_until(lambda: b.speed(0) < 0.05, 5.0)
+    assert took < 1.8
+
+
+def test_setpoints_ignored_outside_guided_and_for_other_systems() -> None:
+    b = Bench(count=2)
+    b.run(1.0)
+    v = b.em.vehicles[0]
+    b.local(0, VEL_MASK, vel=(1.0, 0.0, 0.0))
+    assert v.setpoints_ignored == 1  # STABILIZE
+    b.airborne(0)
+    b.local(0, VEL_MASK, vel=(3.0, 0.0, 0.0), sysid=2)
+    b.run(1.0)
+    assert b.speed(0) < 0.1 and v.counters.foreign == 1
+
+
+def test_velocity_plus_acceleration_feeds_forward() -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    b.local(0, VEL_ACC_MASK, vel=(0.0, 0.0, 0.0), acc=(0.0, 2.0, 0.0))
+    b.run(2.0)
+    tau = b.fleet.model.time_constant
+    assert b.fleet.v[0, 0] == pytest.approx(tau * 2.0, abs=0.02)  # v* = v_cmd + τ a_ff
+    b.local(0, ACC_MASK, acc=(1.0, 0.0, 0.0))  # acceleration only: north at ~1 m/s²
+    v0 = b.fleet.v[0, 1]
+    b.run(1.0)
+    assert b.fleet.v[0, 1] - v0 == pytest.approx(1.0, abs=0.15)
+
+
+def test_global_int_setpoint_relative_altitude() -> None:
+    b = Bench(count=1)
+    b.airborne(0)
+    em = b.em
+    lat, lon = em.geo.home_lat[0], em.geo.home_lon[0]
+    b.send(
+        0,
+        b.gcs.set_position_target_global_int_encode(
+            0, 1, 1, 6, POS_MASK, int(lat * 1e7), int((lon + 1e-4) * 1e7), 8.0,
+            0, 0, 0, 0, 0, 0, 0, 0,
+        ),
+    )  # fmt: skip
+    b.run(20.0)
+    east = 1e-4 * math.pi / 180 * 6378137.0 * math.cos(math.radians(lat))
+    np.testing.assert_allclose(b.fleet.p[0] - b.fleet.home[0], [east, 0, 8.0], atol=0.1)
+
+
+def test_land_and_rtl() -> None:
+    b = Bench(count=1)
+    b.airborne(0, alt=10.0)
+    b.local(0, POS_MASK, pos=(30.0, 0.0, -10.0))
+    b.run(15.0)
+    assert b.command(0, 20) == ACCEPTED and b.em.vehicles[0].mode_name == "RTL"
+    b.run_until(lambda: not b.em.vehicles[0].armed, 120)
+    np.testing.assert_allclose(b.fleet.p[0], b.fleet.home[0], atol=0.25)
+    assert b.height(0) == 0.0
+
+
+def test_px4_offboard_needs_a_stream_and_fails_safe() -> None:
+    b = Bench("px4", count=1)
+    v = b.em.vehicles[0]
+    b.run(1.0)
+    assert b.command(0, 400, 1) == ACCEPTED
+    assert b.command(0, 176, 1, 6) == TEMP_REJECTED  # no setpoints yet
+    for _ in range(3):
+        b.local(0, VEL_MASK, vel=(0.0, 0.0, -1.0))
+        b.run(0.1)
+    assert b.command(0, 176, 1, 6) == ACCEPTED and v.mode == 6 << 16
+    # Offboard-loss action 4 = land; integer params are bytewise on PX4, echoed.
+    wire = struct.unpack("<f", struct.pack("<i", 4))[0]
+    echo = b.send(0, b.gcs.param_set_encode(1, 1, b"COM_OBL_RC_ACT", wire, 6))
+    assert echo[0].get_type() == "PARAM_VALUE" and echo[0].param_value == wire
+    for _ in range(20):
+        b.local(0, VEL_MASK, vel=(0.0, 0.0, -1.0))
+        b.run(0.1)
+    assert b.height(0) > 1.0
+    took = b.run_until(lambda: v.mode_name == "AUTO.LAND", 5.0)
+    assert 0.8 < took <= 1.05  # COM_OF_LOSS_T = 1 s after the last setpoint
+    b.run_until(lambda: not v.armed, 30)
+
+
+def test_px4_takeoff_altitude_from_param_and_modes() -> None:
+    b = Bench("px4", count=1)
+    v = b.em.vehicles[0]
+    echo = b.send(0, b.gcs.param_set_encode(1, 1, b"MIS_TAKEOFF_ALT", 7.5, 9))
+    assert echo[0].param_id == "MIS_TAKEOFF_ALT" and echo[0].param_value == 7.5
+    b.run(1.0)
+    assert b.command(0, 400, 1) == ACCEPTED
+    assert b.command(0, 22, math.nan, 0, 0, math.nan, math.nan, math.nan, math.nan) == ACCEPTED
+    assert v.mode_name == "AUTO.TAKEOFF"
+    b.run_until(lambda: v.mode_name == "AUTO.LOITER", 30)
+    assert b.height(0) == pytest.approx(7.5, abs=0.25)
+    hb = b.em.vehicles[0]
+    assert hb.mode == fl.px4_mode(4, 3)
+
+
+def test_param_list_read_and_mission_count() -> None:
+    b = Bench()
+    values = b.send(0, b.gcs.param_request_list_encode(1, 1))
+    names = [p.param_id for p in values]
+    assert "GUID_TIMEOUT" in names and all(p.param_count == len(values) for p in values)
+    read = b.send(0, b.gcs.param_request_read_encode(1, 1, b"GUID_TIMEOUT", -1))
+    assert read[0].param_value == 3.0
+    count = b.send(0, b.gcs.mission_request_list_encode(1, 1, 0))
+    assert count[0].get_type() == "MISSION_COUNT" and count[0].count == 0
+    assert (count[0].target_system, count[0].target_component) == (255, 190)
+
+
+def test_message_interval_and_request_message() -> None:
+    b = Bench()
+    v = b.em.vehicles[0]
+    assert list(v.streams) == [fl.HEARTBEAT]  # ArduPilot: nothing else until asked
+    assert b.command(0, 511, fl.GLOBAL_POSITION_INT, 100_000) == ACCEPTED
+    assert v.streams[fl.GLOBAL_POSITION_INT] == pytest.approx(0.1)
+    b.run(1.0)
+    sent = v.due(b.fleet.t + 0.1)
+    assert {m.get_msgId() for m in sent} >= {fl.GLOBAL_POSITION_INT}
+    assert b.command(0, 511, fl.GLOBAL_POSITION_INT, -1) == ACCEPTED
+    assert fl.GLOBAL_POSITION_INT not in v.streams
+    replies = b.send(0, b.gcs.command_long_encode(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0))
+    assert [r.get_type() for r in replies] == ["AUTOPILOT_VERSION", "COMMAND_ACK"]
+    assert replies[0].capabilities & 128 and replies[0].capabilities & 8192
+    assert b.command(0, 512, 9999) == FAILED
+    assert b.command(0, 520, 1) == ACCEPTED
+
+
+def test_heartbeat_encoding_per_flavour() -> None:
+    from sim_vehicle.telemetry import heartbeat
+
+    for flavour, autopilot in (("ardupilot", 3), ("px4", 12)):
+        b = Bench(flavour, count=1)
+        v = b.em.vehicles[0]
+        b.run(1.0)
+        b.command(0, 400, 1)
+        hb = heartbeat(v, b.fleet.t)
+        assert hb.autopilot == autopilot and hb.type == 2
+        assert hb.base_mode & 1 and hb.base_mode & 128
+    assert fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LAND) == (4 << 16) | (6 << 24)
+    assert fl.ARDUPILOT.mode_number("GUIDED") == 4 and fl.ARDUPILOT.mode_number("BRAKE") == 17
+
+
+def test_ardupilot_ignores_setpoints_while_landed() -> None:
+    b = Bench(count=1)
+    b.run(1.0)
+    assert b.command(0, 176, 1, 4) == ACCEPTED and b.command(0, 400, 1) == ACCEPTED
+    b.local(0, VEL_MASK, vel=(0.0, 0.0, -2.0))  # climb, but landed: needs NAV_TAKEOFF
+    b.run(1.0)
+    assert b.height(0) == 0.0 and b.em.vehicles[0].setpoints_ignored == 1
+
+
+def test_command_int_takeoff_and_set_mode_message() -> None:
+    b = Bench(count=1)
+    b.run(1.0)
+    v = b.em.vehicles[0]
+    replies = b.send(0, b.gcs.set_mode_encode(1, 1, 4))
+    assert replies[0].get_type() == "COMMAND_ACK" and replies[0].result == ACCEPTED
+    assert v.mode_name == "GUIDED" and b.command(0, 400, 1) == ACCEPTED
+    replies = b.send(
+        0, b.gcs.command_int_encode(1, 1, 6, 22, 0, 0, 0, 0, 0, 0, 0, 0, 6.0)
+    )  # GLOBAL_RELATIVE_ALT_INT frame, z = 6 m above home
+    assert replies[-1].command == 22 and replies[-1].result == ACCEPTED
+    b.run_until(lambda: not v.taking_off, 30)
+    assert b.height(0) == pytest.approx(6.0, abs=0.25)
+
+
+def test_request_data_stream_start_and_stop() -> None:
+    b = Bench(count=1)
+    v = b.em.vehicles[0]
+    b.send(0, b.gcs.request_data_stream_encode(1, 1, 6, 5, 1))  # POSITION at 5 Hz
+    assert v.streams[fl.GLOBAL_POSITION_INT] == pytest.approx(0.2)
+    assert v.streams[fl.LOCAL_POSITION_NED] == pytest.approx(0.2)
+    b.send(0, b.gcs.request_data_stream_encode(1, 1, 6, 0, 0))
+    assert set(v.streams) == {fl.HEARTBEAT}
+
+
+def test_px4_body_velocity_in_offboard() -> None:
+    b = Bench("px4", count=1)
+    v = b.em.vehicles[0]
+    b.run(1.0)
+    assert b.command(0, 400, 1) == ACCEPTED
+    assert b.command(0, 22, 0, 0, 0, 0, 0, 0, 5.0) == ACCEPTED
+    b.run_until(lambda: v.mode_name == "AUTO.LOITER", 30)
+    b.fleet.heading[0] = math.pi  # facing south
+    for _ in range(30):
+        b.local(0, VEL_MASK, vel=(1.5, 0.0, 0.0), frame=8)  # BODY_NED forward
+        b.run(0.1)
+        if v.mode_name != "OFFBOARD" and len(v.sp_times) == 2:
+            assert b.command(0, 176, 1, 6) == ACCEPTED
+    assert b.fleet.v[0, 1] == pytest.approx(-1.5, abs=0.05)  # south = -y in ENU
