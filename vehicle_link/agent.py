@@ -41,6 +41,8 @@ from vehicle_link.mission.schema import Origin
 
 log = logging.getLogger(__name__)
 
+#: Launch attempts while the autopilot answers "temporarily rejected".
+LAUNCH_ATTEMPTS = 5
 #: Seconds between attempts to open a MAVLink connection that refuses.
 RECONNECT_DELAY = 1.0
 #: Telemetry the agent needs, message id -> Hz.
@@ -93,6 +95,8 @@ class Agent:
         self._turn = np.zeros((1, 0), dtype=np.int8)
         self._wake = asyncio.Event()
         self._commanded = asyncio.Event()  # a ground station is there: time to launch
+        self._prestreamed = asyncio.Event()  # setpoints have streamed `prestream` seconds
+        self._streaming_since: float | None = None
         self._autopilot: Autopilot | None = None
         self._link: MavlinkLink | None = None
         self._flying = False
@@ -212,13 +216,18 @@ class Agent:
         self._set_status("ready", f"{profile.name}, position estimate streaming")
         return autopilot
 
-    async def _launch(self, autopilot: Autopilot) -> None:
+    async def _launch(self, autopilot: Autopilot, link: MavlinkLink) -> None:
         """Arm, then the autopilot's own way into setpoint flight; setpoints stream meanwhile."""
         self._set_status("taking-off", "arming")
         result = await autopilot.arm_when_ready(self.config.connect_timeout)
         if result != MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"arming refused (MAV_RESULT {result})")
-        result = await autopilot.launch(self.config.takeoff_altitude)
+        await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+        for _ in range(LAUNCH_ATTEMPTS):
+            result = await autopilot.launch(self.config.takeoff_altitude)
+            if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                break
+            await link.wait_message("HEARTBEAT", 2.0)  # not yet: try again a beat later
         if result != MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"{autopilot.name} launch refused (MAV_RESULT {result})")
         self._flying = True
@@ -265,6 +274,10 @@ class Agent:
                 v, a = out.v[0], out.a[0]
         autopilot.send_velocity(v, a)
         self.setpoints_sent += 1
+        if self._streaming_since is None:
+            self._streaming_since = time.monotonic()
+        if time.monotonic() - self._streaming_since >= autopilot.prestream:
+            self._prestreamed.set()
         self._publish_state(autopilot, link)
 
     async def _loop(self, stop: asyncio.Event) -> None:
@@ -303,7 +316,7 @@ class Agent:
                     [waiting, tasks.create_task(stop.wait())], return_when=asyncio.FIRST_COMPLETED
                 )
                 if self._commanded.is_set() and not stop.is_set():
-                    await self._launch(self._autopilot)
+                    await self._launch(self._autopilot, link)
                 waiting.cancel()
                 await stop.wait()
                 await loop

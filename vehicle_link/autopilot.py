@@ -38,6 +38,8 @@ class Autopilot(ABC):
     name: ClassVar[str]
     mav_autopilot: ClassVar[int]
     registry: ClassVar[dict[str, type[Autopilot]]] = {}
+    #: Seconds setpoints must have been streaming before `launch` (PX4 wants about 1 s).
+    prestream: ClassVar[float] = 0.0
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -222,6 +224,7 @@ class PX4(Autopilot):
 
     name = "px4"
     mav_autopilot = mavlink.MAV_AUTOPILOT_PX4
+    prestream = 1.0
     MAIN: ClassVar[dict[int, str]] = {
         1: "MANUAL",
         2: "ALTCTL",

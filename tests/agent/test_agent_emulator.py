@@ -4,15 +4,12 @@ peers on 127.0.0.1. A test publisher plays the ground station's formation comman
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import socket
 
 import numpy as np
 import pytest
 
-from sim_vehicle.emulator import Emulator, EmulatorConfig
-from sim_vehicle.vehicle import VehicleOptions
-from tests.netutil import free_port, zenoh_endpoint
+from tests.agent.support import emulated
+from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import Agent, AgentConfig, bus_clock
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState, encode
@@ -67,34 +64,20 @@ async def _publish_commands(bus: Bus, running: asyncio.Event) -> None:
 
 
 async def _fly_to_formation_then_hold(flavour: str) -> None:
-    kind = socket.SOCK_STREAM if flavour == "ardupilot" else socket.SOCK_DGRAM
-    port = free_port(kind)
-    emulator = Emulator(
-        EmulatorConfig(
-            count=1,
-            flavour=flavour,
-            base_port=port,
-            px4_local_base=0,
-            scenario=SCENARIO,
-            vehicle=VehicleOptions(1.0),
-        )
-    )
-    url = f"tcp:127.0.0.1:{port}" if flavour == "ardupilot" else f"udpin:127.0.0.1:{port}"
     endpoint = zenoh_endpoint()
     failsafe = FailsafeParams(t_cmd=1.0, t_lost=30.0)
-    config = AgentConfig(
-        vehicle_id=1,
-        mission=MISSION,
-        link=LinkConfig(url),
-        origin=SCENARIO.origin,
-        control=ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance),
-        failsafe=failsafe,
-    )
-    await emulator.start()
     stop, publishing = asyncio.Event(), asyncio.Event()
     states: asyncio.Queue[VehicleState] = asyncio.Queue()
     events: asyncio.Queue[StatusEvent] = asyncio.Queue()
-    try:
+    async with emulated(flavour, 1, SCENARIO) as (emulator, urls):
+        config = AgentConfig(
+            vehicle_id=1,
+            mission=MISSION,
+            link=LinkConfig(urls[0]),
+            origin=SCENARIO.origin,
+            control=ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance),
+            failsafe=failsafe,
+        )
         async with (
             Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
             Bus(BusConfig(connect=(endpoint,))) as agent_bus,
@@ -106,7 +89,6 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
             gcs_bus.subscribe(
                 keys.vehicle(MISSION, 1, "status"), StatusEvent, lambda _k, e: events.put_nowait(e)
             )
-            tasks.create_task(emulator.serve(stop))
             agent = Agent(config, agent_bus)
             tasks.create_task(agent.run(stop))
             publisher = tasks.create_task(_publish_commands(gcs_bus, publishing))
@@ -166,9 +148,6 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
             finally:
                 publisher.cancel()
                 stop.set()
-    finally:
-        with contextlib.suppress(Exception):
-            await emulator.close()
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])

@@ -4,20 +4,16 @@ centre command from a test publisher; measured from the vehicles' reported posit
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import socket
 
 import numpy as np
 import pytest
 
-from sim_vehicle.emulator import Emulator, EmulatorConfig
-from sim_vehicle.vehicle import VehicleOptions
-from tests.netutil import free_port_block, zenoh_endpoint
+from tests.agent.support import emulated
+from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import Agent, AgentConfig, bus_clock
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import LAYOUTS
 from vehicle_link.control import ControlParams
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mavlink_io import LinkConfig
@@ -52,35 +48,21 @@ async def _publish(bus: Bus) -> None:
 
 
 async def _tetrahedron(flavour: str) -> float:
-    template, _, stride = LAYOUTS[flavour]
-    kind = socket.SOCK_STREAM if flavour == "ardupilot" else socket.SOCK_DGRAM
-    base = free_port_block(4, stride, kind)
-    emulator = Emulator(
-        EmulatorConfig(
-            count=4,
-            flavour=flavour,
-            base_port=base,
-            px4_local_base=0,
-            scenario=SCENARIO,
-            vehicle=VehicleOptions(1.0),
-        )
-    )
     control = ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance)
-    configs = [
-        AgentConfig(
-            vehicle_id=i + 1,
-            mission=MISSION,
-            origin=SCENARIO.origin,
-            control=control,
-            link=LinkConfig(template.format(port=base + stride * i)),
-        )
-        for i in range(4)
-    ]
     latest: dict[int, VehicleState] = {}
     endpoint = zenoh_endpoint()
-    await emulator.start()
     stop = asyncio.Event()
-    try:
+    async with emulated(flavour, 4, SCENARIO) as (_, urls):
+        configs = [
+            AgentConfig(
+                vehicle_id=i + 1,
+                mission=MISSION,
+                origin=SCENARIO.origin,
+                control=control,
+                link=LinkConfig(url),
+            )
+            for i, url in enumerate(urls)
+        ]
         async with (
             Bus(BusConfig(listen=(endpoint,))) as gcs,
             Bus(BusConfig(connect=(endpoint,))) as agents_bus,
@@ -98,7 +80,6 @@ async def _tetrahedron(flavour: str) -> float:
                         settled.set()
 
             gcs.subscribe(keys.vehicle(MISSION, "*", "state"), VehicleState, on_state)
-            tasks.create_task(emulator.serve(stop))
             for config in configs:
                 tasks.create_task(Agent(config, agents_bus).run(stop))
             publisher = tasks.create_task(_publish(gcs))
@@ -108,9 +89,6 @@ async def _tetrahedron(flavour: str) -> float:
             finally:
                 publisher.cancel()
                 stop.set()
-    finally:
-        with contextlib.suppress(Exception):
-            await emulator.close()
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])

@@ -4,16 +4,13 @@ sockets: TCP for the ArduPilot flavour (SERIAL0 layout), UDP for PX4 (offboard l
 from __future__ import annotations
 
 import asyncio
-import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import numpy as np
 import pytest
 
-from sim_vehicle.emulator import Emulator, EmulatorConfig
-from sim_vehicle.vehicle import VehicleOptions
-from tests.netutil import free_port
+from tests.agent.support import emulated
 from vehicle_link.autopilot import PX4, ArduPilot, Autopilot, UnsupportedAutopilotError
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, MavlinkLink, parse_url
 
@@ -24,28 +21,10 @@ MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED = 0, 2
 @asynccontextmanager
 async def flying_link(flavour: str) -> AsyncIterator[tuple[Autopilot, MavlinkLink]]:
     """An emulated vehicle serving on a free port and an agent link connected to it."""
-    kind = socket.SOCK_STREAM if flavour == "ardupilot" else socket.SOCK_DGRAM
-    port = free_port(kind)
-    emulator = Emulator(
-        EmulatorConfig(
-            count=1, flavour=flavour, base_port=port, px4_local_base=0, vehicle=VehicleOptions(1.0)
-        )
-    )
-    await emulator.start()
-    stop = asyncio.Event()
-    url = f"tcp:127.0.0.1:{port}" if flavour == "ardupilot" else f"udpin:127.0.0.1:{port}"
-    try:
-        async with asyncio.TaskGroup() as tasks:
-            tasks.create_task(emulator.serve(stop))
-            try:
-                async with MavlinkLink(LinkConfig(url)) as link:
-                    heartbeat = await link.wait_autopilot(20.0)
-                    assert heartbeat is not None, "no autopilot heartbeat"
-                    yield Autopilot.for_heartbeat(heartbeat)(link), link
-            finally:
-                stop.set()
-    finally:
-        await emulator.close()
+    async with emulated(flavour) as (_, urls), MavlinkLink(LinkConfig(urls[0])) as link:
+        heartbeat = await link.wait_autopilot(20.0)
+        assert heartbeat is not None, "no autopilot heartbeat"
+        yield Autopilot.for_heartbeat(heartbeat)(link), link
 
 
 async def _stream_until(
