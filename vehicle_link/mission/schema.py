@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
-from vehicle_link.laws.checks import require_finite, require_positive
+from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
 from vehicle_link.laws.command import LawSet
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
 from vehicle_link.laws.guidance import GuidanceGains
+from vehicle_link.mission.targets import manoeuvre_offset, path_state
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -88,17 +89,40 @@ class VehicleStart:
 
 @dataclass(frozen=True)
 class TargetConfig:
-    """A ground target moving at constant velocity on z = terrain height.
+    """A ground target on z = terrain height (see `vehicle_link.mission.targets`).
 
-    position: start (x, y) in m; velocity: (vx, vy) in m/s (zero for a stationary target)."""
+    position: start (x, y) in m; velocity: (vx, vy) in m/s (zero: stationary);
+    waypoints: optional path after the start, flown at `speed` m/s (then velocity must be
+    zero), stopping at the last point or, with `loop`, going round; manoeuvre: standard
+    deviation (m/s^2) of random accelerations added to the constant velocity, drawn from
+    `seed`."""
 
     position: Vec2
     velocity: Vec2 = (0.0, 0.0)
+    waypoints: tuple[Vec2, ...] = ()
+    speed: float = 0.0
+    loop: bool = False
+    manoeuvre: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, "speed", "manoeuvre")
+        if self.waypoints:
+            if self.speed <= 0:
+                raise ValueError("speed: a waypoint path needs a speed > 0 m/s")
+            if self.velocity != (0.0, 0.0) or self.manoeuvre > 0:
+                raise ValueError("waypoints: a path target has no velocity or manoeuvre")
 
     def state_at(self, t: float, terrain: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth position (3,) and velocity (3,) at time t (s)."""
-        v = np.array([*self.velocity, 0.0])
-        return np.array([*self.position, terrain]) + v * t, v
+        if self.waypoints:
+            p, v = path_state(np.array([self.position, *self.waypoints]), self.speed, t, self.loop)
+        else:
+            v = np.array(self.velocity, dtype=float)
+            p = np.array(self.position, dtype=float) + v * t
+            dp, dv = manoeuvre_offset(self.manoeuvre, self.seed, t)
+            p, v = p + dp, v + dv
+        return np.array([p[0], p[1], terrain]), np.array([v[0], v[1], 0.0])
 
 
 @dataclass(frozen=True)
