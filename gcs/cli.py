@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from gcs import command as gcs_command
 from sim_vehicle import command as emulate_command
 from vehicle_link import command as agent_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
@@ -128,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_agent = sub.add_parser("agent", help="run one vehicle's agent, or every agent (--all)")
     agent_command.add_arguments(p_agent)
     p_agent.set_defaults(func=agent_command.run)
+
+    p_gcs = sub.add_parser("gcs", help="run the ground station (formation command) on the bus")
+    gcs_command.add_arguments(p_gcs)
+    p_gcs.set_defaults(func=gcs_command.run)
 
     p_emu = sub.add_parser("emulate", help="emulate N MAVLink vehicles (ArduPilot or PX4 SITL)")
     emulate_command.add_arguments(p_emu)

@@ -45,7 +45,8 @@ log = logging.getLogger(__name__)
 LAUNCH_ATTEMPTS = 5
 #: Seconds between attempts to open a MAVLink connection that refuses.
 RECONNECT_DELAY = 1.0
-#: Telemetry the agent needs, message id -> Hz.
+#: Telemetry the agent needs, message id -> Hz; GLOBAL_POSITION_INT (33) comes at the
+#: control rate (at least 20 Hz): the sphere law closes its loop on it.
 STREAMS = {33: 20.0, 32: 10.0, 1: 2.0, 245: 2.0}  # GPI, LOCAL_POSITION_NED, SYS_STATUS, EXT
 
 
@@ -205,7 +206,7 @@ class Agent:
         else:
             profile = Autopilot.named(self.config.autopilot)
         autopilot = profile(link)
-        results = await autopilot.request_streams(STREAMS)
+        results = await autopilot.request_streams({**STREAMS, 33: max(20.0, self.config.rate)})
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
         link.subscribe("GLOBAL_POSITION_INT", self._on_position)
         link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)

@@ -50,7 +50,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
     p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")
-    p.add_argument("--rate", type=float, default=20.0, help="control loop rate, Hz (default 20)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        help="control loop rate, Hz (default: the mission's formation.setpoint_rate)",
+    )
     p.add_argument("--lost-action", choices=LOST_ACTIONS, default="land")
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
 
@@ -80,7 +84,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
             control=control,
             failsafe=failsafe,
             autopilot=args.autopilot,
-            rate=args.rate,
+            rate=args.rate or scenario.formation.setpoint_rate,
         )
         for vid, link in links
     ]
