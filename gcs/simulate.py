@@ -4,7 +4,8 @@ vehicles in one loop, no transport, faster than real time.
 Timing mirrors the networked system: the ground station's centre command and every agent's
 setpoint are recomputed at `formation.setpoint_rate` and held between updates (zero-order
 hold), while the vehicle physics runs at the simulation step dt. The target estimate is the
-ground truth here.
+ground truth here; the seed drives the vehicle model's wind gusts (none in the reference
+scenarios, which are deterministic).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.trajectories import Trajectory
+from sim_vehicle.dynamics import gust_step
 from sim_vehicle.dynamics import step as vehicle_step
 from vehicle_link.laws.command import velocity_command
 from vehicle_link.laws.envelope import Clip
@@ -64,6 +66,8 @@ def simulate(
 
     p = scenario.start_positions()
     v = np.zeros_like(p)
+    rng = np.random.default_rng(options.seed)
+    gust = np.zeros_like(p)
     p_c = np.array(scenario.formation.centre_start, dtype=float)
     turn = np.zeros((scenario.n_vehicles, len(laws.obstacles)), dtype=np.int8)
 
@@ -88,8 +92,9 @@ def simulate(
         if k == n_updates:
             break
         for _ in range(substeps):
+            gust = gust_step(gust, scenario.vehicle, dt, rng)
             p, v = vehicle_step(
-                p, v, command.v, scenario.vehicle, dt, scenario.terrain_height, command.a
+                p, v, command.v, scenario.vehicle, dt, scenario.terrain_height, command.a, gust
             )
         if leader is None:
             p_c = centre.p_next

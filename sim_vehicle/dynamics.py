@@ -25,6 +25,17 @@ def _limit_horizontal(x: Array, limit: float) -> None:
         x[over, :2] *= (limit / norm[over])[:, None]
 
 
+def gust_step(gust: Array, model: VehicleModel, dt: float, rng: np.random.Generator) -> Array:
+    """Advance the wind gusts (N, 3), m/s: an Ornstein-Uhlenbeck process per axis with
+    standard deviation wind_sigma and correlation time wind_tau, discretised exactly:
+    g' = g e^(-dt/τ) + σ sqrt(1 - e^(-2 dt/τ)) ξ, ξ ~ N(0, 1). Zero sigma: zero gusts."""
+    if model.wind_sigma == 0.0:
+        return np.zeros_like(gust)
+    decay = math.exp(-dt / model.wind_tau)
+    kick = model.wind_sigma * math.sqrt(1.0 - decay * decay)
+    return np.asarray(gust * decay + kick * rng.standard_normal(gust.shape), dtype=float)
+
+
 def step(
     p: Array,
     v: Array,
@@ -33,6 +44,7 @@ def step(
     dt: float,
     ground: float = 0.0,
     a_ff: Array | None = None,
+    gust: Array | None = None,
 ) -> tuple[Array, Array]:
     """Advance (p, v) by dt seconds towards the setpoint v_cmd; returns new (p, v).
 
@@ -41,8 +53,9 @@ def step(
     unconstrained response v' = v* + (v - v*) exp(-dt/τ), v* = v_cmd + τ a_ff, is exact;
     the implied acceleration is then limited (horizontal norm <= max_accel_h, |a_z| <=
     max_accel_v), the speed limited, and p integrated with the mean velocity (trapezoid).
-    Non-finite setpoint components are ignored (the vehicle keeps its velocity). A vehicle
-    at the ground (z <= ground) cannot descend.
+    Non-finite setpoint components are ignored (the vehicle keeps its velocity). A gust
+    (N, 3) m/s (`gust_step`) carries the vehicle on top of its own velocity, which its
+    velocity loop does not see. A vehicle at the ground (z <= ground) cannot descend.
     """
     tau = model.time_constant
     v_star = np.array(v_cmd, dtype=float)
@@ -57,6 +70,8 @@ def step(
     _limit_horizontal(v_new, model.max_speed_h)
     v_new[:, 2] = np.minimum(np.maximum(v_new[:, 2], -model.max_speed_v), model.max_speed_v)
     p_new = p + (0.5 * dt) * (v + v_new)
+    if gust is not None:
+        p_new += gust * dt
     grounded = p_new[:, 2] <= ground
     if grounded.any():
         p_new[grounded, 2] = ground

@@ -88,7 +88,7 @@ class Emulator:
         self.config = config
         flavour = FLAVOURS[config.flavour]
         origin, homes, ground, model = parking(config)
-        self.fleet = Fleet(homes, model, ground, config.dt)
+        self.fleet = Fleet(homes, model, ground, config.dt, np.random.default_rng(config.seed))
         self.geo = Geo(self.fleet, origin)
         self.vehicles = [
             Vehicle(i, i % 254 + 1, flavour, self.fleet, self.geo, origin, config.vehicle)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_vehicle.dynamics import Array, step
+from sim_vehicle.dynamics import Array, gust_step, step
 from vehicle_link.mission.schema import VehicleModel
 
 IntArray = NDArray[np.int8]
@@ -46,10 +46,17 @@ class Fleet:
     """N vehicles' state; `t` is the simulated clock (s), advanced only by `step`."""
 
     def __init__(
-        self, home: Array, model: VehicleModel, ground: float = 0.0, dt: float = 0.02
+        self,
+        home: Array,
+        model: VehicleModel,
+        ground: float = 0.0,
+        dt: float = 0.02,
+        rng: np.random.Generator | None = None,
     ) -> None:
         n = home.shape[0]
         self.n, self.model, self.ground, self.dt = n, model, ground, dt
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.gust = np.zeros((n, 3))  # m/s, the model's wind gusts (zero without wind)
         self.t = 0.0
         self.ticks = 0
         self.home = np.array(home, dtype=float)
@@ -143,7 +150,11 @@ class Fleet:
     def step(self) -> Events:
         """Advance every vehicle by dt (simulated s); return what happened."""
         v_cmd, a_ff = self.velocity_command()
-        self.p, self.v = step(self.p, self.v, v_cmd, self.model, self.dt, self.ground, a_ff)
+        self.gust = gust_step(self.gust, self.model, self.dt, self.rng)
+        self.gust[~self.armed] = 0.0  # no wind moves a vehicle resting on the ground
+        self.p, self.v = step(
+            self.p, self.v, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust
+        )
         self.ticks += 1
         self.t = self.ticks * self.dt
         self.consumed_mah += self.armed * (ARMED_CURRENT * 1000.0 / 3600.0 * self.dt)

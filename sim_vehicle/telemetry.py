@@ -53,7 +53,8 @@ UINT16_MAX = 65535
 
 
 class Geo:
-    """Fleet-wide geodetic positions, recomputed lazily once per physics step."""
+    """Fleet-wide reported geodetic positions (with the model's position noise), recomputed
+    lazily once per physics step."""
 
     def __init__(self, fleet: Fleet, origin: Origin) -> None:
         self.fleet, self.origin = fleet, origin
@@ -64,7 +65,11 @@ class Geo:
     def at(self, i: int) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) of vehicle i now."""
         if self._tick != self.fleet.ticks:
-            self.lat, self.lon, self.alt = enu_to_geodetic(self.fleet.p, self.origin)
+            p = self.fleet.p
+            sigma = self.fleet.model.position_noise
+            if sigma > 0:  # the position estimate's error, new at every physics step
+                p = p + self.fleet.rng.normal(0.0, sigma, p.shape)
+            self.lat, self.lon, self.alt = enu_to_geodetic(p, self.origin)
             self._tick = self.fleet.ticks
         return float(self.lat[i]), float(self.lon[i]), float(self.alt[i])
 

@@ -65,18 +65,31 @@ class FormationConfig:
 @dataclass(frozen=True)
 class VehicleModel:
     """Point-mass multirotor model (SPEC §3): first-order velocity tracking with time
-    constant `time_constant` (s), acceleration limits (m/s^2) and speed limits (m/s)."""
+    constant `time_constant` (s), acceleration limits (m/s^2) and speed limits (m/s).
+    Optional disturbances: wind gusts of standard deviation `wind_sigma` (m/s, per axis,
+    correlated over `wind_tau` s) that push the vehicle; `position_noise` (m, 1-σ per axis)
+    on the position it reports."""
 
     time_constant: float = 0.3
     max_accel_h: float = 5.0
     max_accel_v: float = 3.0
     max_speed_h: float = 12.0
     max_speed_v: float = 4.0
+    wind_sigma: float = 0.0
+    wind_tau: float = 5.0
+    position_noise: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive(
-            self, "time_constant", "max_accel_h", "max_accel_v", "max_speed_h", "max_speed_v"
+            self,
+            "time_constant",
+            "max_accel_h",
+            "max_accel_v",
+            "max_speed_h",
+            "max_speed_v",
+            "wind_tau",
         )
+        require_nonnegative(self, "wind_sigma", "position_noise")
 
 
 @dataclass(frozen=True)
