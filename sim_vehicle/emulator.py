@@ -16,7 +16,7 @@ import numpy as np
 
 from sim_vehicle.codec import Encoder, Message
 from sim_vehicle.flavours import FLAVOURS
-from sim_vehicle.fleet import Fleet
+from sim_vehicle.fleet import GROUND_TOL, Fleet
 from sim_vehicle.telemetry import Geo, camera_tracking_geo_status
 from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
@@ -96,6 +96,7 @@ class Emulator:
         ]
         self.origin = origin
         s = config.scenario
+        self._idle_since = np.full(config.count, np.inf)  # s, armed on the ground since
         self.world = World(
             s.targets if s else (),
             ground,
@@ -191,6 +192,20 @@ class Emulator:
         if msgs and i < len(self.endpoints):
             self.endpoints[i].broadcast(self.encoders[i].pack_all(msgs))
 
+    def _auto_disarm(self, t: float) -> None:
+        """Disarm vehicles left armed on the ground without a take-off for their delay."""
+        f = self.fleet
+        idle = f.armed & (f.p[:, 2] <= f.ground + GROUND_TOL)
+        for i in np.flatnonzero(idle):
+            if self.vehicles[i].taking_off:
+                idle[i] = False
+        self._idle_since = np.where(idle, np.minimum(self._idle_since, t), np.inf)
+        for i in np.flatnonzero(idle):
+            delay = self.vehicles[i].auto_disarm_delay()
+            if delay > 0 and t - self._idle_since[i] >= delay:
+                self._send(int(i), self.vehicles[i].auto_disarm(t))
+                self._idle_since[i] = np.inf
+
     def tick(self) -> None:
         """One physics step of the whole fleet, its events, and the telemetry due."""
         events = self.fleet.step()
@@ -201,6 +216,7 @@ class Emulator:
             self._send(int(i), self.vehicles[int(i)].on_touchdown(t))
         for i in events.expired:
             self._send(int(i), self.vehicles[int(i)].on_deadline(t))
+        self._auto_disarm(t)
         if self.world.targets or len(self.world.box_centres):
             sigma_vel = self.config.camera.sigma_vel
             for obs in self.world.observe(self.fleet):

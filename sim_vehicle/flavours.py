@@ -166,7 +166,7 @@ ARDUPILOT = Flavour(
         "RTL_ALT": Param(1500.0),  # cm above home
         "FS_GCS_ENABLE": Param(0, _INT),  # failsafe action on GCS loss (0 disabled)
         "FS_OPTIONS": Param(0, _INT),
-        "DISARM_DELAY": Param(10, _INT),  # s, not simulated
+        "DISARM_DELAY": Param(10, _INT),  # s armed on the ground before auto-disarm (0 off)
         "BATT_CAPACITY": Param(5000, _INT),  # mAh
         "ARMING_CHECK": Param(1, _INT),
         # stream rates (Hz) of the MAV_DATA_STREAM groups on this link, as REQUEST_DATA_STREAM
@@ -187,6 +187,7 @@ PX4 = Flavour(
         # offboard-loss action: 0..2 position/altitude/manual (hold), 3 RTL, 4 land, 5 hold
         "COM_OBL_RC_ACT": Param(0, _INT),
         "MIS_TAKEOFF_ALT": Param(2.5),  # m above home
+        "COM_DISARM_PRFLT": Param(10.0),  # s armed on the ground before auto-disarm (<= 0 off)
         "MPC_XY_VEL_MAX": Param(12.0),  # m/s
         "MPC_Z_VEL_MAX_UP": Param(3.0),  # m/s
         "MPC_Z_VEL_MAX_DN": Param(1.5),  # m/s

@@ -28,6 +28,7 @@ CTL_LAND = 4  # hold target (x, y), descend at land_speed
 #: Position loop gain (1/s) and arrival tolerance (m).
 POS_GAIN = 1.0
 ARRIVAL_TOL = 0.2
+GROUND_TOL = 0.05  # m: this close to the ground counts as on it
 #: Electrical model: current drawn while armed (A), pack voltage full/empty (V).
 ARMED_CURRENT = 15.0
 VOLTS_FULL, VOLTS_EMPTY = 16.8, 14.0
@@ -121,7 +122,7 @@ class Fleet:
         self.watch[i] = False
 
     def on_ground(self, i: int) -> bool:
-        return bool(self.p[i, 2] <= self.ground + 0.05)
+        return bool(self.p[i, 2] <= self.ground + GROUND_TOL)
 
     def height(self, i: int) -> float:
         """Height above home (m)."""

@@ -544,6 +544,18 @@ class Vehicle:
             f.land(i)
         return out
 
+    def auto_disarm_delay(self) -> float:
+        """Seconds armed on the ground without a take-off before the autopilot disarms
+        (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT); <= 0: never."""
+        return float(self.params["DISARM_DELAY" if self.ardupilot else "COM_DISARM_PRFLT"])
+
+    def auto_disarm(self, t: float) -> list[Message]:
+        out: list[Message] = []
+        self._pending = out
+        self._disarm()
+        self._text("Disarming: no take-off", SEVERITY_INFO)
+        return out
+
     def on_touchdown(self, t: float) -> list[Message]:
         out: list[Message] = []
         self._pending = out

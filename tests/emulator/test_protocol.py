@@ -295,3 +295,19 @@ def test_px4_body_velocity_in_offboard() -> None:
         if v.mode_name != "OFFBOARD" and len(v.sp_times) == 2:
             assert b.command(0, 176, 1, 6) == ACCEPTED
     assert b.fleet.v[0, 1] == pytest.approx(-1.5, abs=0.05)  # south = -y in ENU
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_armed_on_the_ground_without_take_off_disarms_itself(flavour: str) -> None:
+    """DISARM_DELAY (ArduPilot) / COM_DISARM_PRFLT (PX4): 10 s armed and idle, then disarm;
+    a take-off in time keeps the vehicle armed."""
+    b = Bench(flavour, count=2)
+    b.run_until(lambda: b.em.vehicles[0].ready(b.fleet.t), 10)
+    assert b.command(0, 400, 1) == 0
+    waited = b.run_until(lambda: not b.em.vehicles[0].armed, 15)
+    assert 9.9 <= waited <= 10.1
+    assert "Disarming: no take-off" in b.em.vehicles[0].statustext
+    if flavour == "ardupilot":
+        b.airborne(1, alt=3.0)  # armed, took off within the delay
+        b.run(12.0)
+        assert b.em.vehicles[1].armed
