@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import queue
 import threading
 import time
@@ -19,6 +20,10 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+# pymavlink picks MAVLink 1 framing unless MAVLINK20 is set when it loads its dialect:
+# the agent speaks MAVLink 2 (signing and extension fields need it).
+os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink

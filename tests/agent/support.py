@@ -18,7 +18,10 @@ from vehicle_link.mission.schema import Scenario
 
 @asynccontextmanager
 async def emulated(
-    flavour: str, count: int = 1, scenario: Scenario | None = None
+    flavour: str,
+    count: int = 1,
+    scenario: Scenario | None = None,
+    signing_key: bytes | None = None,
 ) -> AsyncIterator[tuple[Emulator, list[str]]]:
     """`count` vehicles of `flavour` serving until the block ends (the emulator may also be
     closed inside the block); yields the emulator and each vehicle's connection string."""
@@ -27,7 +30,7 @@ async def emulated(
     base = free_port_block(count, stride, kind)
     emulator = Emulator(EmulatorConfig(
         count=count, flavour=flavour, base_port=base, px4_local_base=0, scenario=scenario,
-        vehicle=VehicleOptions(ready_delay=1.0),
+        vehicle=VehicleOptions(ready_delay=1.0), signing_key=signing_key,
     ))  # fmt: skip
     await emulator.start()
     stop = asyncio.Event()

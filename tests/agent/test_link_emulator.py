@@ -121,3 +121,23 @@ def test_connection_strings() -> None:
             parse_url(bad)
     with pytest.raises(UnsupportedAutopilotError, match="one of ardupilot, px4"):
         Autopilot.named("betaflight")
+
+
+async def _signed(key: bytes | None) -> int:
+    secret = bytes(range(32))
+    async with (
+        emulated("ardupilot", signing_key=secret) as (_, urls),
+        MavlinkLink(LinkConfig(urls[0], signing_key=key)) as link,
+    ):
+        heartbeat = await link.wait_autopilot(20.0)
+        assert heartbeat is not None  # the vehicle's own (signed) heartbeats arrive
+        if key is None:
+            return await link.command(400, 1.0, retries=2, timeout=1.0)
+        return await Autopilot.for_heartbeat(heartbeat)(link).arm_when_ready(15.0)
+
+
+def test_signed_link_commands_and_unsigned_ones_are_refused() -> None:
+    """With MAVLink 2 signing required by the vehicle, the agent's signed commands are
+    obeyed and an agent without the key gets no answer (reported, never assumed)."""
+    assert asyncio.run(_signed(bytes(range(32)))) == MAV_RESULT_ACCEPTED
+    assert asyncio.run(_signed(None)) == RESULT_TIMEOUT

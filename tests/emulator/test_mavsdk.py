@@ -10,7 +10,7 @@ from typing import Any, TypeVar
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -68,7 +68,16 @@ async def fly(url: str, expect_sysid: int, ardupilot: bool) -> dict[str, Any]:
         await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 4.5)
         start = await first(telemetry.subscribe_position_velocity_ned(), lambda _: True)
         await offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))  # east 2 m/s
-        await offboard.start()
+        for attempt in range(3):  # PX4 refuses OFFBOARD until the setpoints stream (> 2 Hz)
+            try:
+                await offboard.start()
+                break
+            except OffboardError:
+                if attempt == 2:
+                    raise
+                # MAVSDK keeps streaming; try again a few telemetry updates later
+                for _ in range(5):
+                    await first(telemetry.subscribe_position_velocity_ned(), lambda _: True)
         moved = await first(
             telemetry.subscribe_position_velocity_ned(),
             lambda pv: pv.position.east_m > start.position.east_m + 3.0,
