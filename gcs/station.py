@@ -24,13 +24,13 @@ import numpy as np
 
 from estimator import Observation as TrackObservation
 from estimator import TargetTracker, TrackerConfig
-from vehicle_link.agent import bus_clock
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
     Observation,
     TargetEstimate,
     VehicleState,
+    bus_clock,
 )
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.laws.checks import require_positive

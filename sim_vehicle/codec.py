@@ -32,21 +32,6 @@ def _signing_timestamp() -> int:
     return int((time.time() - _SIGNING_EPOCH) * 100_000)
 
 
-def read_key(data: bytes) -> bytes:
-    """A 32-byte signing key from a key file: raw 32 bytes, 64 hex digits, or a passphrase
-    (hashed with SHA-256, as MAVProxy's `signing setup` does)."""
-    text = data.strip()
-    if len(data) == 32:
-        return data
-    try:
-        raw = bytes.fromhex(text.decode("ascii"))
-        if len(raw) == 32:
-            return raw
-    except (UnicodeDecodeError, ValueError):
-        pass
-    return hashlib.sha256(text).digest()
-
-
 _HEADER = struct.Struct("<BBBBBBBHB")
 #: Messages without array fields: decoded by the fast path (everything else by pymavlink).
 _SIMPLE = {

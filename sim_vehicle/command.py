@@ -8,9 +8,9 @@ import signal
 import sys
 from pathlib import Path
 
-from sim_vehicle.codec import read_key
 from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
+from vehicle_link.mavlink_io import read_key
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 
 

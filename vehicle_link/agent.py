@@ -29,6 +29,7 @@ from vehicle_link.bus.schema import (
     Observation,
     StatusEvent,
     VehicleState,
+    bus_clock,
 )
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams, OwnState, formation_setpoint
@@ -71,11 +72,6 @@ class AgentConfig:
         keys.check_mission(self.mission)
         if not 1 <= self.vehicle_id <= MAX_ID:
             raise ValueError(f"id: vehicle ids are 1..{MAX_ID}, got {self.vehicle_id}")
-
-
-def bus_clock() -> float:
-    """The bus clock: UTC seconds."""
-    return time.time()
 
 
 class Agent:

@@ -16,7 +16,7 @@ from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
-from vehicle_link.mavlink_io import LinkConfig
+from vehicle_link.mavlink_io import LinkConfig, read_key
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
 
@@ -62,7 +62,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
     control = ControlParams(envelope=scenario.envelope, avoidance=scenario.avoidance)
     failsafe = FailsafeParams(lost_action=args.lost_action)
-    key = args.signing_key.read_bytes() if args.signing_key else None
+    key = None
+    if args.signing_key:
+        try:
+            key = read_key(args.signing_key.read_bytes())
+        except OSError as exc:
+            raise ScenarioError(
+                f"--signing-key: cannot read {args.signing_key}: {exc.strerror or exc}"
+            ) from None
     if args.all:
         template, default_port, stride = LAYOUTS[args.layout]
         base = args.base_port or default_port

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import os
 import queue
 import threading
@@ -73,6 +74,21 @@ def parse_url(url: str) -> tuple[str, int | None]:
     raise ValueError(
         f"url: {url!r} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD"
     )
+
+
+def read_key(data: bytes) -> bytes:
+    """A 32-byte signing key from a key file: raw 32 bytes, 64 hex digits, or a passphrase
+    (hashed with SHA-256, as MAVProxy's `signing setup` does)."""
+    text = data.strip()
+    if len(data) == 32:
+        return data
+    try:
+        raw = bytes.fromhex(text.decode("ascii"))
+        if len(raw) == 32:
+            return raw
+    except (UnicodeDecodeError, ValueError):
+        pass
+    return hashlib.sha256(text).digest()
 
 
 class MavlinkLink:

@@ -10,9 +10,9 @@ import pytest
 
 from tests.agent.support import emulated
 from tests.netutil import zenoh_endpoint
-from vehicle_link.agent import Agent, AgentConfig, bus_clock
+from vehicle_link.agent import Agent, AgentConfig
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState, encode
+from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState, bus_clock, encode
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import FailsafeParams

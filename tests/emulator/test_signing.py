@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-from sim_vehicle.codec import read_key
 from sim_vehicle.emulator import EmulatorConfig
 from tests.emulator.support import running
+from vehicle_link.mavlink_io import read_key
 
 KEY = hashlib.sha256(b"swarm test key").digest()
 

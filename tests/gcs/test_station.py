@@ -12,9 +12,14 @@ import pytest
 
 from gcs.station import GroundStation, StationConfig
 from tests.netutil import zenoh_endpoint
-from vehicle_link.agent import bus_clock
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import FormationCommand, Observation, TargetEstimate, VehicleState
+from vehicle_link.bus.schema import (
+    FormationCommand,
+    Observation,
+    TargetEstimate,
+    VehicleState,
+    bus_clock,
+)
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.laws.guidance import centre_velocity
 from vehicle_link.mission.loader import load_scenario

@@ -19,6 +19,7 @@ schema validation of `decode` costs more than the codec itself (about 80 µs a s
 from __future__ import annotations
 
 import math
+import time
 import typing
 from dataclasses import dataclass, fields
 from typing import Any, Final, TypeVar
@@ -55,6 +56,11 @@ Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 #: Obstacle box: centre x, y, z and half-extents l1, l2, l3 (m).
 Box = tuple[float, float, float, float, float, float]
+
+
+def bus_clock() -> float:
+    """The bus clock: UTC seconds (every `t` on the bus)."""
+    return time.time()
 
 
 class BusDecodeError(ValueError):
