@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 
 from tests.strategies import SETTINGS
 from vehicle_link.bus.schema import (
+    MESSAGE_TYPES,
     SCHEMA_VERSION,
+    ActionRequest,
     BusDecodeError,
     FormationCommand,
     Observation,
@@ -62,6 +64,8 @@ EXAMPLES = [
         status="confirmed",
     ),
     StatusEvent(id=1, t=4.0, seq=2, status="holding", detail="no formation command for 1.0 s"),
+    ActionRequest(t=5.0, seq=1, action="land", vehicles=(2, 3), origin="gcs"),
+    ActionRequest(t=5.0, seq=2, action="arm-takeoff"),
 ]
 
 
@@ -140,9 +144,23 @@ def test_command_checks() -> None:
             decode(msgpack.packb({**data, **change}), FormationCommand)
 
 
+def test_action_checks() -> None:
+    data = {"_schema": SCHEMA_VERSION, "_type": "action", "t": 1.0, "seq": 1}
+    for change, reason in [
+        ({"action": "dance"}, "action: one of arm-takeoff"),
+        ({"action": "land", "vehicles": [0]}, "vehicles: vehicle ids"),
+        ({}, "action: missing required key"),
+    ]:
+        with pytest.raises(BusDecodeError, match=rf"^{reason}"):
+            decode(msgpack.packb({**data, **change}), ActionRequest)
+    everyone = ActionRequest(t=1.0, seq=1, action="hold")
+    assert everyone.applies_to(7)
+    assert not ActionRequest(t=1.0, seq=1, action="hold", vehicles=(1,)).applies_to(7)
+
+
 @SETTINGS
 @given(st.binary(max_size=400))
 def test_random_bytes_never_raise_anything_else(payload: bytes) -> None:
-    for kind in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent):
+    for kind in MESSAGE_TYPES:
         with contextlib.suppress(BusDecodeError):
             decode(payload, kind)

@@ -3,6 +3,8 @@
 swarm/<mission>/vehicle/<id>/state         VehicleState
 swarm/<mission>/vehicle/<id>/observation   Observation
 swarm/<mission>/vehicle/<id>/status        StatusEvent
+swarm/<mission>/action                     ActionRequest (operator actions; the request
+                                           lists the vehicles it is for, empty = all)
 swarm/<mission>/formation/command          FormationCommand
 swarm/<mission>/target/estimate            TargetEstimate
 swarm/<mission>/presence/vehicle/<id>      liveliness token of an agent
@@ -34,6 +36,10 @@ def vehicle(mission: str, vehicle_id: int | str, topic: str) -> str:
 
 def formation_command(mission: str) -> str:
     return f"{ROOT}/{check_mission(mission)}/formation/command"
+
+
+def action(mission: str) -> str:
+    return f"{ROOT}/{check_mission(mission)}/action"
 
 
 def target_estimate(mission: str) -> str:

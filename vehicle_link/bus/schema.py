@@ -51,6 +51,10 @@ STATUSES: Final = (
     "stopped",
 )
 TRACK_STATUSES: Final = ("tentative", "confirmed", "coasting", "lost")
+#: Operator actions a ground station may request of agents (`ActionRequest.action`):
+#: arm and take off (then join the formation), start (fly the formation again after a
+#: hold), hold position, land, return to launch.
+ACTIONS: Final = ("arm-takeoff", "start", "hold", "land", "rtl")
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -228,13 +232,50 @@ class StatusEvent:
             raise ValueError("detail: longer than 500 characters")
 
 
+@dataclass(frozen=True)
+class ActionRequest:
+    """An operator's action for some agents: `vehicles` lists the ids it is for (empty:
+    every agent of the mission); `origin` names who asked (for the log)."""
+
+    t: float
+    seq: int
+    action: str
+    vehicles: tuple[int, ...] = ()
+    origin: str = ""
+
+    TYPE: typing.ClassVar[str] = "action"
+
+    def __post_init__(self) -> None:
+        _check_header(self)
+        if self.action not in ACTIONS:
+            raise ValueError(f"action: one of {', '.join(ACTIONS)}, got {self.action!r}")
+        for vid in self.vehicles:
+            _check_id("vehicles", vid)
+        if len(self.origin) > 100:
+            raise ValueError("origin: longer than 100 characters")
+
+    def applies_to(self, vehicle_id: int) -> bool:
+        return not self.vehicles or vehicle_id in self.vehicles
+
+
 def _any_large(values: tuple[float, ...]) -> bool:
     return any(abs(v) > MAX_COORD for v in values)
 
 
-Message = VehicleState | Observation | FormationCommand | TargetEstimate | StatusEvent
-M = TypeVar("M", VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
-MESSAGE_TYPES = (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
+Message = (
+    VehicleState | Observation | FormationCommand | TargetEstimate | StatusEvent | ActionRequest
+)
+M = TypeVar(
+    "M", VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent, ActionRequest
+)
+MESSAGE_TYPES = (
+    VehicleState,
+    Observation,
+    FormationCommand,
+    TargetEstimate,
+    StatusEvent,
+    ActionRequest,
+)
 _FIELD_NAMES = {kind.TYPE: tuple(f.name for f in fields(kind)) for kind in MESSAGE_TYPES}
 
 

@@ -15,23 +15,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self, TypeVar
+from typing import Any, Self
 
 import zenoh
 
-from vehicle_link.bus.schema import (
-    BusDecodeError,
-    FormationCommand,
-    Message,
-    Observation,
-    StatusEvent,
-    TargetEstimate,
-    VehicleState,
-    decode,
-    encode,
-)
+from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
 
-M = TypeVar("M", VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
 BUS_MODES = ("peer", "client", "router")
 
 
