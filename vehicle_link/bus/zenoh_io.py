@@ -154,6 +154,15 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key, handler))
 
+    def subscribe_raw(self, key: str, on_payload: Callable[[str, bytes], None]) -> None:
+        """Call on_payload(key, payload) on the loop for every sample on key, undecoded
+        (recorders and monitors; they decode, or count, themselves)."""
+
+        def handler(sample: zenoh.Sample) -> None:
+            self._post(on_payload, str(sample.key_expr), sample.payload.to_bytes())
+
+        self._declared.append(self.session.declare_subscriber(key, handler))
+
     def _deliver(self, on_message: Callable[[str, M], None], key: str, message: M) -> None:
         self.received[key] += 1
         on_message(key, message)
