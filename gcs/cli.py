@@ -13,17 +13,19 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from gcs import action_command
 from gcs import command as gcs_command
+from gcs import plot as plot_command
+from gcs import replay as replay_command
+from gcs.progress import LazyProgress
 from sim_vehicle import command as emulate_command
 from vehicle_link import command as agent_command
+from vehicle_link.bus import router as router_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
 
 EXIT_BAD_INPUT = 2
-#: Runs are shown with a progress bar once they have taken this long (s).
-PROGRESS_AFTER = 1.0
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -39,37 +41,6 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-class _LazyProgress:
-    """A progress bar that appears only for runs taking longer than PROGRESS_AFTER."""
-
-    def __init__(self, total: float, label: str) -> None:
-        self._start = time.monotonic()
-        self._total = total
-        self._label = label
-        self._bar: Progress | None = None
-        self._task = TaskID(0)
-
-    def __call__(self, sim_time: float) -> None:
-        if self._bar is None:
-            if time.monotonic() - self._start < PROGRESS_AFTER:
-                return
-            self._bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TextColumn("{task.completed:.1f}/{task.total:.0f} s simulated"),
-                TimeRemainingColumn(),
-                console=Console(stderr=True),
-                transient=True,
-            )
-            self._bar.start()
-            self._task = self._bar.add_task(self._label, total=self._total)
-        self._bar.update(self._task, completed=sim_time)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-
 def _cmd_sim(args: argparse.Namespace) -> int:
     from gcs.figures import render_run_figure
     from gcs.metrics import compute_metrics
@@ -83,7 +54,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     out.mkdir(parents=True, exist_ok=True)
 
-    progress = _LazyProgress(options.duration or scenario.duration, f"sim {scenario.name}")
+    progress = LazyProgress(options.duration or scenario.duration, f"sim {scenario.name}")
     started = time.perf_counter()
     try:
         traj = simulate(scenario, options, progress)
@@ -107,6 +78,43 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _cmd_up(args: argparse.Namespace) -> int:
+    from gcs.up import ChildFailedError, UpOptions, up
+
+    try:
+        options = UpOptions(
+            scenario=args.scenario,
+            out=Path(args.out),
+            seed=args.seed,
+            duration=args.duration,
+            flavour=args.flavour,
+            join_timeout=args.join_timeout,
+        )
+    except ValueError as exc:
+        raise ScenarioError(f"--{exc}") from None
+    try:
+        metrics, folder = up(options)
+    except (ChildFailedError, TimeoutError, ValueError) as exc:
+        print(f"swarm up: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(metrics, indent=2))
+    _print_metrics_table(metrics)
+    print(f"flight folder: {folder}\nfigure: {folder / 'figure.png'}", file=sys.stderr)
+    return 0
+
+
+def _print_metrics_table(metrics: dict[str, object]) -> None:
+    table = Table(title=f"{metrics.get('scenario')}: metrics")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, value in metrics.items():
+        if isinstance(value, float):
+            table.add_row(key, f"{value:.4g}")
+        elif isinstance(value, int | str | bool) or value is None:
+            table.add_row(key, str(value))
+    Console(stderr=True).print(table)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,9 +142,39 @@ def build_parser() -> argparse.ArgumentParser:
     gcs_command.add_arguments(p_gcs)
     p_gcs.set_defaults(func=gcs_command.run)
 
+    p_action = sub.add_parser("action", help="ask the agents for an action (take-off, land, ...)")
+    action_command.add_arguments(p_action)
+    p_action.set_defaults(func=action_command.run)
+
     p_emu = sub.add_parser("emulate", help="emulate N MAVLink vehicles (ArduPilot or PX4 SITL)")
     emulate_command.add_arguments(p_emu)
     p_emu.set_defaults(func=emulate_command.run)
+
+    p_up = sub.add_parser(
+        "up", help="fly a scenario end to end: emulator, agents and ground station on loopback"
+    )
+    p_up.add_argument("scenario", help="built-in scenario name or path")
+    p_up.add_argument("--out", default="runs", help="parent of the flight folder (default runs)")
+    p_up.add_argument("--seed", type=int, default=0, help="emulator random seed (default 0)")
+    p_up.add_argument("--duration", type=float, help="s flown in formation (default: scenario's)")
+    p_up.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
+    p_up.add_argument(
+        "--join-timeout", type=float, default=90.0, help="s allowed to take off and join"
+    )
+    p_up.set_defaults(func=_cmd_up)
+
+    p_replay = sub.add_parser("replay", help="recompute the estimate and metrics of a flight")
+    p_replay.add_argument("folder", help="flight folder (written by `swarm up` or `swarm gcs`)")
+    p_replay.set_defaults(func=replay_command.run)
+
+    p_plot = sub.add_parser("plot", help="draw the run figure of a flight or sim folder")
+    p_plot.add_argument("folder", help="flight folder or `swarm sim` output folder")
+    p_plot.add_argument("--out", help="figure path (default FOLDER/figure.png)")
+    p_plot.set_defaults(func=plot_command.run)
+
+    p_router = sub.add_parser("router", help="route the swarm bus between hosts (Zenoh router)")
+    router_command.add_arguments(p_router)
+    p_router.set_defaults(func=router_command.run)
     return parser
 
 

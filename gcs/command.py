@@ -1,5 +1,5 @@
-"""`swarm gcs --mission S --headless`: the ground station core on the bus (the live view,
-group actions and recording come with issue #5)."""
+"""`swarm gcs --mission S [--headless]`: the ground station on the bus, with the live
+terminal view (and its action keys) unless --headless, where it logs instead."""
 
 from __future__ import annotations
 
@@ -7,11 +7,20 @@ import argparse
 import asyncio
 import logging
 import signal
+import sys
 from pathlib import Path
 
+from rich.console import Console
+from rich.logging import RichHandler
+
+from gcs.live_view import run_live_view
+from gcs.recording import BusRecorder, start_flight_folder
 from gcs.station import GroundStation, StationConfig
+from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.mission.loader import ScenarioError, load_scenario
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,35 +31,64 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="paper-1",
         help="scenario or mission file (default paper-1)",
     )
-    p.add_argument("--headless", action="store_true", help="no terminal view (the only mode yet)")
+    p.add_argument(
+        "--headless",
+        action="store_true",
+        help="no terminal view: log lines only (also the mode without a terminal)",
+    )
     p.add_argument("--rate", type=float, default=10.0, help="command rate, Hz (default 10)")
-    p.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
-    p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="FOLDER",
+        help="write the flight folder here: the scenario and every bus message (bus.jsonl)",
+    )
+    add_bus_arguments(p)
 
 
-async def _main(config: StationConfig, bus_config: BusConfig) -> None:
+async def _main(
+    config: StationConfig,
+    bus_config: BusConfig,
+    console: Console | None,
+    recorder: BusRecorder | None = None,
+) -> None:
+    """Run the station, and the view when given a console, until SIGINT or SIGTERM (or q in
+    the view)."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     async with Bus(bus_config) as bus:
-        await GroundStation(config, bus).run(stop)
+        if recorder is not None:
+            recorder.attach(bus)
+        station = GroundStation(config, bus)
+        async with asyncio.TaskGroup() as tasks:
+            tasks.create_task(station.run(stop))
+            if console is not None:
+                tasks.create_task(run_live_view(station, stop, console))
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     try:
         config = StationConfig(scenario=scenario, rate=args.rate)
-        bus_config = BusConfig(
-            mode=args.zenoh_mode,
-            connect=tuple(args.zenoh_connect),
-            listen=tuple(args.zenoh_listen),
-            config_file=args.zenoh_config,
-        )
+        bus_config = bus_config_of(args)
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    asyncio.run(_main(config, bus_config))
+    console = None if args.headless or not sys.stdout.isatty() else Console()
+    if console is None:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+        if not args.headless:
+            log.warning("stdout is not a terminal: running headless")
+    else:  # warnings only, drawn by the view's console
+        logging.basicConfig(level=logging.WARNING, handlers=[RichHandler(console=console)])
+    recorder = None
+    if args.record is not None:
+        start_flight_folder(args.record, args.mission)
+        recorder = BusRecorder(args.record, scenario.name)
+    try:
+        asyncio.run(_main(config, bus_config, console, recorder))
+    finally:
+        if recorder is not None:
+            recorder.close()
     return 0

@@ -9,7 +9,10 @@ estimated target velocity, the member list, the sphere gains and the obstacles.
 
 Membership: a vehicle is a member while its presence token is alive, its state is younger
 than `member_max_age` and it reports `flying` or `holding`. Target lost (no usable
-estimate): the centre holds over the last estimate.
+estimate): the centre holds the orbit over the last estimate, or flies the expanding search
+circle around it (`gcs.search`), as the mission's `formation.on_target_lost` says, until the
+track is confirmed again. The agents' status events are kept for displays; `snapshot()`
+gives everything a display shows, as one immutable record.
 """
 
 from __future__ import annotations
@@ -17,28 +20,65 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimator import Estimate, TargetTracker, TrackerConfig
 from estimator import Observation as TrackObservation
-from estimator import TargetTracker, TrackerConfig
+from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
     Observation,
+    StatusEvent,
     TargetEstimate,
+    Vec3,
     VehicleState,
     bus_clock,
 )
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.laws.checks import require_positive
-from vehicle_link.laws.guidance import centre_step
+from vehicle_link.laws.guidance import CentreStep, centre_step
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
 MEMBER_STATUSES = ("flying", "holding")
+#: What the centre is doing: no target yet, orbiting the estimate, holding over the last
+#: estimate, flying the search pattern around it.
+GUIDANCE_MODES = ("waiting", "tracking", "holding", "searching")
+EVENTS_KEPT = 50
+RATE_WINDOW = 20  # commands over which the command rate is measured
+
+
+@dataclass(frozen=True)
+class StationSnapshot:
+    """What the station knows at time t (bus clock, s), for displays. states: the latest
+    state of every vehicle heard from, by id; present: ids with a live presence token;
+    estimate: the track at the last step (None before the first step); guidance: one of
+    GUIDANCE_MODES; search_radius: the search circle's radius now (m), None unless
+    searching; command_rate: Hz over the last RATE_WINDOW commands; drops: bus payloads
+    dropped, ((key, reason), count) sorted by key; events: the latest status events, oldest
+    first."""
+
+    t: float
+    mission: str
+    states: tuple[VehicleState, ...]
+    present: frozenset[int]
+    members: tuple[int, ...]
+    leader: int | None
+    centre: Vec3
+    r_a: float
+    r_d: float
+    estimate: Estimate | None
+    guidance: str
+    search_radius: float | None
+    commands_sent: int
+    command_rate: float
+    drops: tuple[tuple[tuple[str, str], int], ...]
+    events: tuple[StatusEvent, ...]
 
 
 @dataclass(frozen=True)
@@ -65,8 +105,16 @@ class GroundStation:
         self.states: dict[int, VehicleState] = {}
         self.present: set[int] = set()
         self.centre = np.array(config.scenario.formation.centre_start, dtype=float)
-        self.target: tuple[np.ndarray, np.ndarray] | None = None  # last usable (p_t, v_t)
+        cue = config.scenario.tracking.cue  # the operator's cue stands in for an estimate
+        self.target: tuple[np.ndarray, np.ndarray] | None = (  # last usable (p_t, v_t)
+            None if cue is None else (np.array(cue, dtype=float), np.zeros(2))
+        )
+        self.estimate: Estimate | None = None
+        self.guidance = "waiting"
+        self.events: deque[StatusEvent] = deque(maxlen=EVENTS_KEPT)
         self.commands_sent = 0
+        self._command_times: deque[float] = deque(maxlen=RATE_WINDOW)
+        self._search: tuple[float, float] | None = None  # (start time s, start radius m)
         self._seq = 0
         self._last_step: float | None = None
         self._wake = asyncio.Event()
@@ -77,6 +125,9 @@ class GroundStation:
     # --- bus inputs ------------------------------------------------------------------------
     def _on_state(self, _key: str, state: VehicleState) -> None:
         self.states[state.id] = state
+
+    def _on_status(self, _key: str, event: StatusEvent) -> None:
+        self.events.append(event)
 
     def _on_presence(self, key: str, alive: bool) -> None:
         vid = keys.vehicle_id_of(key)
@@ -122,6 +173,7 @@ class GroundStation:
         dt = 0.0 if self._last_step is None else min(max(now - self._last_step, 0.0), 1.0)
         self._last_step = now
         estimate = self.tracker.estimate_at(now)
+        self.estimate = estimate
         self._seq += 1
         if estimate.usable:
             self.target = (np.asarray(estimate.position), np.asarray(estimate.velocity))
@@ -139,16 +191,7 @@ class GroundStation:
         s = self.config.scenario
         if self.leader is not None and self.leader in self.states:
             self.centre = np.asarray(self.states[self.leader].p, dtype=float)
-        if self.target is None:
-            v_c = a_c = np.zeros(3)  # no target yet: the centre waits where it is
-        else:
-            p_t, v_t = self.target
-            if not estimate.usable:
-                v_t = np.zeros(2)  # lost: hold the orbit over the last estimate
-            if self.leader is None and dt > 0:  # the virtual centre flies on to now (RK2)
-                self.centre = centre_step(self.centre, p_t - v_t * dt, v_t, s.guidance, dt).p_next
-            step = centre_step(self.centre, p_t, v_t, s.guidance, 0.0)
-            v_c, a_c = step.v_c, step.a_c
+        v_c, a_c = self._guide(now, dt, estimate.usable)
         command = FormationCommand(
             t=now,
             seq=self._seq,
@@ -165,7 +208,80 @@ class GroundStation:
         )
         self.bus.publish(keys.formation_command(s.name), command)
         self.commands_sent += 1
+        self._command_times.append(now)
         return command
+
+    def _guide(self, now: float, dt: float, usable: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The centre command (v_c, a_c) at now; the virtual centre first flies on from the
+        previous step, dt s ago, to now (RK2)."""
+        if self.target is None:
+            return np.zeros(3), np.zeros(3)  # no target yet: the centre waits where it is
+        gains = self.config.scenario.guidance
+        pattern = self.config.scenario.formation.on_target_lost
+        p_t, v_t = self.target
+        law: Callable[[float, float], CentreStep]  # (seconds before now, step) -> CentreStep
+        if usable or pattern.behaviour == "hold":
+            self._set_guidance("tracking" if usable else "holding")
+            self._search = None
+            if not usable:
+                v_t = np.zeros(2)  # hold the orbit over the last estimate
+
+            def law(back: float, h: float) -> CentreStep:
+                return centre_step(self.centre, p_t - v_t * back, v_t, gains, h)
+
+        else:
+            if self._search is None:
+                self._search = (now, search_start_radius(self.centre, p_t, gains))
+            self._set_guidance("searching")
+            t0, r0 = self._search
+
+            def law(back: float, h: float) -> CentreStep:
+                return search_step(self.centre, p_t, now - t0 - back, r0, gains, pattern, h)
+
+        if self.leader is None and dt > 0:
+            self.centre = law(dt, dt).p_next
+        step = law(0.0, 0.0)
+        return step.v_c, step.a_c
+
+    def _set_guidance(self, mode: str) -> None:
+        if mode != self.guidance:
+            p_t = self.target[0] if self.target is not None else (np.nan, np.nan)
+            log.info("guidance: %s (target at %.1f, %.1f)", mode, p_t[0], p_t[1])
+            self.guidance = mode
+
+    def command_rate(self) -> float:
+        """Commands per second over the last RATE_WINDOW commands (0 before two)."""
+        times = self._command_times
+        span = times[-1] - times[0] if len(times) >= 2 else 0.0
+        return (len(times) - 1) / span if span > 0 else 0.0
+
+    def snapshot(self) -> StationSnapshot:
+        """The station's state now, for displays (cheap: nothing is recomputed but the
+        member list)."""
+        now = self.clock()
+        s = self.config.scenario
+        radius = None
+        if self._search is not None and self.guidance == "searching":
+            t0, r0 = self._search
+            radius = search_radius(now - t0, r0, s.formation.on_target_lost)
+        return StationSnapshot(
+            t=now,
+            mission=s.name,
+            states=tuple(self.states[vid] for vid in sorted(self.states)),
+            present=frozenset(self.present),
+            members=self.members(now),
+            leader=self.leader,
+            centre=_vec3(self.centre),
+            r_a=s.laws.r_a,
+            r_d=s.guidance.r_d,
+            estimate=self.estimate,
+            guidance=self.guidance,
+            search_radius=radius,
+            commands_sent=self.commands_sent,
+            command_rate=self.command_rate(),
+            drops=tuple(sorted(self.bus.drops.items())),
+            events=tuple(self.events),
+        )
 
     async def run(self, stop: asyncio.Event) -> None:
         mission = self.config.scenario.name
@@ -173,6 +289,7 @@ class GroundStation:
         self.bus.subscribe(
             keys.vehicle(mission, "*", "observation"), Observation, self._on_observation
         )
+        self.bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, self._on_status)
         self.bus.watch_presence(keys.vehicle_presence(mission, "*"), self._on_presence)
         self.bus.declare_presence(keys.gcs_presence(mission))
         period = 1.0 / self.config.rate

@@ -10,12 +10,18 @@ from pathlib import Path
 
 from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
-from vehicle_link.mavlink_io import read_key
+from vehicle_link.mavlink_io import read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--count", type=int, help="number of vehicles (default: the scenario's, or 1)")
+    p.add_argument(
+        "--first",
+        type=int,
+        default=0,
+        help="emulate the scenario's vehicles from index I on (0-based; default 0)",
+    )
     p.add_argument("--scenario", help="scenario (name or path): origin, start positions, model")
     p.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
     p.add_argument(
@@ -29,7 +35,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ready-delay", type=float, default=3.0, help="s until arming is possible")
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, hex or text)")
     p.add_argument("--record", help="write targets' ground truth and camera reports (.npz)")
+    p.add_argument(
+        "--truth-log",
+        type=Path,
+        help="stream the ground truth (targets, vehicles) to this JSON Lines file as it runs",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the cameras (default 0)")
+    p.add_argument(
+        "--targets-wait-airborne",
+        action="store_true",
+        help="targets wait at their start until every vehicle is near its start altitude",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
@@ -37,13 +53,14 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     key = None
     if args.signing_key:
         try:
-            key = read_key(Path(args.signing_key).read_bytes())
-        except OSError as exc:
-            raise ScenarioError(f"--signing-key: cannot read {args.signing_key}: {exc}") from None
-    count = args.count or (scenario.n_vehicles if scenario else 1)
+            key = read_key_file(Path(args.signing_key), "--signing-key")
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
+    count = args.count or (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
     try:
         return EmulatorConfig(
             count=count,
+            first=args.first,
             flavour=args.flavour,
             base_port=args.base_port,
             bind=args.bind,
@@ -53,6 +70,8 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             vehicle=VehicleOptions(ready_delay=args.ready_delay),
             seed=args.seed,
             record=bool(args.record),
+            truth_log=args.truth_log,
+            targets_wait_airborne=args.targets_wait_airborne,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None

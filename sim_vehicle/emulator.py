@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.fleet import GROUND_TOL, Fleet
 from sim_vehicle.telemetry import Geo, camera_tracking_geo_status
 from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
+from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
 from sim_vehicle.world import CameraConfig, World
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
@@ -29,6 +31,8 @@ DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
 GRID_SPACING = 5.0
 #: A message whose fields make the protocol handler fail is counted as bad, never fatal.
 HANDLER_ERRORS = (ValueError, TypeError, OverflowError, KeyError, IndexError, AttributeError)
+#: Airborne = within this many metres of the lowest scenario start altitude.
+AIRBORNE_MARGIN = 1.0
 #: A wall-clock lag (s) beyond which the clock stops trying to catch up.
 MAX_LAG = 0.5
 
@@ -36,9 +40,11 @@ MAX_LAG = 0.5
 @dataclass(frozen=True)
 class EmulatorConfig:
     """count vehicles of `flavour`; base_port 0 = ephemeral ports (tests). px4_local_base:
-    first local UDP port of the PX4 layout (None = base_port + 40, 0 = ephemeral)."""
+    first local UDP port of the PX4 layout (None = base_port + 40, 0 = ephemeral). first:
+    index of the scenario vehicle emulated as vehicle 0 (one host's share of a swarm)."""
 
     count: int = 1
+    first: int = 0
     flavour: str = "ardupilot"
     base_port: int | None = None
     bind: str = "127.0.0.1"
@@ -46,15 +52,23 @@ class EmulatorConfig:
     px4_local_base: int | None = None
     speedup: float = 1.0
     dt: float = 0.02
-    signing_key: bytes | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
     scenario: Scenario | None = None
     vehicle: VehicleOptions = field(default_factory=VehicleOptions)
     camera: CameraConfig = field(default_factory=CameraConfig)
     seed: int = 0
     #: keep ground truth and observations in memory (grows with the run; off for long runs)
     record: bool = True
+    #: write the ground truth to this JSON Lines file as the run goes (sim_vehicle.truth_log)
+    truth_log: Path | None = None
+    truth_rate: float = 10.0
+    #: targets wait at their start until every vehicle is airborne (near its scenario start
+    #: altitude): the run's t = 0 is then "swarm in the air", as in a headless run
+    targets_wait_airborne: bool = False
 
     def __post_init__(self) -> None:
+        if self.first < 0:
+            raise ValueError(f"first: must be >= 0, got {self.first}")
         if self.count < 1:
             raise ValueError(f"count: must be >= 1, got {self.count}")
         if self.flavour not in FLAVOURS:
@@ -73,12 +87,22 @@ def parking(config: EmulatorConfig) -> tuple[Origin, np.ndarray, float, VehicleM
     ground = s.terrain_height if s else 0.0
     homes = np.zeros((config.count, 3))
     for i in range(config.count):
-        if s is not None and i < s.n_vehicles:
-            homes[i, :2] = s.vehicles[i].position[:2]
+        if s is not None and config.first + i < s.n_vehicles:
+            homes[i, :2] = s.vehicles[config.first + i].position[:2]
         else:
             homes[i, :2] = (GRID_SPACING * (i % 10), GRID_SPACING * (i // 10))
     homes[:, 2] = ground
     return (s.origin if s else DEFAULT_ORIGIN), homes, ground, (s.vehicle if s else VehicleModel())
+
+
+def airborne_height(config: EmulatorConfig) -> float:
+    """Height above ground (m) from which a vehicle counts as airborne: AIRBORNE_MARGIN below
+    the lowest scenario start altitude of the emulated vehicles (GROUND_TOL without one)."""
+    s = config.scenario
+    if s is None or config.first >= s.n_vehicles:
+        return 2.0 * GROUND_TOL
+    starts = [v.position[2] - s.terrain_height for v in s.vehicles[config.first :]]
+    return max(min(starts) - AIRBORNE_MARGIN, 2.0 * GROUND_TOL)
 
 
 class Emulator:
@@ -91,8 +115,8 @@ class Emulator:
         self.fleet = Fleet(homes, model, ground, config.dt, np.random.default_rng(config.seed))
         self.geo = Geo(self.fleet, origin)
         self.vehicles = [
-            Vehicle(i, i % 254 + 1, flavour, self.fleet, self.geo, origin, config.vehicle)
-            for i in range(config.count)
+            Vehicle(i, sysid % 254 + 1, flavour, self.fleet, self.geo, origin, config.vehicle)
+            for i, sysid in enumerate(range(config.first, config.first + config.count))
         ]
         self.origin = origin
         s = config.scenario
@@ -107,6 +131,14 @@ class Emulator:
         )
         self.encoders = [Encoder(v.sysid, config.signing_key) for v in self.vehicles]
         self.endpoints: list[Endpoint] = []
+        if config.targets_wait_airborne:
+            self.world.targets_start = None
+        self._airborne = airborne_height(config) + ground
+        self.truth = (
+            None
+            if config.truth_log is None
+            else TruthLog(config.truth_log, config.truth_rate, config.speedup)
+        )
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -139,6 +171,8 @@ class Emulator:
         for ep in self.endpoints:
             with contextlib.suppress(Exception):
                 await ep.close()
+        if self.truth is not None:
+            self.truth.close()
 
     async def run(self, stop: asyncio.Event) -> None:
         await self.start()
@@ -217,6 +251,12 @@ class Emulator:
         for i in events.expired:
             self._send(int(i), self.vehicles[int(i)].on_deadline(t))
         self._auto_disarm(t)
+        if self.world.targets_start is None and bool(np.all(self.fleet.p[:, 2] >= self._airborne)):
+            self.world.targets_start = t
+            if self.truth is not None:
+                self.truth.event("targets-start", t)
+        if self.truth is not None:
+            self.truth.tick(self.fleet, self.world)
         if self.world.targets or len(self.world.box_centres):
             sigma_vel = self.config.camera.sigma_vel
             for obs in self.world.observe(self.fleet):

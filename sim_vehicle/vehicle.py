@@ -88,6 +88,9 @@ class Vehicle:
         self.last_setpoint: sp.Setpoint | None = None
         self.setpoints_ignored = 0
         self.setpoints_rejected = 0
+        #: Called with (simulated time s, decoded setpoint) for every SET_POSITION_TARGET_*
+        #: addressed to this vehicle, followed or not (a recorder of what arrived).
+        self.on_setpoint: Callable[[float, sp.Setpoint | sp.Rejected], None] | None = None
         self.statustext: list[str] = []
         self._apply_params()
         self._commands: dict[int, Callable[[list[float], float, Any], int]] = {
@@ -486,12 +489,14 @@ class Vehicle:
 
     def _setpoint(self, msg: Any, t: float) -> None:
         f, i = self.fleet, self.i
+        decoded = sp.decode(msg, f.home[i], f.p[i], float(f.heading[i]), self.origin)
+        if self.on_setpoint is not None:
+            self.on_setpoint(t, decoded)
         if self.ardupilot and (
             self.behaviour != Behaviour.GUIDED or self.landed_state() == LANDED_ON_GROUND
         ):  # ArduCopter: only in GUIDED, and not while landed (take off first)
             self.setpoints_ignored += 1
             return
-        decoded = sp.decode(msg, f.home[i], f.p[i], float(f.heading[i]), self.origin)
         if isinstance(decoded, sp.Rejected):
             self.setpoints_rejected += 1
             if self.ardupilot:

@@ -107,13 +107,19 @@ class World:
         self.rng = np.random.default_rng(seed)
         self.record = Record()
         self.next_frame = 0.0
+        #: simulated time (s) the targets' scenario clock started; None: still waiting
+        self.targets_start: float | None = 0.0
 
     def truth(self, t: float) -> tuple[Array, Array]:
-        """Target positions and velocities (M, 3), ENU, at time t (s)."""
+        """Target positions and velocities (M, 3), ENU, at simulated time t (s); a target
+        whose clock has not started waits at its start, still."""
         if not self.targets:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        states = [tgt.state_at(t, self.terrain) for tgt in self.targets]
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        start = self.targets_start
+        local = 0.0 if start is None else max(t - start, 0.0)
+        states = [tgt.state_at(local, self.terrain) for tgt in self.targets]
+        vel = np.array([s[1] for s in states]) * (0.0 if start is None else 1.0)
+        return np.array([s[0] for s in states]), vel
 
     def clearance(self, p: Array) -> Array:
         """(N,) distance (m) from each position to the nearest obstacle box; negative inside

@@ -4,7 +4,14 @@ Per agent: a `MavlinkLink` (one reader), the `Autopilot` profile detected from t
 HEARTBEAT, and the bus. The control loop runs at `rate` Hz and also right away whenever a
 formation command arrives (event-driven, the period is the floor rate). Each step decides
 the failsafe action, computes the setpoint and streams it, and publishes the vehicle state.
-Every status transition is logged and published as a StatusEvent.
+Operator actions (`ActionRequest`) are acted on one at a time, as are launches. Every
+status transition and every action's outcome is logged and published as a StatusEvent.
+
+A link session lasts from the autopilot's heartbeat until it is lost (no heartbeat for the
+failsafe's heartbeat_timeout). Then the agent reports `link-lost` and waits for the vehicle:
+a stream link (TCP, serial) is closed and opened again, a datagram link (UDP) is kept.
+When a heartbeat comes back it detects the autopilot again, asks for its streams again and
+takes the vehicle over as `failsafe.after_reconnect` says: launch it again, resume, or wait.
 """
 
 from __future__ import annotations
@@ -21,19 +28,31 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_link.autopilot import Autopilot
+from vehicle_link.actions import Step, remember, respond, screen
+from vehicle_link.autopilot import Autopilot, result_name
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     MAX_ID,
+    ActionRequest,
+    BusDecodeError,
     FormationCommand,
     Observation,
     StatusEvent,
     VehicleState,
     bus_clock,
+    decode,
 )
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams, OwnState, formation_setpoint
-from vehicle_link.failsafe import Action, Decision, FailsafeParams, decide
+from vehicle_link.failsafe import (
+    Action,
+    Decision,
+    FailsafeParams,
+    Phase,
+    Resume,
+    after_reconnect,
+    decide,
+)
 from vehicle_link.frames import geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope
@@ -46,15 +65,30 @@ log = logging.getLogger(__name__)
 LAUNCH_ATTEMPTS = 5
 #: Seconds between attempts to open a MAVLink connection that refuses.
 RECONNECT_DELAY = 1.0
+#: Height above home (m) over which an armed vehicle counts as in the air.
+AIRBORNE_HEIGHT = 0.5
+#: How the agent launches: on the first formation command, or on an arm-takeoff request.
+LAUNCH_MODES = ("auto", "on-request")
+#: Connection strings of datagram links: kept open while the vehicle is away.
+DATAGRAM_PREFIXES = ("udpin:", "udpout:", "udp:")
+#: The agent's phase for each way of taking a vehicle over again.
+PHASE_OF = {
+    Resume.WAIT: Phase.GROUND,
+    Resume.LAUNCH: Phase.LAUNCHING,
+    Resume.RESUME: Phase.FLYING,
+    Resume.LEAVE: Phase.LANDING,
+}
 #: Telemetry the agent needs, message id -> Hz; GLOBAL_POSITION_INT (33) comes at the
 #: control rate (at least 20 Hz): the sphere law closes its loop on it.
-STREAMS = {33: 20.0, 32: 10.0, 1: 2.0, 245: 2.0}  # GPI, LOCAL_POSITION_NED, SYS_STATUS, EXT
+STREAMS = {33: 20.0, 1: 2.0, 245: 2.0}  # GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE
 
 
 @dataclass(frozen=True)
 class AgentConfig:
     """vehicle_id: the agent's bus identity; mission: bus mission name; rate: control loop
-    floor rate (Hz); takeoff_altitude: first climb (m above home) before joining."""
+    floor rate (Hz); takeoff_altitude: first climb (m above home) before joining; launch:
+    one of LAUNCH_MODES; connect_timeout: s allowed for the first heartbeat, the position
+    estimate, arming."""
 
     vehicle_id: int
     mission: str
@@ -66,24 +100,72 @@ class AgentConfig:
     rate: float = 20.0
     takeoff_altitude: float = 3.0
     connect_timeout: float = 30.0
+    launch: str = "auto"
 
     def __post_init__(self) -> None:
         require_positive(self, "rate", "takeoff_altitude", "connect_timeout")
+        if self.launch not in LAUNCH_MODES:
+            raise ValueError(f"launch: one of {', '.join(LAUNCH_MODES)}, got {self.launch!r}")
         keys.check_mission(self.mission)
         if not 1 <= self.vehicle_id <= MAX_ID:
             raise ValueError(f"id: vehicle ids are 1..{MAX_ID}, got {self.vehicle_id}")
 
 
-class Agent:
-    """One vehicle's agent. `await Agent(config, bus).run(stop)` flies until stop is set."""
+class MissionFeed:
+    """What the agents of one process read from the bus, subscribed to once for all of
+    them: the latest state of every vehicle, the formation commands and the operator
+    requests, each decoded once and handed to every agent. The process's own agents put
+    their states in the table directly; only the others' are decoded. (With 50 agents in
+    one process, decoding every state once per agent took more than a core.)"""
 
-    def __init__(self, config: AgentConfig, bus: Bus, clock: Callable[[], float] = bus_clock):
+    def __init__(self, bus: Bus, mission: str) -> None:
+        self.bus, self.mission = bus, mission
+        self.states: dict[int, VehicleState] = {}
+        self.agents: dict[int, Agent] = {}
+        bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state)
+        bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
+        bus.subscribe(keys.action(mission), ActionRequest, self._on_action)
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        if keys.vehicle_id_of(key) in self.agents:
+            return  # one of ours: already in the table
+        try:
+            state = decode(payload, VehicleState)
+        except BusDecodeError as exc:
+            self.bus.drops[(key, str(exc))] += 1
+            return
+        self.states[state.id] = state
+
+    def _on_command(self, _key: str, command: FormationCommand) -> None:
+        for agent in self.agents.values():
+            agent.on_command(command)
+
+    def _on_action(self, _key: str, request: ActionRequest) -> None:
+        for agent in self.agents.values():
+            agent.on_action(request)
+
+
+class Agent:
+    """One vehicle's agent. `await Agent(config, bus).run(stop)` flies until stop is set.
+    The agents of one process share one `MissionFeed` (`swarm agent --all` does); without
+    one, an agent subscribes for itself."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        bus: Bus,
+        clock: Callable[[], float] = bus_clock,
+        feed: MissionFeed | None = None,
+    ):
+        if feed is not None and feed.mission != config.mission:
+            raise ValueError(f"feed: of mission {feed.mission!r}, not {config.mission!r}")
         self.config = config
         self.bus = bus
         self.clock = clock
         self.status = "starting"
         self.command: FormationCommand | None = None
         self.command_time: float | None = None
+        self._feed = feed
         self.neighbours: dict[int, VehicleState] = {}
         self.own: OwnState | None = None
         self.decision: Decision | None = None
@@ -94,10 +176,16 @@ class Agent:
         self._commanded = asyncio.Event()  # a ground station is there: time to launch
         self._prestreamed = asyncio.Event()  # setpoints have streamed `prestream` seconds
         self._streaming_since: float | None = None
-        self._autopilot: Autopilot | None = None
+        self._autopilot: Autopilot | None = None  # set while a link session is up
         self._link: MavlinkLink | None = None
-        self._flying = False
-        self._final_action_sent = False
+        self.phase = Phase.GROUND
+        self._held = False  # an operator's hold, until start
+        self._launched: float | None = None  # bus clock time of the last launch
+        self._auto_launch = config.launch == "auto"  # the first command launches
+        self._lost = asyncio.Event()  # this link session's heartbeat is lost
+        self._commanding = asyncio.Lock()  # one launch or operator action at a time
+        self._requests: asyncio.Queue[ActionRequest] = asyncio.Queue()
+        self._seen: frozenset[tuple[float, int]] = frozenset()
         self.observations_dropped: Counter[str] = Counter()
 
     # --- bus -----------------------------------------------------------------------------
@@ -106,8 +194,12 @@ class Agent:
         return self._seq
 
     def _set_status(self, status: str, detail: str) -> None:
-        if status == self.status:
-            return
+        """Move to status (logged and published); nothing if it is the current one."""
+        if status != self.status:
+            self._event(status, detail)
+
+    def _event(self, status: str, detail: str) -> None:
+        """Log and publish a StatusEvent, also when the status stays the same."""
         log.info("vehicle %d: %s -> %s (%s)", self.config.vehicle_id, self.status, status, detail)
         self.status = status
         event = StatusEvent(
@@ -119,7 +211,7 @@ class Agent:
         )
         self.bus.publish(keys.vehicle(self.config.mission, self.config.vehicle_id, "status"), event)
 
-    def _on_command(self, _key: str, command: FormationCommand) -> None:
+    def on_command(self, command: FormationCommand) -> None:
         if (
             self.command is not None
             and command.seq <= self.command.seq
@@ -130,9 +222,8 @@ class Agent:
         self._commanded.set()
         self._wake.set()
 
-    def _on_neighbour(self, _key: str, state: VehicleState) -> None:
-        if state.id != self.config.vehicle_id:
-            self.neighbours[state.id] = state
+    def on_action(self, request: ActionRequest) -> None:
+        self._requests.put_nowait(request)
 
     # --- vehicle ---------------------------------------------------------------------------
     def _on_position(self, msg: Message) -> None:
@@ -190,13 +281,36 @@ class Agent:
             status=self.status,
             battery=remaining,
         )
+        self.neighbours[state.id] = state  # the process's own agents see it at once
         self.bus.publish(keys.vehicle(self.config.mission, self.config.vehicle_id, "state"), state)
 
-    async def _connect(self, link: MavlinkLink) -> Autopilot:
-        self._set_status("connecting", f"waiting for a heartbeat on {self.config.link.url}")
-        heartbeat = await link.wait_autopilot(self.config.connect_timeout)
-        if heartbeat is None:
-            raise TimeoutError(f"no autopilot heartbeat on {self.config.link.url}")
+    # --- link sessions ---------------------------------------------------------------------
+    async def _open(self, stop: asyncio.Event) -> MavlinkLink | None:
+        """A newly opened link (retried while the connection is refused); None if stopped."""
+        link = MavlinkLink(self.config.link)
+        while not stop.is_set():  # an autopilot that is not up yet: keep trying, as a GCS does
+            try:
+                await link.open()
+            except OSError as exc:
+                if self.status != "link-lost":
+                    self._set_status("connecting", f"{self.config.link.url}: {exc.strerror or exc}")
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), RECONNECT_DELAY)
+                continue
+            link.subscribe("GLOBAL_POSITION_INT", self._on_position)
+            link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)
+            return link
+        return None
+
+    async def _heartbeat(self, link: MavlinkLink, timeout: float) -> Message | None:
+        """The autopilot's heartbeat: the latest if fresh, else the next (None after timeout
+        s). The link keeps `heartbeat` to the target autopilot's own."""
+        if link.heartbeat_age() <= self.config.failsafe.heartbeat_timeout:
+            return link.heartbeat
+        return await link.wait_message("HEARTBEAT", timeout, lambda m: m is link.heartbeat)
+
+    async def _connect(self, link: MavlinkLink, heartbeat: Message) -> tuple[Autopilot, Message]:
+        """The autopilot's profile, its streams asked for, and its first position."""
         if self.config.autopilot == "auto":
             profile = Autopilot.for_heartbeat(heartbeat)
         else:
@@ -204,30 +318,143 @@ class Agent:
         autopilot = profile(link)
         results = await autopilot.request_streams({**STREAMS, 33: max(20.0, self.config.rate)})
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
-        link.subscribe("GLOBAL_POSITION_INT", self._on_position)
-        link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)
         position = await link.wait_message("GLOBAL_POSITION_INT", self.config.connect_timeout)
         if position is None:
             raise TimeoutError("no GLOBAL_POSITION_INT: the position estimate is not streaming")
         self._on_position(position)
-        self._set_status("ready", f"{profile.name}, position estimate streaming")
-        return autopilot
+        return autopilot, position
 
-    async def _launch(self, autopilot: Autopilot, link: MavlinkLink) -> None:
-        """Arm, then the autopilot's own way into setpoint flight; setpoints stream meanwhile."""
-        self._set_status("taking-off", "arming")
+    async def _session(self, link: MavlinkLink, heartbeat: Message, stop: asyncio.Event) -> bool:
+        """Fly over a link from a heartbeat until stop (False) or until the heartbeat is lost
+        (True): take the vehicle over, act on operator requests meanwhile."""
+        self._lost.clear()
+        async with asyncio.TaskGroup() as tasks:
+            work = [
+                tasks.create_task(self._take_over(link, heartbeat)),
+                tasks.create_task(self._serve_requests()),
+            ]
+            ends = [tasks.create_task(self._lost.wait()), tasks.create_task(stop.wait())]
+            await asyncio.wait(ends, return_when=asyncio.FIRST_COMPLETED)
+            for task in (*work, *ends):
+                task.cancel()
+        self._autopilot = None  # the control loop pauses until the next session
+        return self._lost.is_set() and not stop.is_set()
+
+    async def _take_over(self, link: MavlinkLink, heartbeat: Message) -> None:
+        """Connect, then launch, resume or wait, as `after_reconnect` says for the phase the
+        agent was in (the first time: wait on the ground). Operator requests wait for it."""
+        async with self._commanding:
+            plan = await self._resume(link, heartbeat)
+        if plan is Resume.WAIT and self._auto_launch:
+            await self._commanded.wait()
+            async with self._commanding:
+                autopilot = self._autopilot
+                if self._auto_launch and self.phase is Phase.GROUND and autopilot is not None:
+                    await self._launch(autopilot, link, "first formation command")
+
+    async def _resume(self, link: MavlinkLink, heartbeat: Message) -> Resume | None:
+        """Connect and take the vehicle over; the plan, None if the vehicle went away again."""
+        first = self._link is None
+        try:
+            autopilot, position = await self._connect(link, heartbeat)
+        except TimeoutError as exc:
+            if first:
+                raise
+            self._event("link-lost", f"vehicle back, but {exc}")
+            self._lost.set()
+            return None
+        armed = bool(heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        airborne = armed and position.relative_alt * 1e-3 > AIRBORNE_HEIGHT
+        plan = after_reconnect(self.phase, armed, airborne)
+        state = f"{autopilot.name} {autopilot.mode_name(heartbeat)}, " + (
+            "in the air" if airborne else f"on the ground {'armed' if armed else 'disarmed'}"
+        )
+        self._streaming_since = None
+        self._prestreamed.clear()
+        self.phase = PHASE_OF[plan]
+        self._link, self._autopilot = link, autopilot  # the control loop streams from here
+        if plan is Resume.WAIT:
+            self._set_status("ready", f"{state}, position estimate streaming")
+        elif plan is Resume.LAUNCH:
+            self._event("ready", f"vehicle back, {state}: launching again")
+            await self._launch(autopilot, link, "vehicle back on the ground")
+        elif plan is Resume.RESUME:
+            self._event("flying", f"vehicle back, {state}: resuming")
+            if not autopilot.in_offboard(heartbeat):
+                await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+                result = await autopilot.enter_offboard()
+                self._event(self.status, f"back into setpoint flight: {result_name(result)}")
+        else:
+            self._event("landing", f"vehicle back, {state}: the autopilot goes on landing")
+        return plan
+
+    async def _launch(self, autopilot: Autopilot, link: MavlinkLink, why: str) -> int:
+        """Arm, then the autopilot's own way into setpoint flight, while setpoints stream.
+        Returns the first refusing MAV_RESULT (back on the ground) or MAV_RESULT_ACCEPTED."""
+        self.phase, self._auto_launch = Phase.LAUNCHING, False
+        self._set_status("taking-off", f"{why}: arming")
         result = await autopilot.arm_when_ready(self.config.connect_timeout)
+        stage = "arming"
+        if result == MAV_RESULT_ACCEPTED:
+            stage = "launch"
+            await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+            for _ in range(LAUNCH_ATTEMPTS):
+                result = await autopilot.launch(self.config.takeoff_altitude)
+                if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                    break
+                await link.wait_message("HEARTBEAT", 2.0)  # not yet: try again a beat later
         if result != MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"arming refused (MAV_RESULT {result})")
-        await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
-        for _ in range(LAUNCH_ATTEMPTS):
-            result = await autopilot.launch(self.config.takeoff_altitude)
-            if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
-                break
-            await link.wait_message("HEARTBEAT", 2.0)  # not yet: try again a beat later
-        if result != MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"{autopilot.name} launch refused (MAV_RESULT {result})")
-        self._flying = True
+            self.phase = Phase.GROUND
+            self._event("ready", f"{why}: {stage} refused, {result_name(result)}")
+            return result
+        self.phase, self._launched = Phase.FLYING, self.clock()
+        self._event(self.status, f"{why}: launched, {result_name(result)}")
+        return result
+
+    async def _land(self, autopilot: Autopilot, action: Action, why: str, keep: bool) -> None:
+        """The autopilot's LAND or RTL; setpoints stop. A refused command is reported; the
+        agent then flies on if `keep`, else sends no more setpoints (the failsafe's last word)."""
+        self.phase = Phase.LANDING
+        result = await (autopilot.land() if action is Action.LAND else autopilot.rtl())
+        outcome = f"{why}: {action} {result_name(result)}"
+        if result == MAV_RESULT_ACCEPTED:
+            self._held = False
+            self._event("landing", outcome)
+        else:
+            self.phase = Phase.FLYING if keep else Phase.LANDING
+            self._event(self.status, outcome)
+
+    # --- operator actions ------------------------------------------------------------------
+    async def _serve_requests(self) -> None:
+        while True:
+            request = await self._requests.get()
+            async with self._commanding:
+                await self._act(request)
+
+    async def _act(self, request: ActionRequest) -> None:
+        """Act on one request (once, if it is fresh and for this agent); report the outcome."""
+        now = self.clock()
+        why_not = screen(request, self.config.vehicle_id, now, self._seen)
+        if why_not is not None:
+            log.debug("vehicle %d: %s ignored: %s", self.config.vehicle_id, request.action, why_not)
+            return
+        self._seen = remember(self._seen, request, now)
+        autopilot, link = self._autopilot, self._link
+        who = f"{request.action} from {request.origin or 'an operator'}"
+        response = respond(request.action, self.phase)
+        if autopilot is None or link is None:
+            self._event(self.status, f"{who}: refused, no vehicle link")
+        elif response.step is Step.REFUSE:
+            self._event(self.status, f"{who}: refused, {response.reason}")
+        elif response.step is Step.LAUNCH:
+            await self._launch(autopilot, link, who)
+        elif response.step in (Step.FLY, Step.HOLD):
+            self._held = response.step is Step.HOLD
+            self._event(self.status, f"{who}: accepted")
+            self._wake.set()
+        else:
+            action = Action.LAND if response.step is Step.LAND else Action.RTL
+            await self._land(autopilot, action, who, keep=True)
 
     # --- control ---------------------------------------------------------------------------
     def _hold_velocity(self, own: OwnState) -> np.ndarray:
@@ -247,22 +474,32 @@ class Agent:
             self.command_time,
             None if age == float("inf") else now - age,
             self.config.failsafe,
+            held=self._held,
+            launched=self._launched,
         )
+        if self.decision.action is Action.LINK_LOST:
+            self._set_status(self.decision.status, self.decision.reason)
+            self._lost.set()
+            return
+        if self.phase is Phase.LANDING:
+            armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            if link.heartbeat is not None and not link.heartbeat.base_mode & armed:
+                self.phase = Phase.GROUND
+                self._set_status("landed", f"{autopilot.mode_name(link.heartbeat)}, disarmed")
+            self._publish_state(autopilot, link)
+            return  # the autopilot flies its own landing: no setpoints
         # the last reported position, carried forward to now with the reported velocity
         lag = min(max(now - self.own.t, 0.0), self.config.control.max_extrapolation)
         p_now = np.add(self.own.p, np.multiply(self.own.v, lag))
         own = OwnState(self.own.id, now, (p_now[0], p_now[1], p_now[2]), self.own.v)
         v, a = self._hold_velocity(own), None
-        if self._flying:
+        if self.phase is Phase.FLYING:
             self._set_status(self.decision.status, self.decision.reason)
             action = self.decision.action
             if action in (Action.LAND, Action.RTL):
-                if not self._final_action_sent:
-                    self._final_action_sent = True
-                    result = await (autopilot.land() if action is Action.LAND else autopilot.rtl())
-                    log.info("vehicle %d: %s -> MAV_RESULT %s", own.id, action, result)
+                await self._land(autopilot, action, f"failsafe: {self.decision.reason}", False)
                 self._publish_state(autopilot, link)
-                return  # the autopilot flies its own landing: no more setpoints
+                return
             if action is Action.FORMATION and self.command is not None:
                 out = formation_setpoint(
                     own, self.command, self.neighbours, self.config.control, self._turn
@@ -286,37 +523,41 @@ class Agent:
                 await asyncio.wait_for(self._wake.wait(), period)
 
     async def run(self, stop: asyncio.Event) -> None:
-        """Connect, wait on the ground for the first formation command (a ground station
-        is up), launch, and fly the formation until stop is set."""
+        """Connect, wait on the ground for the launch (the first formation command, or an
+        arm-takeoff request), fly the formation and act on operator requests until stop is
+        set; reconnect and take the vehicle over again whenever its link is lost."""
         mission, vid = self.config.mission, self.config.vehicle_id
-        self.bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
-        self.bus.subscribe(keys.vehicle(mission, "*", "state"), VehicleState, self._on_neighbour)
+        feed = self._feed or MissionFeed(self.bus, mission)
+        self.neighbours = feed.states
+        feed.agents[vid] = self
         self.bus.declare_presence(keys.vehicle_presence(mission, vid))
-        link = MavlinkLink(self.config.link)
-        while True:  # an autopilot that is not up yet: keep trying, as a GCS does
-            try:
-                await link.open()
-                break
-            except OSError as exc:
-                self._set_status("connecting", f"{self.config.link.url}: {exc.strerror or exc}")
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), RECONNECT_DELAY)
-                if stop.is_set():
-                    return
         try:
-            self._link = link
-            self._autopilot = await self._connect(link)
             async with asyncio.TaskGroup() as tasks:
-                loop = tasks.create_task(self._loop(stop))
-                waiting = tasks.create_task(self._commanded.wait())
-                await asyncio.wait(
-                    [waiting, tasks.create_task(stop.wait())], return_when=asyncio.FIRST_COMPLETED
-                )
-                if self._commanded.is_set() and not stop.is_set():
-                    await self._launch(self._autopilot, link)
-                waiting.cancel()
-                await stop.wait()
-                await loop
-            self._set_status("stopped", "agent stopped")
+                tasks.create_task(self._loop(stop))
+                await self._supervise(stop)
         finally:
-            await link.close()
+            del feed.agents[vid]
+        self._set_status("stopped", "agent stopped")
+
+    async def _supervise(self, stop: asyncio.Event) -> None:
+        """Link sessions, one after the other: open the link, wait for the heartbeat, fly;
+        when the heartbeat is lost, reopen a stream link or keep waiting on a datagram one."""
+        url = self.config.link.url
+        keep = url.startswith(DATAGRAM_PREFIXES)
+        while (link := await self._open(stop)) is not None:
+            try:
+                while not stop.is_set():
+                    first = self._link is None
+                    if first:
+                        self._set_status("connecting", f"waiting for a heartbeat on {url}")
+                    heartbeat = await self._heartbeat(link, self.config.connect_timeout)
+                    if heartbeat is None and first:
+                        raise TimeoutError(f"no autopilot heartbeat on {url}")
+                    if heartbeat is None or not await self._session(link, heartbeat, stop):
+                        break
+                    if not keep:
+                        break
+            finally:
+                await link.close()
+            if stop.is_set():
+                return

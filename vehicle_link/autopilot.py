@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, MavlinkLink, Message
+from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, RESULT_TIMEOUT, MavlinkLink, Message
 
 # type_mask bits of SET_POSITION_TARGET_*: ignore position, yaw and yaw rate (and
 # acceleration unless it is sent): 0b110111000111 / 0b110000000111.
@@ -26,6 +26,14 @@ _IGNORE_ACC = 0b111 << 6
 _IGNORE_YAW = 0b11 << 10
 VELOCITY_MASK = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW
 VELOCITY_ACCEL_MASK = _IGNORE_POS | _IGNORE_YAW
+
+
+def result_name(result: int) -> str:
+    """A MAV_RESULT by name, as reported in status events and logs."""
+    if result == RESULT_TIMEOUT:
+        return "no COMMAND_ACK"
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return str(entry.name) if entry is not None else f"MAV_RESULT {result}"
 
 
 class UnsupportedAutopilotError(ValueError):

@@ -11,12 +11,13 @@ import signal
 import sys
 from pathlib import Path
 
-from vehicle_link.agent import Agent, AgentConfig
+from vehicle_link.agent import LAUNCH_MODES, Agent, AgentConfig, MissionFeed
 from vehicle_link.autopilot import Autopilot
+from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
-from vehicle_link.mavlink_io import LinkConfig, read_key
+from vehicle_link.mavlink_io import LinkConfig, read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
 
@@ -46,17 +47,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="with --all: the emulator/SITL port layout to connect to",
     )
     p.add_argument("--base-port", type=int, help="with --all: first port of the layout")
-    p.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
-    p.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
-    p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")
+    p.add_argument(
+        "--first", type=int, default=0, help="with --all: first vehicle, 0-based scenario index"
+    )
+    p.add_argument("--count", type=int, help="with --all: number of vehicles (default: the rest)")
+    add_bus_arguments(p)
     p.add_argument(
         "--rate",
         type=float,
         help="control loop rate, Hz (default: the mission's formation.setpoint_rate)",
     )
     p.add_argument("--lost-action", choices=LOST_ACTIONS, default="land")
+    p.add_argument(
+        "--launch",
+        choices=LAUNCH_MODES,
+        default="auto",
+        help="take off on the first formation command (auto) or on an arm-takeoff action",
+    )
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
+    p.add_argument("--tlog-dir", type=Path, help="write DIR/vehicle-<id>.tlog for each agent")
 
 
 def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
@@ -65,35 +74,50 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
     key = None
     if args.signing_key:
         try:
-            key = read_key(args.signing_key.read_bytes())
+            key = read_key_file(args.signing_key, "--signing-key")
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
+    if args.tlog_dir:
+        try:
+            args.tlog_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ScenarioError(
-                f"--signing-key: cannot read {args.signing_key}: {exc.strerror or exc}"
-            ) from None
+            raise ScenarioError(f"--tlog-dir: cannot create {args.tlog_dir}: {exc}") from None
+
+    def link(url: str, vid: int) -> LinkConfig:
+        tlog = args.tlog_dir / f"vehicle-{vid}.tlog" if args.tlog_dir else None
+        return LinkConfig(url, signing_key=key, tlog=tlog)
+
     if args.all:
         template, default_port, stride = LAYOUTS[args.layout]
         base = args.base_port or default_port
+        count = scenario.n_vehicles - args.first if args.count is None else args.count
+        if not (args.first >= 0 and count >= 1 and args.first + count <= scenario.n_vehicles):
+            raise ScenarioError(
+                f"--first/--count: vehicles {args.first}..{args.first + count - 1} are not "
+                f"within the scenario's 0..{scenario.n_vehicles - 1}"
+            )
         links = [
-            (i + 1, LinkConfig(template.format(port=base + stride * i), signing_key=key))
-            for i in range(scenario.n_vehicles)
+            (vid, link(template.format(port=base + stride * k), vid))
+            for k, vid in enumerate(range(args.first + 1, args.first + count + 1))
         ]
     else:
         if not args.mavlink:
             raise ScenarioError("--mavlink: required without --all")
-        link = LinkConfig(args.mavlink, signing_key=key)
-        links = [(1 if args.id is None else args.id, link)]
+        vid = 1 if args.id is None else args.id
+        links = [(vid, link(args.mavlink, vid))]
     return [
         AgentConfig(
             vehicle_id=vid,
             mission=scenario.name,
-            link=link,
+            link=config,
             origin=scenario.origin,
             control=control,
             failsafe=failsafe,
             autopilot=args.autopilot,
             rate=args.rate or scenario.formation.setpoint_rate,
+            launch=args.launch,
         )
-        for vid, link in links
+        for vid, config in links
     ]
 
 
@@ -103,20 +127,16 @@ async def _main(configs: list[AgentConfig], bus_config: BusConfig) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     async with Bus(bus_config) as bus, asyncio.TaskGroup() as tasks:
+        feed = MissionFeed(bus, configs[0].mission)  # one mission: each message decoded once
         for config in configs:
-            tasks.create_task(Agent(config, bus).run(stop))
+            tasks.create_task(Agent(config, bus, feed=feed).run(stop))
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     try:
         configs = _configs(args, scenario)
-        bus_config = BusConfig(
-            mode=args.zenoh_mode,
-            connect=tuple(args.zenoh_connect),
-            listen=tuple(args.zenoh_listen),
-            config_file=args.zenoh_config,
-        )
+        bus_config = bus_config_of(args)
     except (ValueError, OSError) as exc:
         raise ScenarioError(f"--{exc}") from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState
 from vehicle_link.laws.checks import require_positive
-from vehicle_link.laws.command import Command, LawSet, velocity_command
+from vehicle_link.laws.command import Command, LawSet, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
 
@@ -73,11 +73,12 @@ def formation_setpoint(
     params: ControlParams,
     turn_prev: TurnState,
 ) -> Command:
-    """The agent's setpoint: row 0 of `velocity_command` over itself and its fresh
-    neighbours. Returns a one-row Command (v, a, turn, clipped); turn_prev is the agent's
-    own (1, K) avoidance state (reset when the obstacle count changes). A leader flies the
-    centre command; a vehicle that is neither the leader nor in `command.members` holds
-    (zero velocity) until the ground station takes it in, avoiding and enveloped as always.
+    """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
+    (`velocity_command_row`, O(N) in the number of neighbours). Returns a one-row Command
+    (v, a, turn, clipped); turn_prev is the agent's own (1, K) avoidance state (reset when
+    the obstacle count changes). A leader flies the centre command; a vehicle that is
+    neither the leader nor in `command.members` holds (zero velocity) until the ground
+    station takes it in, avoiding and enveloped as always.
     """
     t = own.t
     fresh = [
@@ -86,33 +87,25 @@ def formation_setpoint(
         if vid != own.id and 0.0 <= t - s.t <= params.max_age
     ]
     horizon = params.max_extrapolation
-    rows = [np.asarray(own.p, dtype=float)]
-    for s in fresh:
-        age = min(t - s.t, horizon)
-        rows.append(np.asarray(s.p, dtype=float) + np.asarray(s.v, dtype=float) * age)
-    p = np.array(rows)
+    p = np.empty((len(fresh) + 1, 3))
+    p[0] = own.p
+    if fresh:
+        age = np.minimum([t - s.t for s in fresh], horizon)[:, None]
+        p[1:] = np.array([s.p for s in fresh]) + np.array([s.v for s in fresh]) * age
     p_c, v_c = centre_at(command, t, horizon)
     is_leader = command.leader == own.id
     if command.leader is not None and not is_leader and command.leader in neighbours:
         leader = neighbours[command.leader]
         if 0.0 <= t - leader.t <= params.max_age:
             p_c = np.asarray(leader.p, dtype=float) + v_c * min(t - leader.t, horizon)
-    sphere = np.zeros(len(p), dtype=bool)
-    sphere[0] = own.id in command.members and not is_leader
+    member = own.id in command.members and not is_leader
     a_c = np.asarray(command.a_c, dtype=float)
     if is_leader:
         p_c = p[0]
-    elif not sphere[0]:
+    elif not member:
         v_c, a_c = np.zeros(3), np.zeros(3)
     laws = _command_laws(command, params)
-    turn = np.zeros((len(p), len(laws.obstacles)), dtype=np.int8)
-    if turn_prev.shape == (1, len(laws.obstacles)):
+    turn = np.zeros((1, len(laws.obstacles)), dtype=np.int8)
+    if turn_prev.shape == turn.shape:
         turn[0] = turn_prev[0]
-    result = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
-    return Command(
-        v=result.v[:1],
-        a=result.a[:1],
-        turn=result.turn[:1],
-        clipped=result.clipped[:1],
-        v_formation=result.v_formation[:1],
-    )
+    return velocity_command_row(p, 0, p_c, v_c, member, laws, turn, a_c)

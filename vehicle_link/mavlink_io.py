@@ -5,7 +5,8 @@ asyncio loop (`call_soon_threadsafe`); everything else subscribes to what it par
 loop. Sending queues the message for a writer thread, so the loop never blocks on a link
 that is down (pymavlink's TCP reconnect sleeps inside its write). Connection strings are
 the ones users know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
-`tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`).
+`tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`). Optionally both
+threads write every message they handle to a tlog.
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ import contextlib
 import hashlib
 import os
 import queue
+import stat
+import struct
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 # pymavlink picks MAVLink 1 framing unless MAVLINK20 is set when it loads its dialect:
@@ -38,19 +42,23 @@ _URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "udp:")
 #: briefly leaves the socket None, hence AttributeError).
 _LINK_DOWN = (OSError, ValueError, AttributeError)
 _OUTBOX = 200  # messages: 10 s of setpoints at 20 Hz
+#: Seconds between the link's own HEARTBEATs (autopilots watch for a GCS at 1 Hz).
+HEARTBEAT_PERIOD = 1.0
 
 
 @dataclass(frozen=True)
 class LinkConfig:
     """url: connection string; source_system/source_component: this agent's MAVLink ids
     (a companion computer, 191, by default); target_system: the autopilot's system id, None
-    to take the first autopilot heard; signing_key: 32-byte MAVLink 2 signing key."""
+    to take the first autopilot heard; signing_key: 32-byte MAVLink 2 signing key; tlog: a
+    telemetry log of every message received and sent on the link (appended, see `Tlog`)."""
 
     url: str
     source_system: int = 250
     source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
     target_system: int | None = None
-    signing_key: bytes | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
+    tlog: Path | None = None
 
     def __post_init__(self) -> None:
         parse_url(self.url)
@@ -76,6 +84,25 @@ def parse_url(url: str) -> tuple[str, int | None]:
     )
 
 
+def read_key_file(path: Path, option: str = "--signing-key") -> bytes:
+    """The signing key of a key file (see `read_key`). Like ssh, a file that group or others
+    may access (mode & 0o077) is refused; errors are one line naming the option, the file and
+    the reason, never the key."""
+    try:
+        with open(path, "rb") as file:
+            mode = stat.S_IMODE(os.fstat(file.fileno()).st_mode)
+            if os.name == "posix" and mode & 0o077:
+                who = "others" if mode & 0o004 else "group" if mode & 0o040 else "group or others"
+                how = "readable" if mode & 0o044 else "accessible"
+                raise ValueError(
+                    f"{option}: {path} is {how} by {who} (mode {mode:04o}); chmod 600 it"
+                )
+            data = file.read()
+    except OSError as exc:
+        raise ValueError(f"{option}: cannot read {path}: {exc.strerror or exc}") from None
+    return read_key(data)
+
+
 def read_key(data: bytes) -> bytes:
     """A 32-byte signing key from a key file: raw 32 bytes, 64 hex digits, or a passphrase
     (hashed with SHA-256, as MAVProxy's `signing setup` does)."""
@@ -89,6 +116,39 @@ def read_key(data: bytes) -> bytes:
     except (UnicodeDecodeError, ValueError):
         pass
     return hashlib.sha256(text).digest()
+
+
+class Tlog:
+    """A telemetry log as pymavlink and MAVProxy write it: per message, the time of writing
+    in microseconds since the Unix epoch (8 bytes, big-endian), then the message's bytes as
+    on the wire. Thread-safe; timestamps never decrease; each record is flushed as it is
+    written, so a killed process leaves a log readable up to its last record. A failed
+    write (disk full) is counted in `errors`; it never stops the link."""
+
+    def __init__(self, path: Path) -> None:
+        try:
+            self._file = open(path, "ab")  # noqa: SIM115 (closed by close())
+        except OSError as exc:  # not a link problem: the agent must not retry it
+            raise RuntimeError(f"tlog: cannot open {path}: {exc.strerror or exc}") from None
+        self._lock = threading.Lock()
+        self._last = 0
+        self.errors = 0
+
+    def write(self, msg: Message) -> None:
+        data = bytes(msg.get_msgbuf())
+        with self._lock:
+            if self._file.closed:  # a thread that outlived the link's close
+                return
+            self._last = max(time.time_ns() // 1000, self._last)
+            try:
+                self._file.write(struct.pack(">Q", self._last) + data)
+                self._file.flush()
+            except OSError:
+                self.errors += 1
+
+    def close(self) -> None:
+        with self._lock:
+            self._file.close()
 
 
 class MavlinkLink:
@@ -109,6 +169,7 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._reader: threading.Thread | None = None
         self._subscribers: dict[str, list[Callable[[Message], None]]] = {}
+        self._tlog: Tlog | None = None
         self._waiters: list[tuple[str, Callable[[Message], bool], asyncio.Future[Message]]] = []
 
     async def __aenter__(self) -> MavlinkLink:
@@ -121,6 +182,8 @@ class MavlinkLink:
     async def open(self) -> None:
         self._loop = asyncio.get_running_loop()
         device, baud = parse_url(self.config.url)
+        if self.config.tlog is not None and self._tlog is None:
+            self._tlog = Tlog(self.config.tlog)
         kwargs: dict[str, Any] = {
             "source_system": self.config.source_system,
             "source_component": self.config.source_component,
@@ -150,6 +213,9 @@ class MavlinkLink:
         for _, _, future in self._waiters:
             future.cancel()
         self._waiters.clear()
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
 
     # --- the one reader -------------------------------------------------------------------
     def _read(self) -> None:
@@ -162,6 +228,9 @@ class MavlinkLink:
                 continue
             if msg is None:
                 continue
+            tlog = self._tlog
+            if tlog is not None and msg.get_type() != "BAD_DATA":
+                tlog.write(msg)
             loop = self._loop
             if loop is None or loop.is_closed():
                 return
@@ -217,16 +286,33 @@ class MavlinkLink:
         except queue.Full:
             self.send_errors += 1
 
+    def _heartbeat(self) -> Message:
+        """This link's own HEARTBEAT: a ground-control/companion node, no autopilot."""
+        return self._conn.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+
     def _write(self) -> None:
+        """The one writer: queued messages, and a HEARTBEAT every HEARTBEAT_PERIOD s."""
+        next_heartbeat = time.monotonic()
         while not self._stop.is_set():
-            try:
-                msg = self._outbox.get(timeout=0.2)
-            except queue.Empty:
-                continue
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                next_heartbeat = now + HEARTBEAT_PERIOD
+                msg = self._heartbeat()
+            else:
+                try:
+                    msg = self._outbox.get(timeout=min(next_heartbeat - now, 0.2))
+                except queue.Empty:
+                    continue
             try:
                 self._conn.mav.send(msg)
             except _LINK_DOWN:  # the failsafe reacts to the missing heartbeat
                 self.send_errors += 1
+                continue
+            tlog = self._tlog
+            if tlog is not None:
+                tlog.write(msg)
 
     def heartbeat_age(self) -> float:
         """Seconds since the autopilot's last heartbeat (inf before the first)."""

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from tests.strategies import SETTINGS, vec
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.control import ControlParams, OwnState, centre_at, formation_setpoint
 from vehicle_link.failsafe import Action, FailsafeParams, decide
@@ -80,6 +83,51 @@ def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
     )
     np.testing.assert_allclose(cmd.v[0], ref.v[0])
     np.testing.assert_allclose(cmd.a[0], ref.a[0])
+
+
+@given(
+    vec((12, 3), 12.0),
+    st.integers(0, 11),
+    vec((2, 3), 10.0),
+    st.lists(st.sampled_from([-1, 0, 1]), min_size=2, max_size=2),
+    st.sampled_from([None, 1, 3]),
+)
+@SETTINGS
+def test_own_row_equals_row_0_of_the_whole_neighbour_set(
+    positions: np.ndarray,
+    n_neighbours: int,
+    boxes: np.ndarray,
+    turn: list[int],
+    leader: int | None,
+) -> None:
+    """The O(N) own-row step equals row 0 of `velocity_command` over the agent and its
+    fresh neighbours, obstacles and turn state included, to 1e-9."""
+    own = OwnState(id=1, t=10.0, p=tuple(positions[0]), v=(0.0, 0.0, 0.0))  # type: ignore[arg-type]
+    others = {k + 2: _state(k + 2, 10.0, tuple(positions[k + 1])) for k in range(n_neighbours)}  # type: ignore[arg-type]
+    obstacles = tuple((*b, 2.0, 1.5, 4.0) for b in boxes)
+    command = _command(obstacles=obstacles, leader=leader, a_c=(0.0, 0.0, 0.0))
+    turn_prev = np.array([turn], dtype=np.int8)
+    out = formation_setpoint(own, command, others, PARAMS, turn_prev)
+    p = positions[: n_neighbours + 1]
+    p_c, v_c = np.array(command.centre), np.array(command.v_c)
+    if leader == 1:
+        p_c = p[0]
+    elif leader in others:
+        p_c = p[leader - 1]
+    laws = LawSet(
+        FormationGains(2.0, 5.0, 5.0, 3.0),
+        AvoidanceParams(),
+        Obstacles(boxes, np.tile([2.0, 1.5, 4.0], (2, 1))),
+        ENV,
+    )
+    sphere = np.zeros(len(p), dtype=bool)
+    sphere[0] = leader != 1
+    turn_all = np.zeros((len(p), 2), dtype=np.int8)
+    turn_all[0] = turn
+    ref = velocity_command(p, p_c, v_c, sphere, laws, turn_all, np.zeros(3))
+    np.testing.assert_allclose(out.v, ref.v[:1], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(out.turn, ref.turn[:1])
+    np.testing.assert_array_equal(out.clipped, ref.clipped[:1])
 
 
 def test_stale_neighbours_are_ignored() -> None:

@@ -6,16 +6,12 @@ member of the formation, and the commanded centre orbits the estimated target at
 from __future__ import annotations
 
 import asyncio
-import signal
-import subprocess
-import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
 
 from tests.netutil import free_port_block, zenoh_endpoint
+from tests.procs import Child, processes, swarm
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, TargetEstimate
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -26,29 +22,7 @@ SCENARIO = load_scenario("paper-1")
 SETTLE, WINDOW = 30.0, 5.0  # s on the bus clock
 
 
-@contextmanager
-def processes(*commands: list[str]) -> Iterator[list[subprocess.Popen[bytes]]]:
-    """Start each `swarm` command; on exit interrupt them (Ctrl-C), then kill stragglers."""
-    started: list[subprocess.Popen[bytes]] = []
-    try:
-        for command in commands:
-            started.append(subprocess.Popen(
-                [sys.executable, "-m", "gcs.cli", *command],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-            ))  # fmt: skip
-        yield started
-    finally:
-        for proc in reversed(started):
-            proc.send_signal(signal.SIGINT)
-        for proc in started:
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
-
-
-async def _watch(endpoint: str, procs: list[subprocess.Popen[bytes]]) -> list[float]:
+async def _watch(endpoint: str, procs: list[Child]) -> list[float]:
     """Orbit radii of the commanded centre around the estimate over the WINDOW seconds that
     follow SETTLE seconds with all four vehicles members."""
     radii: list[tuple[float, float]] = []  # (command time, radius)
@@ -73,7 +47,7 @@ async def _watch(endpoint: str, procs: list[subprocess.Popen[bytes]]) -> list[fl
         bus.subscribe(keys.formation_command(SCENARIO.name), FormationCommand, on_command)
         async with asyncio.timeout(110):
             while not done.is_set():
-                assert all(p.poll() is None for p in procs), "a process died"
+                assert all(p.alive() for p in procs), "a process died"
                 await asyncio.sleep(0.5)  # polling the children, not synchronising
         estimate = latest["estimate"]
         assert np.hypot(*(np.array(estimate.x[:2]) - SCENARIO.targets[0].position)) < 1.0
@@ -86,9 +60,9 @@ def test_emulator_ground_station_and_agents_fly_the_orbit() -> None:
     base = free_port_block(4, 10)
     endpoint = zenoh_endpoint()
     with processes(
-        ["emulate", "--count", "4", "--scenario", "paper-1", "--base-port", str(base)],
-        ["gcs", "--mission", "paper-1", "--headless", "--zenoh-listen", endpoint],
-        [
+        swarm("emulate", "--count", "4", "--scenario", "paper-1", "--base-port", str(base)),
+        swarm("gcs", "--mission", "paper-1", "--headless", "--zenoh-listen", endpoint),
+        swarm(
             "agent",
             "--all",
             "--mission",
@@ -97,10 +71,10 @@ def test_emulator_ground_station_and_agents_fly_the_orbit() -> None:
             str(base),
             "--zenoh-connect",
             endpoint,
-        ],
+        ),
     ) as procs:
         radii = asyncio.run(_watch(endpoint, procs))
     # the centre circles the estimate at r_d (the estimate's own noise included)
     assert np.max(np.abs(np.array(radii) - SCENARIO.guidance.r_d)) < 0.3
     for proc in procs:
-        assert proc.returncode == 0, proc.stderr.read().decode() if proc.stderr else ""
+        assert proc.returncode == 0, proc.tail()

@@ -1,15 +1,19 @@
 """The ground station over real Zenoh peers: test publishers play four agents (presence,
 states, camera observations of a moving target); the station fuses the observations and
-publishes formation commands whose members follow presence and state age."""
+publishes formation commands whose members follow presence and state age. When the
+observations stop, the centre flies the search pattern; when they come back, the orbit
+resumes."""
 
 from __future__ import annotations
 
 import asyncio
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
+from estimator import TrackerConfig
 from gcs.station import GroundStation, StationConfig
 from tests.netutil import zenoh_endpoint
 from vehicle_link.bus import keys
@@ -23,6 +27,7 @@ from vehicle_link.bus.schema import (
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.laws.guidance import centre_velocity
 from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.schema import TargetLostConfig
 
 pytestmark = pytest.mark.timeout(60)
 SCENARIO = load_scenario("paper-2")
@@ -35,8 +40,15 @@ def truth(t: float) -> np.ndarray:
     return TARGET_P + TARGET_V * (t - T0)
 
 
-async def _agent(bus: Bus, vid: int, observes: bool, running: asyncio.Event) -> None:
-    """A fake agent: flying state at 10 Hz and, for observers, noisy observations."""
+async def _agent(
+    bus: Bus,
+    vid: int,
+    observes: bool | asyncio.Event,
+    running: asyncio.Event,
+    target: Callable[[float], np.ndarray] = truth,
+) -> None:
+    """A fake agent: flying state at 10 Hz and, for observers (while `observes` is set),
+    noisy observations of the target at `target(t)`."""
     rng = np.random.default_rng(vid)
     seq = 0
     while running.is_set():
@@ -56,8 +68,8 @@ async def _agent(bus: Bus, vid: int, observes: bool, running: asyncio.Event) -> 
                 status="flying",
             ),
         )
-        if observes:
-            p = truth(t) + rng.normal(0.0, 0.5, 2)
+        if observes is True or (isinstance(observes, asyncio.Event) and observes.is_set()):
+            p = target(t) + rng.normal(0.0, 0.5, 2)
             bus.publish(
                 keys.vehicle(MISSION, vid, "observation"),
                 Observation(observer=vid, t=t, seq=seq, p=(float(p[0]), float(p[1])), h_acc=0.5),
@@ -135,3 +147,91 @@ def test_station_fuses_observations_and_follows_membership() -> None:
 def test_station_config_is_validated() -> None:
     with pytest.raises(ValueError, match="rate: must be"):
         dataclasses.replace(StationConfig(scenario=SCENARIO), rate=0.0)
+
+
+async def _search() -> None:
+    """Observations of a stationary target stop: the track coasts, is lost, and the centre
+    spirals out around the last estimate to the search radius; they resume: the track is
+    confirmed again and the centre comes back to the orbit r_d."""
+    pattern = TargetLostConfig(behaviour="search", growth=1.0, max_radius=5.0)
+    formation = dataclasses.replace(SCENARIO.formation, on_target_lost=pattern)
+    scenario = dataclasses.replace(SCENARIO, formation=formation)  # field speed 1.5 m/s
+    target = TARGET_P  # standing still
+    r_d, speed = scenario.guidance.r_d, scenario.guidance.k_a * scenario.guidance.v0
+    config = StationConfig(
+        scenario=scenario, tracker=TrackerConfig(coast_after=0.5, lost_after=1.5)
+    )
+    endpoint = zenoh_endpoint()
+    commands: asyncio.Queue[FormationCommand] = asyncio.Queue()
+    statuses: list[str] = []
+    stop, running, observing = asyncio.Event(), asyncio.Event(), asyncio.Event()
+    running.set()
+    observing.set()
+
+    def radius(command: FormationCommand, around: np.ndarray = target) -> float:
+        return float(np.hypot(*(np.array(command.centre[:2]) - around)))
+
+    async with (
+        Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
+        Bus(BusConfig(connect=(endpoint,))) as fleet,
+        asyncio.TaskGroup() as tasks,
+    ):
+        fleet.subscribe(
+            keys.formation_command(scenario.name),
+            FormationCommand,
+            lambda _k, c: commands.put_nowait(c),
+        )
+        fleet.subscribe(
+            keys.target_estimate(scenario.name),
+            TargetEstimate,
+            lambda _k, e: statuses.append(e.status),
+        )
+        station = GroundStation(config, gcs_bus)
+        tasks.create_task(station.run(stop))
+        assert await fleet.wait_matching(keys.vehicle(scenario.name, 1, "observation"), 10.0)
+        agents = [
+            tasks.create_task(_agent(fleet, vid, observing, running, lambda _t: target))
+            for vid in (1, 2)
+        ]
+        try:
+            async with asyncio.timeout(20):  # the centre reaches the orbit around the target
+                while abs(radius(await commands.get()) - r_d) > 0.3:
+                    pass
+            assert station.guidance == "tracking"
+            observing.clear()
+            async with asyncio.timeout(10):  # the track coasts, then is lost
+                while (snap := station.snapshot()).guidance != "searching":
+                    await commands.get()
+            assert station.target is not None
+            anchor = station.target[0]  # the last estimate
+            async with asyncio.timeout(20):  # it spirals out to the search radius
+                previous = await commands.get()
+                while previous.t <= snap.t:
+                    previous = await commands.get()
+                while radius(command := await commands.get(), anchor) < pattern.max_radius - 0.2:
+                    assert np.hypot(*command.v_c[:2]) <= speed + 1e-6
+                    moved = np.hypot(*(np.array(command.centre) - previous.centre)[:2])
+                    assert moved <= speed * (command.t - previous.t) + 1e-6  # continuous
+                    assert radius(command, anchor) >= radius(previous, anchor) - 1e-3  # outwards
+                    previous = command
+            snap = station.snapshot()
+            assert snap.guidance == "searching"
+            assert "coasting" in statuses
+            assert snap.search_radius == pattern.max_radius
+            assert radius(command, anchor) < pattern.max_radius + 0.2
+            assert np.hypot(*(anchor - target)) < 2.0  # coasted on the velocity estimate
+            statuses.clear()
+            observing.set()
+            async with asyncio.timeout(20):  # seen again: back to the orbit
+                while abs(radius(await commands.get()) - r_d) > 0.3:
+                    pass
+            assert station.guidance == "tracking" and "confirmed" in statuses
+        finally:
+            running.clear()
+            stop.set()
+            for task in agents:
+                task.cancel()
+
+
+def test_station_searches_while_the_target_is_lost_and_resumes_the_orbit() -> None:
+    asyncio.run(_search())

@@ -277,6 +277,7 @@ MESSAGE_TYPES = (
     ActionRequest,
 )
 _FIELD_NAMES = {kind.TYPE: tuple(f.name for f in fields(kind)) for kind in MESSAGE_TYPES}
+_KINDS: dict[str, type[Message]] = {kind.TYPE: kind for kind in MESSAGE_TYPES}
 
 
 def encode(message: Message) -> bytes:
@@ -287,11 +288,7 @@ def encode(message: Message) -> bytes:
     return bytes(msgpack.packb(data))
 
 
-def decode(payload: bytes, kind: type[M]) -> M:
-    """Validate and decode a payload expected to hold a `kind` message.
-
-    Raises BusDecodeError with one of the reasons: "too large", "not msgpack", "not a map",
-    "wrong version", "wrong type", or "<field>: <problem>"."""
+def _unpack(payload: bytes) -> dict[str, Any]:
     if len(payload) > MAX_PAYLOAD:
         raise BusDecodeError("too large")
     try:
@@ -302,10 +299,33 @@ def decode(payload: bytes, kind: type[M]) -> M:
         raise BusDecodeError("not a map")
     if data.get("_schema") != SCHEMA_VERSION:
         raise BusDecodeError("wrong version")
-    if data.get("_type") != kind.TYPE:
-        raise BusDecodeError("wrong type")
+    return data
+
+
+def _build(data: dict[str, Any], kind: type[Any]) -> Any:
     fields = {k: v for k, v in data.items() if not k.startswith("_")}
     try:
-        return typing.cast(M, build_record(kind, fields, strict=False))
+        return build_record(kind, fields, strict=False)
     except RecordError as exc:
         raise BusDecodeError(f"{exc.key}: {exc.reason}") from None
+
+
+def decode(payload: bytes, kind: type[M]) -> M:
+    """Validate and decode a payload expected to hold a `kind` message.
+
+    Raises BusDecodeError with one of the reasons: "too large", "not msgpack", "not a map",
+    "wrong version", "wrong type", or "<field>: <problem>"."""
+    data = _unpack(payload)
+    if data.get("_type") != kind.TYPE:
+        raise BusDecodeError("wrong type")
+    return typing.cast(M, _build(data, kind))
+
+
+def decode_any(payload: bytes) -> Message:
+    """Validate and decode a payload of any message type (recorders, monitors); the
+    reasons are those of `decode`, "unknown type" for a type this version does not know."""
+    data = _unpack(payload)
+    kind = _KINDS.get(str(data.get("_type")))
+    if kind is None:
+        raise BusDecodeError("unknown type")
+    return typing.cast(Message, _build(data, kind))

@@ -22,6 +22,8 @@ import zenoh
 from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
 
 BUS_MODES = ("peer", "client", "router")
+#: Seconds a client session keeps trying its endpoints when it opens (a peer does not wait).
+CLIENT_CONNECT_TIMEOUT = 30.0
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,8 @@ class BusConfig:
         config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.mode == "client":  # wait for the hub to come up rather than fail at once
+            config.insert_json5("connect/timeout_ms", json.dumps(int(CLIENT_CONNECT_TIMEOUT * 1e3)))
         return config
 
 

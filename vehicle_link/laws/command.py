@@ -1,6 +1,7 @@
 """The per-drone command law (SPEC §3): v_n = v_c + sat(F_s(n) + F_r(n)), then
-avoidance, then the safety envelope. The headless simulator and the networked agents
-both call `velocity_command`, so their results can be compared.
+avoidance, then the safety envelope. The headless simulator calls `velocity_command` for
+the whole swarm, each networked agent `velocity_command_row`, the same laws restricted to
+its own row in O(N), so their results can be compared.
 """
 
 from __future__ import annotations
@@ -11,11 +12,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState, avoidance_velocity
-from vehicle_link.laws.envelope import Envelope, apply_envelope
+from vehicle_link.laws.envelope import (
+    Envelope,
+    EnvelopeResult,
+    apply_envelope,
+    apply_envelope_row,
+)
 from vehicle_link.laws.formation import (
     FormationGains,
     coulomb_repulsion,
     coulomb_repulsion_cutoff,
+    coulomb_repulsion_row,
     saturate,
     sphere_attraction,
 )
@@ -61,6 +68,22 @@ def formation_velocity(
         force += coulomb_repulsion(p, gains.k_r)
     else:
         force += coulomb_repulsion_cutoff(p, gains.k_r, gains.r_cut)
+    return _centre_plus_correction(force, v_c, sphere, gains)
+
+
+def formation_velocity_row(
+    p: Array, n: int, p_c: Array, v_c: Array, member: bool, gains: FormationGains
+) -> Array:
+    """Row n of `formation_velocity` in O(N) (member: sphere[n]); returns (1, 3)."""
+    p = np.asarray(p, dtype=float)
+    force = sphere_attraction(p[n : n + 1], p_c, gains.r_a, gains.k_s)
+    force += coulomb_repulsion_row(p, n, gains.k_r, gains.r_cut)
+    return _centre_plus_correction(force, v_c, np.array([member]), gains)
+
+
+def _centre_plus_correction(
+    force: Array, v_c: Array, sphere: NDArray[np.bool_], gains: FormationGains
+) -> Array:
     correction = saturate(force, gains.saturation) * sphere[:, None]
     return np.asarray(np.asarray(v_c, dtype=float)[None, :] + correction, dtype=float)
 
@@ -79,9 +102,41 @@ def velocity_command(
     a_c: (3,) centre acceleration; it is passed on as feed-forward, saturated at the
     envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
     changed (for the others the formation's motion is not what they fly)."""
+    p = np.asarray(p, dtype=float)
     v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains)
     v_avoid, turn = avoidance_velocity(p, v_form, laws.obstacles, laws.avoidance, turn_prev)
-    safe = apply_envelope(p, v_avoid, laws.envelope)
+    return _command(v_form, v_avoid, turn, apply_envelope(p, v_avoid, laws.envelope), laws, a_c)
+
+
+def velocity_command_row(
+    p: Array,
+    n: int,
+    p_c: Array,
+    v_c: Array,
+    member: bool,
+    laws: LawSet,
+    turn_prev: TurnState,
+    a_c: Array | None = None,
+) -> Command:
+    """Row n of `velocity_command` in O(N), for an agent that needs its own setpoint only:
+    member is sphere[n], turn_prev (1, K) is row n of the turn state; returns one row."""
+    p = np.asarray(p, dtype=float)
+    v_form = formation_velocity_row(p, n, p_c, v_c, member, laws.gains)
+    own = p[n : n + 1]
+    v_avoid, turn = avoidance_velocity(own, v_form, laws.obstacles, laws.avoidance, turn_prev)
+    safe = apply_envelope_row(p, n, v_avoid, laws.envelope)
+    return _command(v_form, v_avoid, turn, safe, laws, a_c)
+
+
+def _command(
+    v_form: Array,
+    v_avoid: Array,
+    turn: TurnState,
+    safe: EnvelopeResult,
+    laws: LawSet,
+    a_c: Array | None,
+) -> Command:
+    """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
     a = np.zeros_like(safe.v)
     if a_c is not None and np.all(np.isfinite(a_c)):
         a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)

@@ -121,37 +121,45 @@ class EnvelopeResult:
     clipped: NDArray[np.bool_]
 
 
-def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
-    """Remove the closing components of v towards every neighbour nearer than min_sep.
+def _unclose(p: Array, n: int, ms: NDArray[np.intp], v_n: Array) -> Array:
+    """Drone n's velocity v_n (3,) without closing components towards its neighbours ms
+    (ascending indices into p, each nearer than the minimum separation).
 
-    Close pairs come from `close_pairs` (a k-d tree for large N). Each drone's velocity is
-    projected in turn onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour m); if
-    a few rounds leave it still closing on someone, it holds (zero is always safe). Exactly
-    coincident drones
-    are split along ∓x by index order."""
+    v_n is projected in turn onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour
+    m); if a few rounds leave it still closing on someone, the drone holds (zero is always
+    safe). Exactly coincident drones are split along ∓x by index order."""
+    d = p[ms] - p[n]
+    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    split = np.column_stack([np.where(n < ms, 1.0, -1.0), np.zeros((len(ms), 2))])
+    e = np.where((r > 0)[:, None], d / np.where(r > 0, r, 1.0)[:, None], split)
+    v = np.array(v_n, dtype=float)
+    for _ in range(_PROJECTION_ROUNDS):
+        for e_m in e:
+            closing = float(v @ e_m)
+            if closing > 0:
+                v -= closing * e_m
+    if np.any(e @ v > 1e-12):
+        v[:] = 0.0
+    return v
+
+
+def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
+    """Remove the closing components of v towards every neighbour nearer than min_sep
+    (`_unclose` for each drone with a close neighbour; pairs from `close_pairs`, a k-d tree
+    for large N)."""
     flags = np.zeros(p.shape[0], dtype=bool)
     pairs = close_pairs(p, min_sep)
     if pairs.size == 0:
         return v, flags
     v = v.copy()
-    directions: dict[int, list[Array]] = {}
-    for i, j in pairs:
-        for n, m in ((int(i), int(j)), (int(j), int(i))):
-            d = p[m] - p[n]
-            r = float(np.sqrt(d @ d))
-            e = d / r if r > 0 else np.array([1.0 if n < m else -1.0, 0.0, 0.0])
-            directions.setdefault(n, []).append(e)
-    for n, es in directions.items():
-        e = np.array(es)
-        original = v[n].copy()
-        for _ in range(_PROJECTION_ROUNDS):
-            for e_m in e:
-                closing = float(v[n] @ e_m)
-                if closing > 0:
-                    v[n] -= closing * e_m
-        if np.any(e @ v[n] > 1e-12):
-            v[n] = 0.0
-        flags[n] = bool(np.any(v[n] != original))
+    neighbours: dict[int, list[int]] = {}
+    for i, j in pairs.tolist():
+        neighbours.setdefault(i, []).append(j)
+        neighbours.setdefault(j, []).append(i)
+    for n, ms in neighbours.items():
+        new = _unclose(p, n, np.sort(np.array(ms, dtype=np.intp)), v[n])
+        flags[n] = bool(np.any(new != v[n]))
+        v[n] = new
     return v, flags
 
 
@@ -224,7 +232,34 @@ def apply_envelope(p: Array, v: Array, env: Envelope) -> EnvelopeResult:
 
     if env.min_separation > 0 and p.shape[0] > 1:
         v, clipped[:, Clip.SEPARATION] = _separate(p, v, env.min_separation)
+    return _limits(p, v, clipped, env)
 
+
+def apply_envelope_row(p: Array, n: int, v: Array, env: Envelope) -> EnvelopeResult:
+    """Row n of `apply_envelope(p, V, env)`, v (1, 3) being row n of V, in O(N): only the
+    separation stage looks at the other drones (those of p with a finite position; the full
+    evaluation also skips a drone whose own setpoint is not finite). Returns one row."""
+    p = np.asarray(p, dtype=float)
+    v = np.array(v, dtype=float).reshape(1, 3)
+    own = p[n : n + 1]
+    clipped = np.zeros((1, len(Clip)), dtype=bool)
+    if not (np.isfinite(v).all() and np.isfinite(own).all()):
+        clipped[0, Clip.NONFINITE] = True
+        return EnvelopeResult(v=np.zeros((1, 3)), clipped=clipped)
+    if env.min_separation > 0 and p.shape[0] > 1:
+        d = p - own
+        near = np.einsum("ij,ij->i", d, d) <= env.min_separation**2  # False where not finite
+        near[n] = False
+        ms = np.flatnonzero(near)
+        if ms.size:
+            new = _unclose(p, n, ms, v[0])
+            clipped[0, Clip.SEPARATION] = bool(np.any(new != v[0]))
+            v[0] = new
+    return _limits(own, v, clipped, env)
+
+
+def _limits(p: Array, v: Array, clipped: NDArray[np.bool_], env: Envelope) -> EnvelopeResult:
+    """The per-drone stages after separation: geofence, altitude band, speed limits."""
     if env.fence_radius is not None or env._edges is not None:
         v, clipped[:, Clip.GEOFENCE] = _fence(env, p, v)
 

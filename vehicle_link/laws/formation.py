@@ -64,6 +64,13 @@ def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:
     return np.asarray(force, dtype=float)
 
 
+def _coincident_offsets(i: NDArray[np.intp], j: NDArray[np.intp]) -> Array:
+    """Offsets p_i - p_j (M, 3) given to exactly coincident pairs (i, j): MIN_PAIR_DISTANCE
+    along -x when i < j, along +x otherwise."""
+    sign = np.where(i < j, -1.0, 1.0)[:, None]
+    return np.asarray(MIN_PAIR_DISTANCE * sign * _COINCIDENT_AXIS, dtype=float)
+
+
 def _pair_terms(d: Array, r: Array, k_r: float) -> Array:
     """k_r d / (r max(r, MIN_PAIR_DISTANCE)^2) for pair offsets d (..., 3) of length r > 0."""
     scale = k_r / (np.maximum(r, MIN_PAIR_DISTANCE) ** 2 * r)
@@ -88,9 +95,8 @@ def coulomb_repulsion(p: Array, k_r: float) -> Array:
     coincident = r == 0.0
     if np.any(coincident):
         i, j = np.nonzero(coincident)
-        d[i, j] = np.where((i < j)[:, None], -_COINCIDENT_AXIS, _COINCIDENT_AXIS)
+        d[i, j] = _coincident_offsets(i, j)
         r = np.where(coincident, MIN_PAIR_DISTANCE, r)
-        d[i, j] *= MIN_PAIR_DISTANCE
     terms = _pair_terms(d, r, k_r)
     return np.asarray(terms.sum(axis=1), dtype=float)
 
@@ -115,14 +121,34 @@ def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     coincident = r == 0.0
     if np.any(coincident):
-        d[coincident] = (
-            -MIN_PAIR_DISTANCE * _COINCIDENT_AXIS * np.where(i < j, 1.0, -1.0)[coincident, None]
-        )
+        d[coincident] = _coincident_offsets(i[coincident], j[coincident])
         r[coincident] = MIN_PAIR_DISTANCE
     terms = _pair_terms(d, r, k_r)
     np.add.at(force, i, terms)
     np.add.at(force, j, -terms)
     return force
+
+
+def coulomb_repulsion_row(p: Array, n: int, k_r: float, r_cut: float | None = None) -> Array:
+    """Row n of `coulomb_repulsion` (r_cut None) or of `coulomb_repulsion_cutoff` (only
+    the drones within r_cut m), in O(N): the repulsion on drone n alone, for an agent that
+    needs its own setpoint only.
+
+    p: (N, 3) positions; returns (1, 3). Degenerate inputs are handled as in
+    `coulomb_repulsion`, with the same index-order split of coincident pairs.
+    """
+    p = np.asarray(p, dtype=float)
+    others = np.delete(np.arange(p.shape[0]), n)
+    d = p[n] - p[others]
+    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    if r_cut is not None:
+        near = r <= r_cut
+        others, d, r = others[near], d[near], r[near]
+    coincident = r == 0.0
+    if np.any(coincident):
+        d[coincident] = _coincident_offsets(np.full(int(coincident.sum()), n), others[coincident])
+        r[coincident] = MIN_PAIR_DISTANCE
+    return np.asarray(_pair_terms(d, r, k_r).sum(axis=0, keepdims=True), dtype=float)
 
 
 def saturate(v: Array, limit: float) -> Array:

@@ -43,17 +43,17 @@ def builtin_names() -> list[str]:
     )
 
 
-def load_scenario(spec: str | Path) -> Scenario:
-    """Load a built-in scenario by name (`paper-1`) or any TOML file by path."""
+def scenario_source(spec: str | Path) -> tuple[str, str]:
+    """The TOML text of a built-in scenario (by name) or of a scenario file (by path), and
+    the source name used in error messages."""
     path = Path(spec)
     if path.suffix == ".toml" or path.exists():
         try:
-            text = path.read_text(encoding="utf-8")
+            return path.read_text(encoding="utf-8"), str(path)
         except OSError as exc:
             raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
         except UnicodeDecodeError:
             raise ScenarioError(f"{path}: not UTF-8 text") from None
-        return parse_scenario(text, str(path))
     name = str(spec)
     if name not in builtin_names():
         raise ScenarioError(
@@ -61,4 +61,9 @@ def load_scenario(spec: str | Path) -> Scenario:
             f"(built-in: {', '.join(builtin_names())})"
         )
     resource = resources.files(BUILTIN_PACKAGE).joinpath(BUILTIN_DIR, f"{name}.toml")
-    return parse_scenario(resource.read_text(encoding="utf-8"), f"{name}.toml")
+    return resource.read_text(encoding="utf-8"), f"{name}.toml"
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """Load a built-in scenario by name (`paper-1`) or any TOML file by path."""
+    return parse_scenario(*scenario_source(spec))

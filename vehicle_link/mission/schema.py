@@ -23,6 +23,28 @@ Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
 FORMATION_MODES = ("virtual", "leader")
+LOST_TARGET_BEHAVIOURS = ("hold", "search")
+
+
+@dataclass(frozen=True)
+class TargetLostConfig:
+    """What the centre does while the target is lost (no confirmed or coasting track):
+    "hold" orbits the last estimate at r_d; "search" orbits the last estimate on a circle
+    whose radius grows from the centre's distance at the loss (at least r_d) by `growth`
+    m/s up to `max_radius` m (the Lyapunov field steers the centre along the expanding
+    circle, so keep growth well below k_a·v0), until the track is confirmed again."""
+
+    behaviour: str = "hold"
+    growth: float = 0.5
+    max_radius: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.behaviour not in LOST_TARGET_BEHAVIOURS:
+            raise ValueError(
+                f"behaviour: must be one of {', '.join(LOST_TARGET_BEHAVIOURS)}, "
+                f"got {self.behaviour!r}"
+            )
+        require_positive(self, "growth", "max_radius")
 
 
 @dataclass(frozen=True)
@@ -45,12 +67,14 @@ class Origin:
 class FormationConfig:
     """mode: "virtual" (centre integrated by the ground station) or "leader" (the centre is
     vehicle `leader`, 0-based); centre_start: initial virtual centre (m, ENU);
-    setpoint_rate: rate at which laws run and setpoints are sent (Hz)."""
+    setpoint_rate: rate at which laws run and setpoints are sent (Hz); on_target_lost: the
+    table [formation.on_target_lost] (TargetLostConfig)."""
 
     mode: str = "virtual"
     leader: int = 0
     centre_start: Vec3 = (0.0, 0.0, 0.0)
     setpoint_rate: float = 20.0
+    on_target_lost: TargetLostConfig = field(default_factory=TargetLostConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in FORMATION_MODES:
@@ -168,6 +192,15 @@ class MetricsConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """cue: where the operator tells the ground station the target is (x, y, m, mission
+    frame) before any camera has seen it; the centre flies to orbit the cue until the first
+    estimate replaces it. None: wait for the cameras where the formation starts."""
+
+    cue: Vec2 | None = None
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole scenario file. `laws` is the table [laws] (FormationGains)."""
 
@@ -186,6 +219,7 @@ class Scenario:
     vehicle: VehicleModel = field(default_factory=VehicleModel)
     obstacles: tuple[ObstacleConfig, ...] = ()
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     def __post_init__(self) -> None:
         require_positive(self, "duration")

@@ -1,0 +1,161 @@
+"""Setpoint rate of `swarm agent --all` with many agents in one process (issue #4).
+
+Run: `.venv/bin/python -m bench.agent_fleet [--count 50] [--rate HZ] [--window S]`.
+
+`swarm emulate --count N` (ArduPilot layout, one TCP server per vehicle) and `swarm agent
+--all` (every agent in one process, each with its own MAVLink link) run as separate
+processes on a N-vehicle scenario this benchmark writes to a temporary folder (paper-1 with
+the vehicles on a 5 m grid). This process plays the ground station: one Zenoh peer session
+connected to the agents' endpoint, publishing the formation command at 10 Hz. Once every
+agent reports `flying` it counts, over WINDOW s, each agent's state publications: an agent
+publishes one per control step, and every step while flying sends one velocity setpoint,
+so the count is the agent's setpoint rate. (Formation commands wake the loop too, but the
+loop period restarts on each, so at 20 or 50 Hz the loop locks onto the 10 Hz commands and
+they add next to nothing.) Prints the machine, min / median / mean rate against the
+configured one, and the CPU use (% of one core, all threads, from /proc) of both processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import re
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from bench.common import Children, CpuWindow, machine_line
+from tests.netutil import free_port_block, zenoh_endpoint
+from vehicle_link.bus import keys
+from vehicle_link.bus.schema import (
+    BusDecodeError,
+    FormationCommand,
+    VehicleState,
+    bus_clock,
+    decode,
+)
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.mission.loader import load_scenario, scenario_source
+
+MISSION = "agent-fleet"
+COMMAND_HZ = 10.0
+FLYING_TIMEOUT = 180.0  # s for every agent to connect, arm, take off
+CENTRE = (0.0, 0.0, 15.0)  # m, ENU
+R_A = 7.0  # m: room on the sphere for 50 drones (about 3 m apart)
+
+
+def write_scenario(folder: Path, count: int, rate: float) -> Path:
+    """paper-1 with `count` vehicles on a 5 m grid, the given setpoint rate, renamed."""
+    text = scenario_source("paper-1")[0]
+    head, rest = text.split("[[vehicles]]", 1)
+    tail = rest[rest.index("[[targets]]") :]
+    head = re.sub(r'(?m)^name = ".*"', f'name = "{MISSION}"', head)
+    head = re.sub(r"(?m)^setpoint_rate = [0-9.]+", f"setpoint_rate = {rate}", head)
+    vehicles = "".join(
+        f"[[vehicles]]\nposition = [{5.0 * (i % 10) - 22.5}, {5.0 * (i // 10) - 10.0}, 10.0]\n"
+        for i in range(count)
+    )
+    path = folder / f"{MISSION}.toml"
+    path.write_text(head + vehicles + "\n" + tail)
+    load_scenario(path)  # a file the commands accept
+    return path
+
+
+async def _publish(bus: Bus, members: tuple[int, ...]) -> None:
+    seq = 0
+    while True:
+        seq += 1
+        bus.publish(
+            keys.formation_command(MISSION),
+            FormationCommand(
+                t=bus_clock(),
+                seq=seq,
+                centre=CENTRE,
+                v_c=(0.0, 0.0, 0.0),
+                a_c=(0.0, 0.0, 0.0),
+                members=members,
+                r_a=R_A,
+                k_s=0.1,  # radial stiffness 2 k_s r_a^2 ≈ 10 1/s
+                k_r=5.0,
+                saturation=3.0,
+            ),
+        )
+        await asyncio.sleep(1.0 / COMMAND_HZ)
+
+
+async def measure(
+    endpoint: str, count: int, window: float, kids: Children, pids: list[int]
+) -> tuple[dict[int, float], dict[int, float]]:
+    """Per-agent setpoint rate (Hz) over the window, and CPU % of each pid."""
+    flying: set[int] = set()
+    counts: Counter[int] = Counter()
+    measuring = False
+
+    def on_state(key: str, payload: bytes) -> None:
+        vid = keys.vehicle_id_of(key)
+        if measuring and vid is not None:
+            counts[vid] += 1  # counted, not decoded: the measurement stays light
+        elif len(flying) < count:
+            with contextlib.suppress(BusDecodeError):
+                state = decode(payload, VehicleState)
+                if state.status == "flying":
+                    flying.add(state.id)
+
+    async with Bus(BusConfig(connect=(endpoint,))) as bus:
+        bus.subscribe_raw(keys.vehicle(MISSION, "*", "state"), on_state)
+        publisher = asyncio.create_task(_publish(bus, tuple(range(1, count + 1))))
+        try:
+            deadline = time.monotonic() + FLYING_TIMEOUT
+            while len(flying) < count:
+                kids.check()
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"only {len(flying)} of {count} agents flying")
+                await asyncio.sleep(0.5)  # polling the children, not synchronising
+            cpu = CpuWindow(pids)
+            cpu.start()
+            start, measuring = time.monotonic(), True
+            await asyncio.sleep(window)
+            measuring, elapsed = False, time.monotonic() - start
+            load = cpu.percent()
+        finally:
+            publisher.cancel()
+    return {vid: counts[vid] / elapsed for vid in range(1, count + 1)}, load
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=50)
+    parser.add_argument("--rate", type=float, default=20.0, help="control loop rate, Hz")
+    parser.add_argument("--window", type=float, default=20.0, help="measurement, s")
+    args = parser.parse_args()
+    print(machine_line())
+    with tempfile.TemporaryDirectory(prefix="agent-fleet-") as folder, Children() as kids:
+        scenario = str(write_scenario(Path(folder), args.count, args.rate))
+        base = free_port_block(args.count, 10)
+        endpoint = zenoh_endpoint()
+        common = ("--scenario", scenario, "--base-port", str(base))
+        emulator = kids.start("emulator", "gcs.cli", "emulate", "--count", str(args.count), *common)
+        if not emulator.wait_log("emulating", 60.0):
+            raise RuntimeError(f"the emulator did not start:\n{emulator.tail()}")
+        agents = kids.start(
+            "agents", "gcs.cli", "agent", "--all", *common, "--zenoh-listen", endpoint
+        )
+        pids = [agents.proc.pid, emulator.proc.pid]
+        rates, load = asyncio.run(measure(endpoint, args.count, args.window, kids, pids))
+    hz = np.array(list(rates.values()))
+    print(
+        f"{args.count} agents in one process, configured {args.rate:g} Hz, formation commands "
+        f"at {COMMAND_HZ:g} Hz, {args.window:g} s after all were flying"
+    )
+    print(f"{'setpoint Hz per agent':>24} {'min':>6} {'median':>6} {'mean':>6}")
+    print(f"{'':>24} {hz.min():6.1f} {np.median(hz):6.1f} {hz.mean():6.1f}")
+    print(f"agent process CPU {load[agents.proc.pid]:.0f} % of one core, "
+          f"emulator {load[emulator.proc.pid]:.0f} %")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

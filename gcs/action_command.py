@@ -1,0 +1,125 @@
+"""`swarm action ACTION [--id I ...] --mission S [--yes]`: one operator action for every
+vehicle of a mission (or the listed ids), confirmed on the terminal unless --yes.
+
+It waits for an agent to subscribe to the mission's action key, publishes the request,
+then prints the agents' status events until every addressed agent has answered (a status
+event whose detail starts with the action's name) or --wait seconds have passed. "Every
+vehicle" means the scenario's ids 1..N and any other agent seen present on the bus (its
+presence may be learnt after the request is sent). Exit status:
+0 every addressed agent answered, 1 some did not (or nobody listens, or not confirmed),
+2 bad input, or no terminal to confirm on and no --yes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import sys
+
+from gcs.actions import ActionPublisher, addressed_text, answers, question
+from vehicle_link.bus import keys
+from vehicle_link.bus.options import add_bus_arguments, bus_config_of
+from vehicle_link.bus.schema import ACTIONS, MAX_ID, ActionRequest, StatusEvent
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.schema import Scenario
+
+ORIGIN = "swarm action"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("action", choices=ACTIONS, help="the action")
+    p.add_argument(
+        "--id",
+        dest="ids",
+        type=int,
+        action="append",
+        default=[],
+        metavar="I",
+        help="a vehicle id (repeat for several; default: every vehicle of the mission)",
+    )
+    p.add_argument(
+        "--mission", "--scenario", dest="mission", required=True, help="scenario or mission file"
+    )
+    p.add_argument("--yes", action="store_true", help="do not ask for confirmation (scripts)")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=5.0,
+        help="seconds to wait for a listening agent, then for the answers (default 5)",
+    )
+    add_bus_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.mission)
+    bad = [i for i in args.ids if not 1 <= i <= MAX_ID]
+    if bad:
+        raise ScenarioError(f"--id: vehicle ids are 1..{MAX_ID}, got {bad[0]}")
+    if not args.wait > 0:
+        raise ScenarioError(f"--wait: must be > 0 s, got {args.wait}")
+    try:
+        bus_config = bus_config_of(args)
+    except ValueError as exc:
+        raise ScenarioError(f"--{exc}") from None
+    ask = question(args.action, args.ids, scenario.n_vehicles, scenario.name)
+    if not args.yes:
+        if not sys.stdin.isatty():
+            raise ScenarioError(
+                f"{args.action} changes how aircraft move: confirm it on a terminal, or pass --yes"
+            )
+        if input(f"{ask} ").strip().lower() not in ("y", "yes"):
+            print("not confirmed: nothing sent", file=sys.stderr)
+            return 1
+    return asyncio.run(_request(args.action, tuple(args.ids), scenario, bus_config, args.wait))
+
+
+async def _request(
+    action: str, ids: tuple[int, ...], scenario: Scenario, bus_config: BusConfig, wait: float
+) -> int:
+    """Publish the request, print the answers; the exit status."""
+    mission = scenario.name
+    present: set[int] = set()
+    answered: set[int] = set()
+    sent: list[ActionRequest] = []
+    done = asyncio.Event()
+
+    def addressed() -> set[int]:
+        return set(ids) or {*range(1, scenario.n_vehicles + 1), *present}
+
+    def on_presence(key: str, alive: bool) -> None:
+        vid = keys.vehicle_id_of(key)
+        if vid is not None and alive:
+            present.add(vid)
+
+    def on_status(_key: str, event: StatusEvent) -> None:
+        if not sent or not sent[0].applies_to(event.id):
+            return  # before the request, or not for us
+        detail = f" ({event.detail})" if event.detail else ""
+        print(f"vehicle {event.id}: {event.status}{detail}", flush=True)
+        if answers(sent[0], event):
+            answered.add(event.id)
+            if addressed() <= answered:
+                done.set()
+
+    async with Bus(bus_config) as bus:
+        bus.watch_presence(keys.vehicle_presence(mission, "*"), on_presence)
+        bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, on_status)
+        if not await bus.wait_matching(keys.action(mission), wait):
+            print(
+                f"swarm: no agent of mission {mission} listens for actions (waited {wait:g} s)",
+                file=sys.stderr,
+            )
+            return 1
+        sent.append(ActionPublisher(bus, mission, ORIGIN).send(action, ids))
+        whom = addressed_text(ids, 0) if ids else f"every vehicle of mission {mission}"
+        print(f"sent {action} to {whom}", flush=True)
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(done.wait(), wait)
+    missing = sorted(addressed() - answered)
+    if missing:
+        names = ", ".join(str(v) for v in missing)
+        print(f"swarm: no answer to {action} from vehicle {names} in {wait:g} s", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,269 @@
+"""A flown run as data: its bus messages (read from the flight folder's log, or collected
+live by `swarm up`), its ground truth, and the trajectory and metrics computed from them.
+
+Times are bus-clock UTC seconds. The run's t = 0 is the first formation command whose
+member list holds every sphere member of the scenario (all vehicles airborne and in the
+formation), or the moment the targets started if the emulator held them until then (as
+`swarm up` has it, so that t = 0 means "swarm in the air, target at its start" as in a
+headless run); metrics cover `duration` seconds from there (default: the scenario's). Vehicle
+positions are the ones the agents published (VehicleState, as in a real flight); the target
+is the ground truth when the run was emulated, else the fused estimate.
+"""
+
+from __future__ import annotations
+
+import typing
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimator import Observation as TrackObservation
+from gcs.metrics import compute_metrics
+from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
+from gcs.trajectories import Trajectory
+from vehicle_link.bus.schema import (
+    ActionRequest,
+    FormationCommand,
+    Message,
+    Observation,
+    StatusEvent,
+    TargetEstimate,
+    VehicleState,
+)
+from vehicle_link.flight_log import FlightLogError, read_jsonl
+from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.schema import Scenario
+from vehicle_link.records import RecordError, build_record
+
+Array = NDArray[np.float64]
+#: Sample period (s) of the trajectory built from a flight (the agents publish at >= 20 Hz).
+SAMPLE_PERIOD = 0.05
+_KINDS: dict[str, type[Any]] = {
+    k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
+}
+
+
+def track_observation(obs: Observation) -> TrackObservation:
+    """The estimator's input for a bus observation (same frame and units)."""
+    vx, vy = obs.v if obs.v is not None else (None, None)
+    return TrackObservation(
+        observer=obs.observer,
+        t=obs.t,
+        x=obs.p[0],
+        y=obs.p[1],
+        h_acc=obs.h_acc,
+        vx=vx,
+        vy=vy,
+        vel_acc=obs.vel_acc,
+    )
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Emulated ground truth: frame times utc (K,) s; target 0 position and velocity (K, 3);
+    targets_start: bus time the targets started moving, if the emulator held them."""
+
+    utc: Array
+    target_p: Array
+    target_v: Array
+    targets_start: float | None = None
+
+    def target_at(self, utc: Array) -> tuple[Array, Array]:
+        """Target position and velocity (T, 3) interpolated at bus times utc (T,)."""
+        p = np.column_stack([np.interp(utc, self.utc, self.target_p[:, i]) for i in range(3)])
+        v = np.column_stack([np.interp(utc, self.utc, self.target_v[:, i]) for i in range(3)])
+        return p, v
+
+
+@dataclass
+class Flight:
+    """The messages of one run, each list in arrival order."""
+
+    scenario: Scenario
+    states: dict[int, list[VehicleState]] = field(default_factory=dict)
+    commands: list[FormationCommand] = field(default_factory=list)
+    estimates: list[TargetEstimate] = field(default_factory=list)
+    observations: list[tuple[float, Observation]] = field(default_factory=list)  # (rx, obs)
+    events: list[StatusEvent] = field(default_factory=list)
+    drops: Counter[str] = field(default_factory=Counter)
+    truth: Truth | None = None
+
+    def add(self, rx: float, message: Message) -> None:
+        """File one message received at bus time rx."""
+        if isinstance(message, VehicleState):
+            self.states.setdefault(message.id, []).append(message)
+        elif isinstance(message, FormationCommand):
+            self.commands.append(message)
+        elif isinstance(message, TargetEstimate):
+            self.estimates.append(message)
+        elif isinstance(message, Observation):
+            self.observations.append((rx, message))
+        elif isinstance(message, StatusEvent):
+            self.events.append(message)
+        elif not isinstance(message, ActionRequest):
+            raise TypeError(f"not a bus message: {message!r}")
+
+
+def read_truth(path: Path) -> Truth | None:
+    """The truth log of an emulated run (None if the run had none)."""
+    if not path.exists():
+        return None
+    lines, _ = read_jsonl(path)
+    frames = [line for line in lines if "utc" in line and line.get("targets")]
+    starts = [line["utc"] for line in lines if line.get("event") == "targets-start"]
+    if not frames:
+        return None
+    try:
+        return Truth(
+            utc=np.array([f["utc"] for f in frames], dtype=float),
+            target_p=np.array([f["targets"][0] for f in frames], dtype=float),
+            target_v=np.array([f["targets_v"][0] for f in frames], dtype=float),
+            targets_start=float(starts[0]) if starts else None,
+        )
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise FlightLogError(f"{path}: malformed truth frame ({exc})") from None
+
+
+def read_flight(folder: Path) -> Flight:
+    """A flight folder's scenario, bus log and truth (FlightLogError / ScenarioError)."""
+    if not (folder / BUS_LOG).exists():
+        raise FlightLogError(f"{folder}: not a flight folder (no {BUS_LOG})")
+    flight = Flight(scenario=load_scenario(folder / SCENARIO_FILE))
+    lines, skipped = read_jsonl(folder / BUS_LOG)
+    if skipped:
+        flight.drops["log: cut line"] += skipped
+    for number, line in enumerate(lines, start=1):
+        if "dropped" in line:
+            flight.drops[str(line["dropped"])] += 1
+        kind = _KINDS.get(str(line.get("type")))
+        if kind is None or not isinstance(line.get("msg"), dict):
+            continue
+        try:
+            message = typing.cast(Message, build_record(kind, line["msg"], strict=False))
+        except RecordError as exc:
+            raise FlightLogError(f"{folder / BUS_LOG}:{number}: {exc.key}: {exc.reason}") from None
+        rx = line.get("rx")
+        flight.add(float(rx) if isinstance(rx, int | float) else message.t, message)
+    flight.truth = read_truth(folder / TRUTH_LOG)
+    return flight
+
+
+def _leader_id(scenario: Scenario) -> int | None:
+    return scenario.formation.leader + 1 if scenario.formation.mode == "leader" else None
+
+
+def formation_start(flight: Flight) -> float | None:
+    """Bus time of the first command with every sphere member in the formation."""
+    s = flight.scenario
+    expected = {i + 1 for i in np.flatnonzero(s.sphere_members())}
+    for command in flight.commands:
+        if expected <= set(command.members):
+            return command.t
+    return None
+
+
+def run_start(flight: Flight) -> float | None:
+    """The run's t = 0 (bus time): the formation formed and, when the emulator held the
+    targets until the swarm was airborne, the targets started."""
+    formed = formation_start(flight)
+    if formed is None or flight.truth is None or flight.truth.targets_start is None:
+        return formed
+    return max(formed, flight.truth.targets_start)
+
+
+def _series(times: Array, values: Array, at: Array) -> Array:
+    """values (K, 3) at times (K,), linearly interpolated at `at` (T,) -> (T, 3)."""
+    return np.column_stack([np.interp(at, times, values[:, i]) for i in range(values.shape[1])])
+
+
+def flight_trajectory(flight: Flight, duration: float | None = None) -> tuple[Trajectory, float]:
+    """The run as a Trajectory sampled every SAMPLE_PERIOD s from the formation start, and
+    that start (bus time). Raises ValueError if the formation never formed."""
+    s = flight.scenario
+    t0 = run_start(flight)
+    if t0 is None:
+        raise ValueError("the formation never formed (no command with every member)")
+    missing = [i + 1 for i in range(s.n_vehicles) if not flight.states.get(i + 1)]
+    if missing:
+        raise ValueError(f"no state from vehicle(s) {missing}")
+    last = min(
+        flight.commands[-1].t, *(states[-1].t for states in flight.states.values() if states)
+    )
+    end = min(t0 + (duration if duration is not None else s.duration), last)
+    steps = np.arange(int((end - t0) / SAMPLE_PERIOD + 1e-6) + 1, dtype=float)
+    grid: Array = t0 + SAMPLE_PERIOD * steps
+    p = np.empty((grid.size, s.n_vehicles, 3))
+    v = np.empty_like(p)
+    for i in range(s.n_vehicles):
+        states = flight.states[i + 1]
+        times = np.array([x.t for x in states])
+        p[:, i] = _series(times, np.array([x.p for x in states]), grid)
+        v[:, i] = _series(times, np.array([x.v for x in states]), grid)
+    cmd_t = np.array([c.t for c in flight.commands])
+    p_c = _series(cmd_t, np.array([c.centre for c in flight.commands]), grid)
+    if flight.truth is not None:
+        p_t, v_t = flight.truth.target_at(grid)
+    else:
+        est_t = np.array([e.t for e in flight.estimates])
+        x = np.array([e.x for e in flight.estimates])
+        p_t = np.column_stack([_series(est_t, x[:, :2], grid), np.full(grid.size, 0.0)])
+        v_t = np.column_stack([_series(est_t, x[:, 2:], grid), np.zeros(grid.size)])
+    obstacles = s.obstacle_set()
+    trajectory = Trajectory(
+        t=grid - t0,
+        p=p,
+        v=v,
+        v_cmd=np.full_like(p, np.nan),  # the setpoints live in the tlogs, not on the bus
+        p_c=p_c,
+        p_t=p_t,
+        v_t=v_t,
+        sphere=s.sphere_members(),
+        clips=np.zeros((grid.size, s.n_vehicles), dtype=np.int64),
+        obstacle_centres=obstacles.centres,
+        obstacle_half_extents=obstacles.half_extents,
+        r_a=s.laws.r_a,
+        r_d=s.guidance.r_d,
+        margin=s.avoidance.margin,
+        scenario=s.name,
+    )
+    return trajectory, t0
+
+
+def target_rmse(flight: Flight, start: float, end: float) -> float | None:
+    """RMS horizontal error (m) of the published estimates against the truth in [start, end]."""
+    if flight.truth is None:
+        return None
+    chosen = [e for e in flight.estimates if start <= e.t <= end]
+    if not chosen:
+        return None
+    at = np.array([e.t for e in chosen])
+    truth, _ = flight.truth.target_at(at)
+    err = np.array([e.x[:2] for e in chosen]) - truth[:, :2]
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def flight_metrics(
+    flight: Flight, duration: float | None = None
+) -> tuple[dict[str, Any], Trajectory]:
+    """The metrics of `swarm sim` (gcs.metrics) for a flight, plus target_rmse (m), the
+    bus drop counts, and the formation start (bus UTC s); and the trajectory behind them."""
+    trajectory, t0 = flight_trajectory(flight, duration)
+    metrics = compute_metrics(trajectory, flight.scenario.metrics)
+    metrics.update(
+        setpoint_clips=None,  # counted by each agent, not published on the bus
+        setpoint_clips_by_stage=None,
+        target_rmse=target_rmse(flight, t0, t0 + float(trajectory.t[-1])),
+        target_source="truth" if flight.truth is not None else "estimate",
+        bus_drops=dict(flight.drops),
+        formation_start_utc=t0,
+    )
+    return metrics, trajectory
+
+
+def with_estimates(flight: Flight, estimates: list[TargetEstimate]) -> Flight:
+    """The same flight with other estimates (a replay's)."""
+    return replace(flight, estimates=estimates)

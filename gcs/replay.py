@@ -1,0 +1,102 @@
+"""`swarm replay FOLDER`: recompute the target estimate and the metrics of a recorded flight.
+
+The logged observations go through a fresh `TargetTracker` in their arrival order (with
+their arrival times as the tracker's clock); the estimate is re-evaluated at every time the
+ground station published one, and the metrics are computed from the log exactly as `swarm up`
+computes them live. The output compares both with what the run recorded. Replayed estimates
+equal the live ones except where an observation arrived within a fraction of a millisecond
+of a publication: which of the two came first is not in the log (the ground station and its
+recorder receive each sample on separate callbacks), and there the two differ by one update.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimator import TargetTracker, TrackerConfig
+from gcs.flight import Flight, flight_metrics, read_flight, track_observation, with_estimates
+from vehicle_link.bus.schema import TargetEstimate
+from vehicle_link.flight_log import FlightLogError
+from vehicle_link.mission.loader import ScenarioError
+
+#: An observation that arrived this close (s) after an estimate was published counts as
+#: fused by it: the ground station publishes right after each observation, while the log
+#: stamps the observation's arrival on its own callback, a fraction of a millisecond apart.
+ARRIVAL_SLACK = 0.002
+#: Replayed and live estimates closer than this (m) count as identical.
+IDENTICAL = 1e-6
+
+
+def replay_estimates(flight: Flight, config: TrackerConfig | None = None) -> list[TargetEstimate]:
+    """The estimates a fresh tracker gives at the logged estimate times."""
+    tracker = TargetTracker(config or TrackerConfig())
+    arrivals = sorted(flight.observations, key=lambda item: item[0])
+    replayed: list[TargetEstimate] = []
+    k = 0
+    for logged in sorted(flight.estimates, key=lambda e: e.t):
+        while k < len(arrivals) and arrivals[k][0] <= logged.t + ARRIVAL_SLACK:
+            rx, obs = arrivals[k]
+            tracker.submit(track_observation(obs), now=rx)
+            k += 1
+        estimate = tracker.estimate_at(logged.t)
+        if not estimate.usable:
+            continue
+        x = np.asarray(estimate.state, dtype=float)
+        replayed.append(
+            TargetEstimate(
+                t=logged.t,
+                seq=logged.seq,
+                x=(float(x[0]), float(x[1]), float(x[2]), float(x[3])),
+                cov=tuple(float(c) for c in np.asarray(estimate.covariance).ravel()),
+                status=str(estimate.status.value),
+            )
+        )
+    return replayed
+
+
+def compare(live: dict[str, Any], replayed: dict[str, Any]) -> dict[str, float]:
+    """Relative difference |replayed - live| / max(|live|, 1e-9) of every shared number."""
+    out: dict[str, float] = {}
+    for key, value in live.items():
+        other = replayed.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if not isinstance(other, int | float) or not math.isfinite(value):
+            continue
+        out[key] = abs(float(other) - float(value)) / max(abs(float(value)), 1e-9)
+    return out
+
+
+def replay(folder: Path) -> dict[str, Any]:
+    """Recomputed metrics, with the estimate agreement and the comparison with the run's
+    own metrics.json when there is one."""
+    flight = read_flight(folder)
+    estimates = replay_estimates(flight)
+    logged = {e.t: e for e in flight.estimates}
+    gaps = [math.dist(e.x[:2], logged[e.t].x[:2]) for e in estimates if e.t in logged]
+    metrics, _ = flight_metrics(with_estimates(flight, estimates))
+    metrics["estimate_replay_max_difference"] = max(gaps) if gaps else None
+    metrics["estimate_replay_identical_fraction"] = (
+        sum(gap < IDENTICAL for gap in gaps) / len(gaps) if gaps else None
+    )
+    recorded = folder / "metrics.json"
+    if recorded.exists():
+        metrics["relative_difference_to_run"] = compare(
+            json.loads(recorded.read_text(encoding="utf-8")), metrics
+        )
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        metrics = replay(Path(args.folder))
+    except (FlightLogError, ValueError) as exc:
+        raise ScenarioError(str(exc)) from None
+    print(json.dumps(metrics, indent=2))
+    return 0

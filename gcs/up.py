@@ -1,0 +1,330 @@
+"""`swarm up SCENARIO`: the whole system on loopback as child processes, flown to the end.
+
+Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
+
+    gcs       `swarm gcs --headless`, the bus hub (it listens), recording bus.jsonl
+    emulator  `swarm emulate` (the scenario's vehicles, ground truth to truth.jsonl; the
+              target waits at its start until every vehicle is airborne)
+    agents    `swarm agent --all`, MAVLink tlogs to tlogs/
+
+The supervisor joins the bus as one more client of the gcs and keeps the flight's messages
+in memory. The run's clock starts at gcs.flight.run_start (formation formed, target moving) and
+ends `duration` s later; then every child is interrupted (SIGINT, then killed after
+STOP_TIMEOUT), and the metrics of `swarm sim` plus target_rmse are computed from what the
+supervisor saw, written to metrics.json with the trajectory and the figure. A child that
+exits on its own is a failure reported with its name and last log lines. Children are
+also asked by the kernel to stop if the supervisor dies (Linux parent-death signal).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ctypes
+import json
+import signal
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gcs.figures import render_run_figure
+from gcs.flight import Flight, flight_metrics, formation_start, read_truth, run_start
+from gcs.progress import LazyProgress
+from gcs.recording import PROCESS_LOG_DIR, SCENARIO_FILE, TLOG_DIR, TRUTH_LOG, start_flight_folder
+from vehicle_link.bus import keys
+from vehicle_link.bus.schema import (
+    FormationCommand,
+    Observation,
+    StatusEvent,
+    TargetEstimate,
+    VehicleState,
+    bus_clock,
+)
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.command import LAYOUTS
+from vehicle_link.loopback import free_port, free_port_block
+from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.schema import Scenario
+
+#: Seconds a child gets to exit after SIGINT before it is killed.
+STOP_TIMEOUT = 10.0
+#: Seconds the gcs gets to open its bus endpoint.
+LISTEN_TIMEOUT = 20.0
+#: Seconds between reads of the emulator's truth log while waiting for the targets to start.
+TRUTH_POLL = 0.5
+#: Lines of a crashed child's log shown in the error.
+TAIL_LINES = 15
+_PR_SET_PDEATHSIG = 1
+
+
+class ChildFailedError(RuntimeError):
+    """A child process that exited on its own; str() names it and shows its last lines."""
+
+
+@dataclass(frozen=True)
+class UpOptions:
+    """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
+    take off and join the formation."""
+
+    scenario: str
+    out: Path = Path("runs")
+    seed: int = 0
+    duration: float | None = None
+    flavour: str = "ardupilot"
+    join_timeout: float = 90.0
+
+    def __post_init__(self) -> None:
+        if self.duration is not None and not self.duration > 0:
+            raise ValueError(f"duration: must be > 0 s, got {self.duration}")
+        if self.flavour not in LAYOUTS:
+            raise ValueError(f"flavour: one of {', '.join(LAYOUTS)}, got {self.flavour!r}")
+        if not self.join_timeout > 0:
+            raise ValueError(f"join-timeout: must be > 0 s, got {self.join_timeout}")
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the supervisor dies."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class Child:
+    name: str
+    proc: asyncio.subprocess.Process
+    log: Path
+
+    def tail(self) -> str:
+        with contextlib.suppress(OSError):
+            lines = deque(self.log.read_text(errors="replace").splitlines(), TAIL_LINES)
+            return "\n".join(f"  {line}" for line in lines)
+        return "  (no output)"
+
+
+def child_commands(
+    scenario: Scenario,
+    folder: Path,
+    options: UpOptions,
+    base_port: int,
+    endpoint: str,
+) -> dict[str, list[str]]:
+    """The `swarm` command line of each child; endpoint: the gcs's bus endpoint (the agents
+    connect to it as Zenoh clients, so the gcs routes between them and the supervisor)."""
+    mission = str(folder / SCENARIO_FILE)
+    return {
+        "gcs": [
+            "gcs", "--mission", mission, "--headless",
+            "--zenoh-listen", endpoint, "--record", str(folder),
+        ],
+        "emulator": [
+            "emulate", "--scenario", mission, "--count", str(scenario.n_vehicles),
+            "--flavour", options.flavour, "--base-port", str(base_port),
+            "--seed", str(options.seed), "--truth-log", str(folder / TRUTH_LOG),
+            "--targets-wait-airborne",
+        ],
+        "agents": [
+            "agent", "--all", "--mission", mission, "--layout", options.flavour,
+            "--base-port", str(base_port), "--zenoh-connect", endpoint,
+            "--tlog-dir", str(folder / TLOG_DIR),
+        ],
+    }  # fmt: skip
+
+
+class Supervisor:
+    """Starts, watches and stops the children of one run."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.children: list[Child] = []
+        self.stopping = False
+        self.failed = asyncio.Event()
+        self.failure: ChildFailedError | None = None
+        self._watchers: set[asyncio.Task[None]] = set()
+
+    async def start(self, name: str, argv: list[str]) -> Child:
+        log = self.folder / PROCESS_LOG_DIR / f"{name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with log.open("wb") as out:
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "gcs.cli", *argv,
+                stdin=asyncio.subprocess.DEVNULL, stdout=out, stderr=asyncio.subprocess.STDOUT,
+                preexec_fn=_die_with_parent,
+            )  # fmt: skip
+        child = Child(name, proc, log)
+        self.children.append(child)
+        watcher = asyncio.get_running_loop().create_task(self._watch(child))
+        self._watchers.add(watcher)
+        watcher.add_done_callback(self._watchers.discard)
+        return child
+
+    async def _watch(self, child: Child) -> None:
+        code = await child.proc.wait()
+        if not self.stopping and self.failure is None:
+            self.failure = ChildFailedError(
+                f"{child.name} exited with status {code}; last lines of {child.log}:\n"
+                + child.tail()
+            )
+            self.failed.set()
+
+    async def stop(self) -> None:
+        """SIGINT to every child (agents first), then kill what is left after STOP_TIMEOUT."""
+        self.stopping = True
+        for child in reversed(self.children):
+            if child.proc.returncode is None:
+                with contextlib.suppress(ProcessLookupError):
+                    child.proc.send_signal(signal.SIGINT)
+        for child in self.children:
+            try:
+                await asyncio.wait_for(child.proc.wait(), STOP_TIMEOUT)
+            except TimeoutError:
+                with contextlib.suppress(ProcessLookupError):
+                    child.proc.kill()
+                await child.proc.wait()
+
+    async def wait_or_fail(self, condition: asyncio.Event, timeout: float, what: str) -> None:
+        """Wait for condition; raise ChildFailedError if a child dies first, TimeoutError after
+        timeout s."""
+        failed = asyncio.ensure_future(self.failed.wait())
+        done = asyncio.ensure_future(condition.wait())
+        try:
+            finished, _ = await asyncio.wait(
+                (failed, done), timeout=timeout, return_when=asyncio.FIRST_COMPLETED
+            )
+        finally:
+            failed.cancel()
+            done.cancel()
+        if self.failure is not None:
+            raise self.failure
+        if not finished:
+            raise TimeoutError(f"{what} within {timeout:g} s; the logs are in {self.folder}")
+
+
+async def _wait_listening(endpoint: str, supervisor: Supervisor) -> None:
+    """Until the gcs accepts TCP connections on its bus endpoint."""
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    deadline = time.monotonic() + LISTEN_TIMEOUT
+    while time.monotonic() < deadline:
+        if supervisor.failure is not None:
+            raise supervisor.failure
+        try:
+            _, writer = await asyncio.open_connection(host, int(port))
+        except OSError:
+            await asyncio.sleep(0.1)  # the gcs is still starting: poll its port
+            continue
+        writer.close()
+        await writer.wait_closed()
+        return
+    raise TimeoutError(f"the ground station did not open {endpoint} in {LISTEN_TIMEOUT:g} s")
+
+
+def _collect(bus: Bus, flight: Flight, on_command: asyncio.Event) -> None:
+    mission = flight.scenario.name
+
+    def add(_key: str, message: Any) -> None:
+        flight.add(bus_clock(), message)
+
+    def command(_key: str, message: FormationCommand) -> None:
+        flight.add(bus_clock(), message)
+        on_command.set()
+
+    bus.subscribe(keys.vehicle(mission, "*", "state"), VehicleState, add)
+    bus.subscribe(keys.vehicle(mission, "*", "observation"), Observation, add)
+    bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, add)
+    bus.subscribe(keys.target_estimate(mission), TargetEstimate, add)
+    bus.subscribe(keys.formation_command(mission), FormationCommand, command)
+
+
+async def fly(options: UpOptions, folder: Path) -> tuple[Flight, float]:
+    """Run the scenario with its children; the flight as seen live and its duration (s)."""
+    scenario = load_scenario(folder / SCENARIO_FILE)
+    duration = options.duration if options.duration is not None else scenario.duration
+    stride = LAYOUTS[options.flavour][2]
+    base_port = free_port_block(scenario.n_vehicles, stride)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    commands = child_commands(scenario, folder, options, base_port, endpoint)
+    supervisor = Supervisor(folder)
+    flight = Flight(scenario=scenario)
+    progress = LazyProgress(duration, f"up {scenario.name}", unit="s flown")
+    try:
+        await supervisor.start("gcs", commands["gcs"])
+        await _wait_listening(endpoint, supervisor)
+        async with Bus(BusConfig(mode="client", connect=(endpoint,))) as bus:
+            await supervisor.start("emulator", commands["emulator"])
+            await supervisor.start("agents", commands["agents"])
+            commanded, formed, started, finished = (asyncio.Event() for _ in range(4))
+
+            async def follow() -> None:
+                while not finished.is_set():
+                    await commanded.wait()
+                    commanded.clear()
+                    if formation_start(flight) is not None:
+                        formed.set()
+                    t0 = run_start(flight) if started.is_set() else None
+                    if t0 is not None:
+                        flown = flight.commands[-1].t - t0
+                        progress(min(flown, duration))
+                        if flown >= duration:
+                            finished.set()
+
+            async def watch_truth() -> None:
+                await formed.wait()
+                while flight.truth is None or flight.truth.targets_start is None:
+                    await asyncio.sleep(TRUTH_POLL)  # the emulator's log is a file: poll it
+                    flight.truth = read_truth(folder / TRUTH_LOG)
+                started.set()
+
+            _collect(bus, flight, commanded)
+            followers = [asyncio.ensure_future(follow()), asyncio.ensure_future(watch_truth())]
+            try:
+                _say(f"flight folder {folder}; waiting for the formation to form")
+                await supervisor.wait_or_fail(
+                    formed, options.join_timeout, "the vehicles did not all join the formation"
+                )
+                await supervisor.wait_or_fail(
+                    started, options.join_timeout, "the swarm did not reach its start altitude"
+                )
+                _say(f"formation formed, target moving; flying {duration:g} s")
+                await supervisor.wait_or_fail(finished, duration + 30.0, "the run did not end")
+            finally:
+                for follower in followers:
+                    follower.cancel()
+    finally:
+        progress.close()
+        await supervisor.stop()
+    flight.truth = read_truth(folder / TRUTH_LOG)
+    return flight, duration
+
+
+def _say(text: str) -> None:
+    print(f"swarm up: {text}", file=sys.stderr, flush=True)
+
+
+def flight_folder(options: UpOptions) -> Path:
+    """A new folder OUT/SCENARIO-YYYYmmdd-HHMMSS (with the scenario file in it)."""
+    name = load_scenario(options.scenario).name
+    folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    suffix = 1
+    while folder.exists():
+        suffix += 1
+        folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{suffix}"
+    start_flight_folder(folder, options.scenario)
+    return folder
+
+
+def up(options: UpOptions) -> tuple[dict[str, Any], Path]:
+    """Fly the scenario; its metrics and the flight folder (metrics.json, figure.png,
+    trajectories.npz written there)."""
+    folder = flight_folder(options)
+    started = time.perf_counter()
+    flight, duration = asyncio.run(fly(options, folder))
+    metrics, trajectory = flight_metrics(flight, duration)
+    metrics.update(
+        seed=options.seed, flavour=options.flavour, wall_seconds=time.perf_counter() - started
+    )
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    trajectory.save(folder / "trajectories.npz")
+    render_run_figure(trajectory, metrics, folder / "figure.png")
+    return metrics, folder

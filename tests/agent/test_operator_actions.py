@@ -1,0 +1,118 @@
+"""Operator actions over real sockets: two agents (launch on request, one process, one
+shared bus feed) with the emulator and real Zenoh peers; a test publisher plays the ground
+station's formation command and its ActionRequests. arm-takeoff launches both; hold stops
+one (velocity ~0) while the other keeps following the moving centre; start resumes it;
+land for all lands both (the emulator reports them on the ground, disarmed)."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+
+import numpy as np
+import pytest
+
+from tests.agent.support import R_A, Centre, agent_config, publish_formation, serving, watch
+from tests.netutil import zenoh_endpoint
+from vehicle_link.agent import Agent, MissionFeed
+from vehicle_link.bus import keys
+from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.failsafe import FailsafeParams
+from vehicle_link.mission.loader import load_scenario
+
+pytestmark = pytest.mark.timeout(150)
+MISSION = "actions"
+SCENARIO = load_scenario("paper-1")
+CENTRE = Centre((0.0, 0.0, 10.0), v=(0.4, 0.0, 0.0))  # drifts east: a held vehicle shows
+IDS = (1, 2)
+
+
+async def _actions(flavour: str) -> None:
+    endpoint = zenoh_endpoint()
+    stop = asyncio.Event()
+    seq = itertools.count(1)
+    async with serving(flavour, 2, SCENARIO) as (fleet, urls):
+        configs = [
+            agent_config(vid, url, MISSION, SCENARIO, launch="on-request",
+                         failsafe=FailsafeParams(t_cmd=1.0, t_lost=60.0))
+            for vid, url in zip(IDS, urls, strict=True)
+        ]  # fmt: skip
+        async with (
+            Bus(BusConfig(listen=(endpoint,))) as gcs,
+            Bus(BusConfig(connect=(endpoint,))) as agents_bus,
+            asyncio.TaskGroup() as tasks,
+        ):
+            states = watch(gcs, MISSION, "*", "state", VehicleState)
+            events = watch(gcs, MISSION, "*", "status", StatusEvent)
+            latest: dict[int, VehicleState] = {}
+
+            def request(action: str, *vehicles: int) -> None:
+                gcs.publish(keys.action(MISSION), ActionRequest(
+                    t=bus_clock(), seq=next(seq), action=action, vehicles=vehicles, origin="test",
+                ))  # fmt: skip
+
+            async def until_events(status: str, ids: tuple[int, ...], detail: str = "") -> None:
+                """Until each of `ids` has published `status` with `detail` in its detail."""
+                waiting = set(ids)
+                while waiting:
+                    event = await events.get()
+                    if event.status == status and detail in event.detail:
+                        waiting.discard(event.id)
+
+            async def until_states(done: dict[int, object]) -> None:
+                """Until each vehicle's state has satisfied its predicate 10 times in a row."""
+                counts = dict.fromkeys(done, 0)
+                while min(counts.values()) < 10:
+                    state = await states.get()
+                    latest[state.id] = state
+                    if state.id in done:
+                        good = done[state.id](state)  # type: ignore[operator]
+                        counts[state.id] = counts[state.id] + 1 if good else 0
+
+            def on_sphere(state: VehicleState) -> bool:
+                r = float(np.linalg.norm(np.subtract(state.p, CENTRE.at(state.t))))
+                return state.status == "flying" and abs(r - R_A) < 0.2
+
+            def speed(state: VehicleState) -> float:
+                return float(np.linalg.norm(state.v))
+
+            feed = MissionFeed(agents_bus, MISSION)  # shared, as `swarm agent --all` does
+            for config in configs:
+                tasks.create_task(Agent(config, agents_bus, feed=feed).run(stop))
+            publisher = tasks.create_task(publish_formation(gcs, MISSION, IDS, CENTRE))
+            try:
+                async with asyncio.timeout(30):
+                    await until_events("ready", IDS)
+                # commands flow, yet nobody takes off before arm-takeoff
+                assert all(not s.armed for s in latest.values())
+                request("arm-takeoff")
+                async with asyncio.timeout(60):
+                    await until_events("taking-off", IDS, "launched, MAV_RESULT_ACCEPTED")
+                    await until_states({vid: on_sphere for vid in IDS})
+                request("hold", 1)
+                async with asyncio.timeout(20):
+                    await until_events("holding", (1,), "operator hold")
+                    await until_states({
+                        1: lambda s: s.status == "holding" and speed(s) < 0.1,
+                        2: lambda s: s.status == "flying" and speed(s) > 0.3,
+                    })  # fmt: skip
+                request("start", 1)
+                async with asyncio.timeout(40):
+                    await until_events("flying", (1,))
+                    await until_states({vid: on_sphere for vid in IDS})
+                request("land")
+                async with asyncio.timeout(60):
+                    await until_events("landing", IDS, "land from test: land MAV_RESULT_ACCEPTED")
+                    await until_events("landed", IDS)
+                vehicles = fleet.emulator.fleet
+                for i in range(2):
+                    assert not vehicles.armed[i] and vehicles.on_ground(i)
+            finally:
+                publisher.cancel()
+                stop.set()
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_operator_hold_start_and_land(flavour: str) -> None:
+    asyncio.run(_actions(flavour))

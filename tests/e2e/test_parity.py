@@ -1,0 +1,47 @@
+"""Parity: each reference scenario flown end to end (`swarm up`: emulator, agents and ground
+station as processes on real MAVLink and Zenoh) against the headless run of the same laws
+(`swarm sim`, same seed). The bounds are issue #6's; the remaining differences come from
+the networked path estimating the target from noisy cameras (the headless run uses the
+truth) and from transport delay (the flight folder's metrics.json has target_rmse)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from gcs.metrics import compute_metrics
+from gcs.simulate import SimOptions, simulate
+from tests.procs import swarm
+from vehicle_link.mission.loader import load_scenario
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+SEED = 3
+
+
+@pytest.mark.parametrize("name", ["paper-1", "paper-2", "paper-3", "paper-4"])
+def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
+    scenario = load_scenario(name)
+    headless = compute_metrics(simulate(scenario, SimOptions(seed=SEED)), scenario.metrics)
+    result = subprocess.run(
+        swarm("up", name, "--seed", str(SEED), "--out", str(tmp_path)),
+        check=False, capture_output=True, text=True, timeout=280,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    flown = json.loads(result.stdout)
+    table = {
+        key: (headless[key], flown[key])
+        for key in (
+            "orbit_radius_error_mean", "thomson_energy_ratio", "min_separation",
+            "min_obstacle_clearance", "min_ellipse_radius", "settle_time",
+        )
+    } | {"target_rmse": (None, flown["target_rmse"])}  # fmt: skip
+    report = f"{name} (headless, end to end): {table}"
+    assert abs(flown["orbit_radius_error_mean"] - headless["orbit_radius_error_mean"]) < 0.1, report
+    assert abs(flown["thomson_energy_ratio"] - headless["thomson_energy_ratio"]) < 0.01, report
+    assert abs(flown["min_separation"] - headless["min_separation"]) < 0.3, report
+    if scenario.obstacles:
+        assert headless["min_obstacle_clearance"] > 0 and flown["min_obstacle_clearance"] > 0
+    print(report)

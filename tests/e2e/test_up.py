@@ -1,0 +1,126 @@
+"""`swarm up`: the whole system as child processes, the flight folder it leaves, `swarm
+replay` and `swarm plot` on it, and the clean stop on a crashed child or Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from gcs.flight import read_flight
+from tests.procs import Child, swarm
+
+pytestmark = pytest.mark.timeout(240)
+#: The keys `swarm sim` writes to metrics.json.
+SIM_KEYS = {
+    "scenario", "n_vehicles", "orbit_radius_error_mean", "orbit_radius_error_max",
+    "sphere_radius_error_max", "sphere_radius_error_max_per_drone", "thomson_energy_ratio",
+    "thomson_energy_ratio_max_settled", "min_separation", "setpoint_clips",
+    "setpoint_clips_by_stage", "settle_time", "settled", "duration", "min_obstacle_clearance",
+    "min_ellipse_radius", "seed",
+}  # fmt: skip
+
+
+def _children_of(pid: int) -> set[int]:
+    """Direct child processes of pid (Linux /proc)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out.update(int(x) for x in text)
+    return out
+
+
+def _alive(pids: set[int]) -> set[int]:
+    alive = set()
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        alive.add(pid)
+    return alive
+
+
+def _run(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        swarm(*args), check=False, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _flight_folder(child: Child) -> Path:
+    line = child.wait_for_match(r"flight folder \S+;", 60, stream="stderr")
+    return Path(line.split("flight folder ", 1)[1].split(";", 1)[0])
+
+
+def test_up_flies_records_and_replays(tmp_path: Path) -> None:
+    result = _run("up", "paper-1", "--duration", "25", "--out", str(tmp_path), timeout=200)
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics = json.loads(result.stdout)
+    assert SIM_KEYS | {"target_rmse"} <= set(metrics)
+    assert metrics["n_vehicles"] == 4
+    assert metrics["target_rmse"] < 1.0
+    assert metrics["orbit_radius_error_mean"] < 0.5
+    (folder,) = tmp_path.iterdir()
+    assert "figure: " in result.stderr and (folder / "figure.png").stat().st_size > 10_000
+    assert json.loads((folder / "metrics.json").read_text()) == metrics
+
+    # the flight folder: bus log, ground truth, one tlog per vehicle, each process's log
+    flight = read_flight(folder)
+    assert set(flight.states) == {1, 2, 3, 4} and flight.commands and flight.observations
+    assert flight.truth is not None
+    for vid in range(1, 5):
+        tlog = mavutil.mavlink_connection(str(folder / "tlogs" / f"vehicle-{vid}.tlog"))
+        kinds = set()
+        while (msg := tlog.recv_match()) is not None:
+            kinds.add(msg.get_type())
+        assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED"} <= kinds
+    assert {p.name for p in (folder / "logs").iterdir()} == {
+        "gcs.log", "emulator.log", "agents.log"
+    }  # fmt: skip
+
+    # replay: the estimate recomputed from the logged observations, the metrics from the log
+    replay = _run("replay", str(folder), timeout=60)
+    assert replay.returncode == 0, replay.stderr
+    replayed = json.loads(replay.stdout)
+    assert replayed["estimate_replay_identical_fraction"] > 0.75  # the rest: see gcs.replay
+    assert replayed["estimate_replay_max_difference"] < 0.3  # one update apart at most
+    for key in ("orbit_radius_error_mean", "thomson_energy_ratio", "min_separation",
+                "sphere_radius_error_max", "target_rmse"):  # fmt: skip
+        assert replayed["relative_difference_to_run"][key] < 0.01, key
+
+    plot = _run("plot", str(folder), "--out", str(tmp_path / "again.png"), timeout=60)
+    assert plot.returncode == 0, plot.stderr
+    assert (tmp_path / "again.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("how", ["crashed child", "ctrl-c"])
+def test_up_stops_every_child(tmp_path: Path, how: str) -> None:
+    """A child killed mid-run is reported by name with its last lines (exit 1); Ctrl-C
+    stops the run (exit 130). Either way no child outlives `swarm up`."""
+    up = Child(swarm("up", "paper-1", "--duration", "60", "--out", str(tmp_path)))
+    try:
+        _flight_folder(up)
+        children = _children_of(up.popen.pid)
+        assert len(children) == 3
+        if how == "ctrl-c":
+            up.popen.send_signal(signal.SIGINT)
+        else:
+            agents = [
+                pid for pid in children if b"agent" in Path(f"/proc/{pid}/cmdline").read_bytes()
+            ]
+            os.kill(agents[0], signal.SIGKILL)
+        code = up.popen.wait(timeout=60)
+    finally:
+        up.stop()
+        up.reap()
+    if how == "ctrl-c":
+        assert code == 130
+    else:
+        assert code == 1
+        up.wait_for_match(r"agents exited with status -9; last lines of", 5, stream="stderr")
+    assert not _alive(children)

@@ -1,0 +1,135 @@
+"""The live view as a pure function of a station snapshot (rendered without a terminal),
+and the action keys, question and answer matching behind it."""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+
+import numpy as np
+from rich.console import Console
+
+from estimator import Estimate, TrackStatus
+from gcs.actions import ACTION_KEYS, KeyPrompt, answers, on_key, question
+from gcs.live_view import orbit_error, render
+from gcs.station import StationSnapshot
+from vehicle_link.bus.schema import ACTIONS, ActionRequest, StatusEvent, VehicleState
+
+T = 1_800_000_000.0  # bus clock, s
+
+
+def _state(vid: int, p: tuple[float, float, float], age: float, **kw: object) -> VehicleState:
+    fields: dict[str, object] = {
+        "autopilot": "ardupilot",
+        "mode": "GUIDED",
+        "armed": True,
+        "status": "flying",
+        "battery": 0.8,
+    }
+    fields.update(kw)
+    return VehicleState(id=vid, t=T - age, seq=1, p=p, v=(0.0, 0.0, 0.0), **fields)  # type: ignore[arg-type]
+
+
+def _snapshot(**kw: object) -> StationSnapshot:
+    cov = np.diag([4.0, 1.0, 0.25, 0.25])  # 1-σ ellipse 2 m x 1 m
+    estimate = Estimate(T, np.array([10.0, 0.0, 1.0, -1.0]), cov, TrackStatus.CONFIRMED, T - 0.3)
+    fields: dict[str, object] = {
+        "t": T,
+        "mission": "paper-1",
+        "states": (
+            _state(1, (12.5, 0.0, 10.0), 0.2),  # 2.5 m from the centre: form. err 0.50 m
+            _state(3, (0.0, 0.0, 0.0), 7.5, status="landed", armed=False, battery=None),
+        ),
+        "present": frozenset({1, 2}),
+        "members": (1,),
+        "leader": None,
+        "centre": (10.0, 0.0, 10.0),  # 0 m from the target: orbit error = r_d
+        "r_a": 2.0,
+        "r_d": 1.5,
+        "estimate": estimate,
+        "guidance": "tracking",
+        "search_radius": None,
+        "commands_sent": 1234,
+        "command_rate": 10.04,
+        "drops": ((("swarm/paper-1/vehicle/9/state", "not msgpack"), 3),),
+        "events": tuple(
+            StatusEvent(id=1, t=T - 10 + i, seq=i + 1, status="flying", detail=f"event {i}")
+            for i in range(10)
+        ),
+    }
+    fields.update(kw)
+    return StationSnapshot(**fields)  # type: ignore[arg-type]
+
+
+def _text(snap: StationSnapshot, prompt: KeyPrompt | None = None) -> str:
+    console = Console(file=io.StringIO(), width=160, record=True, color_system=None)
+    console.print(render(snap, prompt or KeyPrompt()))
+    return console.export_text()
+
+
+def _row(text: str, vid: int) -> str:
+    return next(line for line in text.splitlines() if line.split("│")[1:2] == [f" {vid:<4} "])
+
+
+def test_view_shows_vehicles_target_formation_and_events() -> None:
+    text = _text(_snapshot())
+    row = _row(text, 1)
+    for cell in ("member", "ardupilot", "GUIDED", "yes", "0.2 s", "12.5", "0.50 m", "80 %"):
+        assert cell in row, (cell, row)
+    assert "no state" in _row(text, 2)  # present, no state yet
+    row3 = _row(text, 3)
+    assert "gone" in row3 and "7.5 s" in row3 and "landed" in row3  # left, stale link
+    assert "confirmed" in text and "2.00 x 1.00 m" in text  # track and its 1-σ ellipse
+    assert "10.0    0.0 m" in text and "1.0   -1.0 m/s" in text
+    assert re.search(r"orbit error +1\.50 m", text)
+    assert "N = 1 (1)" in text and "10.0 Hz, 1234 sent" in text
+    assert re.search(r"bus drops +3 ", text) and "not msgpack" in text
+    assert "event 9" in text and "event 2" in text and "event 1 " not in text  # the last 8
+    assert "t arm-takeoff" in text and "l land" in text
+
+
+def test_view_without_estimate_and_while_searching() -> None:
+    assert orbit_error(_snapshot()) == 1.5
+    lost = Estimate(T, np.full(4, math.nan), np.full((4, 4), math.nan), TrackStatus.NONE)
+    snap = _snapshot(estimate=lost, guidance="searching", search_radius=7.25, members=())
+    text = _text(snap)
+    assert orbit_error(snap) is None
+    assert "none" in text and "searching (radius 7.2 m)" in text and "N = 0 (none)" in text
+    assert "waiting" in _text(_snapshot(estimate=None, guidance="waiting"))
+
+
+def test_action_keys_ask_then_send_on_y_only() -> None:
+    prompt, action = on_key(KeyPrompt(), "l")
+    assert (prompt.pending, action) == ("land", None)
+    assert "land all 3 vehicles of mission paper-1? [y/N]" in _text(_snapshot(), prompt)
+    assert on_key(prompt, "y") == (KeyPrompt(message="sent land"), "land")
+    assert on_key(prompt, "n") == (KeyPrompt(message="land cancelled"), None)
+    assert on_key(prompt, "t")[1] is None  # another key cancels, never sends
+    assert on_key(KeyPrompt(), "x") == (KeyPrompt(), None)
+    assert on_key(KeyPrompt(), "y") == (KeyPrompt(), None)  # y alone sends nothing
+    assert sorted(ACTION_KEYS.values()) == sorted(ACTIONS)  # a key for every action
+    assert [on_key(KeyPrompt(), k)[0].pending for k in "tshr"] == [
+        "arm-takeoff",
+        "start",
+        "hold",
+        "rtl",
+    ]
+
+
+def test_question_and_answers() -> None:
+    assert question("rtl", (), 1, "m") == "rtl all 1 vehicle of mission m? [y/N]"
+    assert question("hold", (3, 2), 4, "m") == "hold vehicles 2, 3 of mission m? [y/N]"
+    request = ActionRequest(t=T, seq=1, action="land", vehicles=(2, 3))
+    start = ActionRequest(t=T, seq=2, action="start")
+
+    def event(vid: int, detail: str) -> StatusEvent:
+        return StatusEvent(id=vid, t=T, seq=1, status="landing", detail=detail)
+
+    assert answers(request, event(2, "land: MAV_RESULT 0"))
+    assert answers(request, event(3, "land"))
+    assert not answers(request, event(4, "land: MAV_RESULT 0"))  # not addressed
+    assert not answers(request, event(2, "landed"))  # another word
+    assert not answers(request, event(2, "failsafe: land"))
+    assert answers(start, event(9, "start: formation"))
+    assert not answers(start, event(9, "starting"))

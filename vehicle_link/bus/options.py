@@ -1,0 +1,47 @@
+"""The --zenoh-* command-line options shared by every command that joins the swarm bus.
+
+Without --zenoh-mode, a session that only connects (no --zenoh-listen) is a Zenoh client and
+one that listens is a peer: clients are routed by the peer or router they connect to, while
+two peers connected to a third do not hear each other (peers route only for clients).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vehicle_link.bus.zenoh_io import BusConfig
+
+
+def add_bus_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--zenoh-connect",
+        action="append",
+        default=[],
+        metavar="EP",
+        help="bus endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        metavar="EP",
+        help="bus endpoint to listen on (repeatable)",
+    )
+    p.add_argument(
+        "--zenoh-mode",
+        choices=("peer", "client"),
+        help="default: client when only connecting, else peer",
+    )
+    p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")  # fmt: skip
+
+
+def bus_config_of(args: argparse.Namespace) -> BusConfig:
+    """The bus settings of the --zenoh-* options (ValueError on a bad one)."""
+    mode = args.zenoh_mode or ("client" if args.zenoh_connect and not args.zenoh_listen else "peer")
+    return BusConfig(
+        mode=mode,
+        connect=tuple(args.zenoh_connect),
+        listen=tuple(args.zenoh_listen),
+        config_file=args.zenoh_config,
+    )

@@ -1,0 +1,89 @@
+"""`swarm router`: a Zenoh session in router mode, the meeting point of a swarm spread over
+hosts. Agents on companion computers and the ground station connect to it as clients or
+peers (`--zenoh-connect tcp/ROUTER:7447`); it forwards every key of the swarm bus between
+them and keeps their liveliness tokens. Runs until Ctrl-C or SIGTERM (exit status 0).
+
+The router's admin space is enabled read-only: it is where the router reads back the
+locators it actually listens on (a 0.0.0.0 endpoint expands to every interface).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from vehicle_link.bus.zenoh_io import BusConfig
+from vehicle_link.mission.loader import ScenarioError
+
+DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
+#: Seconds to wait for the router's own admin space to answer.
+ADMIN_TIMEOUT = 2.0
+
+
+def router_config(listen: tuple[str, ...], config_file: Path | None = None) -> zenoh.Config:
+    """The Zenoh configuration of a router listening on `listen` (multicast scouting off:
+    endpoints are explicit across hosts)."""
+    config = BusConfig(mode="router", listen=listen, config_file=config_file).to_zenoh()
+    config.insert_json5("adminspace/enabled", "true")
+    config.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
+    return config
+
+
+def locators(session: zenoh.Session) -> list[str]:
+    """The locators the router listens on, from its admin space (empty if it is silent)."""
+    found: list[str] = []
+    replies: Any = session.get(f"@/{session.info.zid()}/router", timeout=ADMIN_TIMEOUT)
+    for reply in replies:
+        if reply.ok is not None:
+            found.extend(json.loads(reply.ok.payload.to_string()).get("locators", []))
+    return found
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="EP",
+        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN})",
+    )
+    p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")
+
+
+def run(args: argparse.Namespace) -> int:
+    listen = tuple(args.listen) or (DEFAULT_LISTEN,)
+    try:
+        config = router_config(listen, args.zenoh_config)
+    except ValueError as exc:
+        raise ScenarioError(f"--listen: {str(exc).partition(': ')[2]}") from None
+    except zenoh.ZError as exc:
+        raise ScenarioError(f"--zenoh-config: {args.zenoh_config}: {exc}") from None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        print(f"swarm router: error: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
+        return 1
+    try:
+        print(f"router {session.info.zid()} listening on:")
+        for locator in locators(session) or list(listen):
+            print(f"  {locator}")
+        print("routing; Ctrl-C stops", flush=True)
+        stop.wait()
+    finally:
+        closing: Any = session  # the zenoh stubs leave close() untyped
+        try:
+            closing.close()
+        except zenoh.ZError as exc:  # a client whose link is gone cannot acknowledge it
+            print(f"swarm router: closing: {exc}", file=sys.stderr)
+    print("stopped", flush=True)
+    return 0
