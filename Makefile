@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/swarm sim paper-2 --out runs/demo-paper-2
+	$(BIN)/swarm up paper-2 --out runs/demo
 
 # pytest exits 5 when it collected no test: a failure here, never a pass.
 test: $(STAMP)
@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/run.py
 	$(BIN)/python bench/bus_encoding.py
 	$(BIN)/python bench/agent_step.py
+	$(BIN)/python -m bench.agent_fleet
 	$(BIN)/python -m sim_vehicle.bench
 	$(BIN)/python bench/emulator_sockets.py
 
