@@ -33,6 +33,9 @@ bench: $(STAMP)
 	$(BIN)/python -m bench.agent_fleet
 	$(BIN)/python -m sim_vehicle.bench
 	$(BIN)/python bench/emulator_sockets.py
+	$(BIN)/python -m bench.fusion
+	$(BIN)/python -m bench.gcs_load
+	$(BIN)/python -m bench.latency
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
