@@ -250,9 +250,21 @@ def flight_metrics(
     flight: Flight, duration: float | None = None
 ) -> tuple[dict[str, Any], Trajectory]:
     """The metrics of `swarm sim` (gcs.metrics) for a flight, plus target_rmse (m), the
-    bus drop counts, and the formation start (bus UTC s); and the trajectory behind them."""
+    orbit errors around the estimated target (what the formation steers by; the plain ones
+    are around the truth when emulated), the bus drop counts, and the run start (bus UTC
+    s); and the trajectory behind them."""
     trajectory, t0 = flight_trajectory(flight, duration)
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
+    if flight.truth is not None and flight.estimates:  # the orbit the swarm flew, around
+        est_t = np.array([e.t for e in flight.estimates])  # what it believed the target was
+        x = np.array([e.x for e in flight.estimates])
+        at = trajectory.t + t0
+        believed = replace(
+            trajectory, p_t=np.column_stack([_series(est_t, x[:, :2], at), trajectory.p_t[:, 2]])
+        )
+        seen = compute_metrics(believed, flight.scenario.metrics)
+        metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
+        metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,

@@ -1,8 +1,12 @@
 """Parity: each reference scenario flown end to end (`swarm up`: emulator, agents and ground
 station as processes on real MAVLink and Zenoh) against the headless run of the same laws
-(`swarm sim`, same seed). The bounds are issue #6's; the remaining differences come from
-the networked path estimating the target from noisy cameras (the headless run uses the
-truth) and from transport delay (the flight folder's metrics.json has target_rmse)."""
+(`swarm sim`, same seed), with issue #6's bounds.
+
+The headless run steers around the true target; the networked one around its estimate from
+noisy cameras. The orbit error is therefore compared around what each run steered by (the
+estimate, `orbit_radius_error_mean_vs_estimate`); the error around the truth adds the
+estimate's own error, reported as target_rmse. What remains is the transport and loop delay
+(bench/latency.py measures it)."""
 
 from __future__ import annotations
 
@@ -31,10 +35,12 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     flown = json.loads(result.stdout)
+    headless["orbit_radius_error_mean_vs_estimate"] = headless["orbit_radius_error_mean"]
     table = {
         key: (headless[key], flown[key])
         for key in (
             "orbit_radius_error_mean", "thomson_energy_ratio", "min_separation",
+            "orbit_radius_error_mean_vs_estimate",
             "min_obstacle_clearance", "min_ellipse_radius", "settle_time",
         )
     } | {"target_rmse": (None, flown["target_rmse"])}  # fmt: skip
