@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator import Observation as TrackObservation
 from gcs.metrics import compute_metrics
 from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
 from gcs.trajectories import Trajectory
@@ -45,21 +44,6 @@ SAMPLE_PERIOD = 0.05
 _KINDS: dict[str, type[Any]] = {
     k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
 }
-
-
-def track_observation(obs: Observation) -> TrackObservation:
-    """The estimator's input for a bus observation (same frame and units)."""
-    vx, vy = obs.v if obs.v is not None else (None, None)
-    return TrackObservation(
-        observer=obs.observer,
-        t=obs.t,
-        x=obs.p[0],
-        y=obs.p[1],
-        h_acc=obs.h_acc,
-        vx=vx,
-        vy=vy,
-        vel_acc=obs.vel_acc,
-    )
 
 
 @dataclass(frozen=True)

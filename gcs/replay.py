@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from estimator import TargetTracker, TrackerConfig
-from gcs.flight import Flight, flight_metrics, read_flight, track_observation, with_estimates
+from gcs.flight import Flight, flight_metrics, read_flight, with_estimates
+from gcs.station import track_observation
 from vehicle_link.bus.schema import TargetEstimate
 from vehicle_link.flight_log import FlightLogError
 from vehicle_link.mission.loader import ScenarioError

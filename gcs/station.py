@@ -81,6 +81,22 @@ class StationSnapshot:
     events: tuple[StatusEvent, ...]
 
 
+def track_observation(obs: Observation) -> TrackObservation:
+    """The estimator's input for a bus observation (same frame and units): the one bridge
+    between the wire record and the filter's."""
+    vx, vy = obs.v if obs.v is not None else (None, None)
+    return TrackObservation(
+        observer=obs.observer,
+        t=obs.t,
+        x=obs.p[0],
+        y=obs.p[1],
+        h_acc=obs.h_acc,
+        vx=vx,
+        vy=vy,
+        vel_acc=obs.vel_acc,
+    )
+
+
 @dataclass(frozen=True)
 class StationConfig:
     """rate: command rate (Hz, >= 10 per the agent's needs); member_max_age (s)."""
@@ -137,20 +153,7 @@ class GroundStation:
         log.info("vehicle %d %s", vid, "joined" if alive else "left")
 
     def _on_observation(self, _key: str, obs: Observation) -> None:
-        vx, vy = obs.v if obs.v is not None else (None, None)
-        self.tracker.submit(
-            TrackObservation(
-                observer=obs.observer,
-                t=obs.t,
-                x=obs.p[0],
-                y=obs.p[1],
-                h_acc=obs.h_acc,
-                vx=vx,
-                vy=vy,
-                vel_acc=obs.vel_acc,
-            ),
-            now=self.clock(),
-        )
+        self.tracker.submit(track_observation(obs), now=self.clock())
         self._wake.set()
 
     # --- the command -----------------------------------------------------------------------
