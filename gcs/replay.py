@@ -21,7 +21,7 @@ import numpy as np
 
 from estimator import TargetTracker, TrackerConfig
 from gcs.flight import Flight, flight_metrics, read_flight, with_estimates
-from gcs.station import track_observation
+from gcs.station import track_observation, tracker_config
 from vehicle_link.bus.schema import TargetEstimate
 from vehicle_link.flight_log import FlightLogError
 from vehicle_link.mission.loader import ScenarioError
@@ -36,7 +36,7 @@ IDENTICAL = 1e-6
 
 def replay_estimates(flight: Flight, config: TrackerConfig | None = None) -> list[TargetEstimate]:
     """The estimates a fresh tracker gives at the logged estimate times."""
-    tracker = TargetTracker(config or TrackerConfig())
+    tracker = TargetTracker(config or tracker_config(flight.scenario))
     arrivals = sorted(flight.observations, key=lambda item: item[0])
     replayed: list[TargetEstimate] = []
     k = 0

@@ -22,7 +22,7 @@ import contextlib
 import logging
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -97,6 +97,11 @@ def track_observation(obs: Observation) -> TrackObservation:
     )
 
 
+def tracker_config(scenario: Scenario) -> TrackerConfig:
+    """The target tracker's settings for a mission (its [tracking] table)."""
+    return TrackerConfig(q=scenario.tracking.q)
+
+
 @dataclass(frozen=True)
 class StationConfig:
     """rate: command rate (Hz, >= 10 per the agent's needs); member_max_age (s)."""
@@ -104,7 +109,7 @@ class StationConfig:
     scenario: Scenario
     rate: float = 10.0
     member_max_age: float = 1.0
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker: TrackerConfig | None = None  # None: tracker_config(scenario)
 
     def __post_init__(self) -> None:
         require_positive(self, "rate", "member_max_age")
@@ -117,7 +122,7 @@ class GroundStation:
         self.config = config
         self.bus = bus
         self.clock = clock
-        self.tracker = TargetTracker(config.tracker)
+        self.tracker = TargetTracker(config.tracker or tracker_config(config.scenario))
         self.states: dict[int, VehicleState] = {}
         self.present: set[int] = set()
         self.centre = np.array(config.scenario.formation.centre_start, dtype=float)

@@ -195,9 +195,15 @@ class MetricsConfig:
 class TrackingConfig:
     """cue: where the operator tells the ground station the target is (x, y, m, mission
     frame) before any camera has seen it; the centre flies to orbit the cue until the first
-    estimate replaces it. None: wait for the cameras where the formation starts."""
+    estimate replaces it. None: wait for the cameras where the formation starts. q: the
+    target tracker's process noise (white-acceleration PSD, m²/s³): lower for a steadier
+    target, higher for a manoeuvring one."""
 
     cue: Vec2 | None = None
+    q: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_positive(self, "q")
 
 
 @dataclass(frozen=True)
