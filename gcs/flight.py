@@ -39,6 +39,8 @@ from vehicle_link.mission.schema import Scenario
 from vehicle_link.records import RecordError, build_record
 
 Array = NDArray[np.float64]
+#: Track statuses whose estimates guidance follows (the ground station's `usable`).
+USABLE_TRACK = ("confirmed", "coasting")
 #: Sample period (s) of the trajectory built from a flight (the agents publish at >= 20 Hz).
 SAMPLE_PERIOD = 0.05
 _KINDS: dict[str, type[Any]] = {
@@ -75,6 +77,10 @@ class Flight:
     events: list[StatusEvent] = field(default_factory=list)
     drops: Counter[str] = field(default_factory=Counter)
     truth: Truth | None = None
+
+    def usable_estimates(self) -> list[TargetEstimate]:
+        """The estimates guidance could follow (a lost track's are published too)."""
+        return [e for e in self.estimates if e.status in USABLE_TRACK]
 
     def add(self, rx: float, message: Message) -> None:
         """File one message received at bus time rx."""
@@ -192,8 +198,9 @@ def flight_trajectory(flight: Flight, duration: float | None = None) -> tuple[Tr
     if flight.truth is not None:
         p_t, v_t = flight.truth.target_at(grid)
     else:
-        est_t = np.array([e.t for e in flight.estimates])
-        x = np.array([e.x for e in flight.estimates])
+        usable = flight.usable_estimates()
+        est_t = np.array([e.t for e in usable])
+        x = np.array([e.x for e in usable])
         p_t = np.column_stack([_series(est_t, x[:, :2], grid), np.full(grid.size, 0.0)])
         v_t = np.column_stack([_series(est_t, x[:, 2:], grid), np.zeros(grid.size)])
     obstacles = s.obstacle_set()
@@ -221,7 +228,7 @@ def target_rmse(flight: Flight, start: float, end: float) -> float | None:
     """RMS horizontal error (m) of the published estimates against the truth in [start, end]."""
     if flight.truth is None:
         return None
-    chosen = [e for e in flight.estimates if start <= e.t <= end]
+    chosen = [e for e in flight.usable_estimates() if start <= e.t <= end]
     if not chosen:
         return None
     at = np.array([e.t for e in chosen])
@@ -239,9 +246,10 @@ def flight_metrics(
     s); and the trajectory behind them."""
     trajectory, t0 = flight_trajectory(flight, duration)
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
-    if flight.truth is not None and flight.estimates:  # the orbit the swarm flew, around
-        est_t = np.array([e.t for e in flight.estimates])  # what it believed the target was
-        x = np.array([e.x for e in flight.estimates])
+    usable = flight.usable_estimates()
+    if flight.truth is not None and usable:  # the orbit the swarm flew, around what it
+        est_t = np.array([e.t for e in usable])  # believed the target was
+        x = np.array([e.x for e in usable])
         at = trajectory.t + t0
         believed = replace(
             trajectory, p_t=np.column_stack([_series(est_t, x[:, :2], at), trajectory.p_t[:, 2]])

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator import Estimate, TargetTracker, TrackerConfig
+from estimator import Estimate, TargetTracker, TrackerConfig, TrackStatus
 from estimator import Observation as TrackObservation
 from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
@@ -185,6 +185,7 @@ class GroundStation:
         self._seq += 1
         if estimate.usable:
             self.target = (np.asarray(estimate.position), np.asarray(estimate.velocity))
+        if estimate.usable or estimate.status is TrackStatus.LOST:  # lost: said, not silent
             cov = tuple(float(x) for x in np.asarray(estimate.covariance).ravel())
             self.bus.publish(
                 keys.target_estimate(self.config.scenario.name),

@@ -92,6 +92,14 @@ async def _main(config: EmulatorConfig, record: str | None) -> None:
         await emulator.serve(stop)
     finally:
         await emulator.close()
+        for v in emulator.vehicles:
+            c = v.counters
+            if c.bad or c.unknown or c.unsigned:
+                print(
+                    f"vehicle {v.sysid}: input dropped: {c.bad} bad, {c.unknown} unknown, "
+                    f"{c.unsigned} unsigned ({c.received} decoded)",
+                    flush=True,
+                )
         if record:
             emulator.world.record.save(record)
             print(f"wrote {record}", flush=True)

@@ -105,8 +105,8 @@ def sys_status(v: Vehicle, t: float) -> Message:
         int(f.battery_volts()[v.i] * 1000),
         int(f.current_amps()[v.i] * 100),
         int(f.battery_fraction()[v.i] * 100),
-        0,
-        0,
+        0,  # drop_rate_comm
+        min(v.counters.bad + v.counters.unknown + v.counters.unsigned, 65535),  # errors_comm
         0,
         0,
         0,

@@ -100,7 +100,7 @@ BROKEN = [
     (("ratio_tol = 1.001", "ratio_tol = 0.9"), "metrics.ratio_tol", ">= 1"),
     (("margin = 0.5", "margin = -0.5"), "avoidance.margin", ">= 0"),
     (("cue = [40.0, 40.0]", "cue = [40.0]"), "tracking.cue", "expected an array of 2"),
-    (("cue = [40.0, 40.0]", "cue = [40.0, 40.0]\nq = 0.0"), "tracking.q", "> 0"),
+    (("q = 0.05", "q = 0.0"), "tracking.q", "> 0"),
 ]
 
 
