@@ -15,13 +15,14 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from gcs import action_command
+from gcs import action_command, check_command, keys_command
 from gcs import command as gcs_command
 from gcs import plot as plot_command
 from gcs import replay as replay_command
 from gcs.progress import LazyProgress
 from sim_vehicle import command as emulate_command
 from vehicle_link import command as agent_command
+from vehicle_link import doctor_command
 from vehicle_link.bus import router as router_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
 
@@ -126,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_list = sub.add_parser("scenarios", help="list the built-in scenarios")
     p_list.set_defaults(func=_cmd_scenarios)
 
+    p_check = sub.add_parser("check", help="preflight: validate a mission file without flying")
+    check_command.add_arguments(p_check)
+    p_check.set_defaults(func=check_command.run)
+
     p_sim = sub.add_parser("sim", help="run a scenario headless, faster than real time")
     p_sim.add_argument("scenario", help="built-in scenario name (see `swarm scenarios`) or path")
     p_sim.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
@@ -172,9 +177,18 @@ def build_parser() -> argparse.ArgumentParser:
     p_plot.add_argument("--out", help="figure path (default FOLDER/figure.png)")
     p_plot.set_defaults(func=plot_command.run)
 
+    p_doctor = sub.add_parser(
+        "doctor", help="preflight: check every vehicle link of a mission and the bus"
+    )
+    doctor_command.add_arguments(p_doctor)
+    p_doctor.set_defaults(func=doctor_command.run)
+
     p_router = sub.add_parser("router", help="route the swarm bus between hosts (Zenoh router)")
     router_command.add_arguments(p_router)
     p_router.set_defaults(func=router_command.run)
+
+    p_keys = sub.add_parser("keys", help="make the fleet's signing keys and bus certificates")
+    keys_command.add_arguments(p_keys)
     return parser
 
 

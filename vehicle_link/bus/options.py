@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import BusConfig
 
 
@@ -34,14 +35,32 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
         help="default: client when only connecting, else peer",
     )
     p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")  # fmt: skip
+    p.add_argument(
+        "--zenoh-keys",
+        type=Path,
+        metavar="DIR",
+        help="keys folder of `swarm keys init`: mutual TLS (tls/ endpoints) and access control",
+    )
+    p.add_argument(
+        "--zenoh-identity", metavar="NAME", help="with --zenoh-keys: gcs, router or vehicle-ID"
+    )
 
 
 def bus_config_of(args: argparse.Namespace) -> BusConfig:
     """The bus settings of the --zenoh-* options (ValueError on a bad one)."""
     mode = args.zenoh_mode or ("client" if args.zenoh_connect and not args.zenoh_listen else "peer")
+    security = None
+    if args.zenoh_keys is not None or args.zenoh_identity is not None:
+        if args.zenoh_keys is None or args.zenoh_identity is None:
+            raise ValueError("zenoh-keys: --zenoh-keys and --zenoh-identity go together")
+        try:
+            security = bus_security(args.zenoh_keys, args.zenoh_identity)
+        except ValueError as exc:
+            raise ValueError(f"zenoh-keys: {exc}") from None
     return BusConfig(
         mode=mode,
         connect=tuple(args.zenoh_connect),
         listen=tuple(args.zenoh_listen),
         config_file=args.zenoh_config,
+        security=security,
     )

@@ -20,6 +20,7 @@ from typing import Any, Self
 import zenoh
 
 from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
+from vehicle_link.bus.tls import BusSecurity
 
 BUS_MODES = ("peer", "client", "router")
 #: Seconds a client session keeps trying its endpoints when it opens (a peer does not wait).
@@ -29,13 +30,15 @@ CLIENT_CONNECT_TIMEOUT = 30.0
 @dataclass(frozen=True)
 class BusConfig:
     """Zenoh session settings. Endpoints look like "tcp/127.0.0.1:7447". A `config_file`
-    (Zenoh JSON5) is read first; the explicit settings here override it."""
+    (Zenoh JSON5) is read first; the explicit settings here override it. With `security`
+    (TLS identity and access control, see `vehicle_link.bus.tls`) every endpoint is tls/."""
 
     mode: str = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
     config_file: Path | None = None
+    security: BusSecurity | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in BUS_MODES:
@@ -43,6 +46,8 @@ class BusConfig:
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
                 raise ValueError(f"endpoint: expected PROTOCOL/ADDRESS, got {endpoint!r}")
+            if self.security is not None and not endpoint.startswith("tls/"):
+                raise ValueError(f"endpoint: with keys, expected tls/HOST:PORT, got {endpoint!r}")
 
     def to_zenoh(self) -> zenoh.Config:
         if self.config_file is not None:
@@ -55,6 +60,8 @@ class BusConfig:
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         if self.mode == "client":  # wait for the hub to come up rather than fail at once
             config.insert_json5("connect/timeout_ms", json.dumps(int(CLIENT_CONNECT_TIMEOUT * 1e3)))
+        for path, value in (self.security.zenoh_settings() if self.security else {}).items():
+            config.insert_json5(path, json.dumps(value))
         return config
 
 
