@@ -28,6 +28,22 @@ LAYOUTS = {
 }
 
 
+def add_layout_arguments(p: argparse.ArgumentParser, when: str) -> None:
+    """--layout, --base-port, --first, --count: the mission's vehicles on a SITL layout;
+    `when` says when they apply (e.g. "with --all")."""
+    p.add_argument(
+        "--layout",
+        choices=tuple(LAYOUTS),
+        default="ardupilot",
+        help=f"{when}: the emulator/SITL port layout to connect to",
+    )
+    p.add_argument("--base-port", type=int, help=f"{when}: first port of the layout")
+    p.add_argument(
+        "--first", type=int, default=0, help=f"{when}: first vehicle, 0-based scenario index"
+    )
+    p.add_argument("--count", type=int, help=f"{when}: number of vehicles (default: the rest)")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, help="vehicle id on the bus, 1..65535 (default 1)")
     p.add_argument("--mavlink", help="connection string: udpin:H:P, udpout:H:P, tcp:H:P, DEV,BAUD")
@@ -40,17 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="scenario or mission file (origin, envelope, bus name); default paper-1",
     )
     p.add_argument("--autopilot", choices=("auto", *sorted(Autopilot.registry)), default="auto")
-    p.add_argument(
-        "--layout",
-        choices=tuple(LAYOUTS),
-        default="ardupilot",
-        help="with --all: the emulator/SITL port layout to connect to",
-    )
-    p.add_argument("--base-port", type=int, help="with --all: first port of the layout")
-    p.add_argument(
-        "--first", type=int, default=0, help="with --all: first vehicle, 0-based scenario index"
-    )
-    p.add_argument("--count", type=int, help="with --all: number of vehicles (default: the rest)")
+    add_layout_arguments(p, "with --all")
     add_bus_arguments(p)
     p.add_argument(
         "--rate",
@@ -66,6 +72,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
     p.add_argument("--tlog-dir", type=Path, help="write DIR/vehicle-<id>.tlog for each agent")
+
+
+def layout_urls(args: argparse.Namespace, scenario: Scenario) -> list[tuple[int, str]]:
+    """(bus id, connection string) of the vehicles chosen by add_layout_arguments' options."""
+    template, default_port, stride = LAYOUTS[args.layout]
+    base = args.base_port or default_port
+    count = scenario.n_vehicles - args.first if args.count is None else args.count
+    if not (args.first >= 0 and count >= 1 and args.first + count <= scenario.n_vehicles):
+        raise ScenarioError(
+            f"--first/--count: vehicles {args.first}..{args.first + count - 1} are not "
+            f"within the scenario's 0..{scenario.n_vehicles - 1}"
+        )
+    if not 0 < base <= 65535 - stride * (count - 1):
+        raise ScenarioError(f"--base-port: no room for {count} vehicles from {base}")
+    return [
+        (vid, template.format(port=base + stride * k))
+        for k, vid in enumerate(range(args.first + 1, args.first + count + 1))
+    ]
 
 
 def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
@@ -88,18 +112,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
         return LinkConfig(url, signing_key=key, tlog=tlog)
 
     if args.all:
-        template, default_port, stride = LAYOUTS[args.layout]
-        base = args.base_port or default_port
-        count = scenario.n_vehicles - args.first if args.count is None else args.count
-        if not (args.first >= 0 and count >= 1 and args.first + count <= scenario.n_vehicles):
-            raise ScenarioError(
-                f"--first/--count: vehicles {args.first}..{args.first + count - 1} are not "
-                f"within the scenario's 0..{scenario.n_vehicles - 1}"
-            )
-        links = [
-            (vid, link(template.format(port=base + stride * k), vid))
-            for k, vid in enumerate(range(args.first + 1, args.first + count + 1))
-        ]
+        links = [(vid, link(url, vid)) for vid, url in layout_urls(args, scenario)]
     else:
         if not args.mavlink:
             raise ScenarioError("--mavlink: required without --all")

@@ -35,7 +35,7 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.schema import MAX_ID, FormationCommand, VehicleState, bus_clock, decode
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import LAYOUTS
+from vehicle_link.command import add_layout_arguments, layout_urls
 from vehicle_link.doctor import (
     ESTIMATOR_MESSAGE,
     FAILSAFE_PARAMS,
@@ -90,15 +90,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mission", "--scenario", dest="mission", required=True, help="scenario or mission file"
     )
-    p.add_argument(
-        "--layout",
-        choices=tuple(LAYOUTS),
-        default="ardupilot",
-        help="without --mavlink: the emulator/SITL port layout of the mission's vehicles",
-    )
-    p.add_argument("--base-port", type=int, help="without --mavlink: first port of the layout")
-    p.add_argument("--first", type=int, default=0, help="first vehicle, 0-based scenario index")
-    p.add_argument("--count", type=int, help="number of vehicles (default: the rest)")
+    add_layout_arguments(p, "without --mavlink")
     p.add_argument(
         "--mavlink",
         action="append",
@@ -147,20 +139,7 @@ def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
     else:
         if args.ids:
             raise ScenarioError("--id: only with --mavlink")
-        template, default_port, stride = LAYOUTS[args.layout]
-        base = args.base_port or default_port
-        count = scenario.n_vehicles - args.first if args.count is None else args.count
-        if not (args.first >= 0 and count >= 1 and args.first + count <= scenario.n_vehicles):
-            raise ScenarioError(
-                f"--first/--count: vehicles {args.first}..{args.first + count - 1} are not "
-                f"within the scenario's 0..{scenario.n_vehicles - 1}"
-            )
-        if not 0 < base <= 65535 - stride * (count - 1):
-            raise ScenarioError(f"--base-port: no room for {count} vehicles from {base}")
-        pairs = [
-            (vid, template.format(port=base + stride * k))
-            for k, vid in enumerate(range(args.first + 1, args.first + count + 1))
-        ]
+        pairs = layout_urls(args, scenario)
     seen: set[int] = set()
     targets = []
     for vid, url in pairs:
