@@ -20,6 +20,9 @@ from vehicle_link.laws.formation import (
 from vehicle_link.laws.neighbours import DENSE_LIMIT
 
 TOL = 1e-9
+#: Commands pass the envelope's fence projection, whose two evaluation orders (one row, all
+#: rows) were seen to differ by 1.5e-9 m/s near a polygon corner: agree to 1e-8 m/s.
+TOL_COMMAND = 1e-8
 
 
 @st.composite
@@ -103,9 +106,11 @@ def test_velocity_command_row_equals_row_n_of_the_swarm_command(
     full = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
     for n in range(n_drones):
         row = velocity_command_row(p, n, p_c, v_c, bool(sphere[n]), laws, turn[n : n + 1], a_c)
-        np.testing.assert_allclose(row.v_formation, full.v_formation[n : n + 1], rtol=0, atol=TOL)
-        np.testing.assert_allclose(row.v, full.v[n : n + 1], rtol=0, atol=TOL)
-        np.testing.assert_allclose(row.a, full.a[n : n + 1], rtol=0, atol=TOL)
+        np.testing.assert_allclose(
+            row.v_formation, full.v_formation[n : n + 1], rtol=0, atol=TOL_COMMAND
+        )
+        np.testing.assert_allclose(row.v, full.v[n : n + 1], rtol=0, atol=TOL_COMMAND)
+        np.testing.assert_allclose(row.a, full.a[n : n + 1], rtol=0, atol=TOL_COMMAND)
         np.testing.assert_array_equal(row.turn, full.turn[n : n + 1])
         np.testing.assert_array_equal(row.clipped, full.clipped[n : n + 1])
 
@@ -126,4 +131,4 @@ def test_row_of_a_large_swarm_uses_the_same_neighbour_set_as_the_k_d_tree() -> N
     assert full.clipped[:, 1].sum() > 10  # separation acted on many drones
     for n in range(len(p)):
         row = velocity_command_row(p, n, *args, True, laws, turn[n : n + 1])
-        np.testing.assert_allclose(row.v, full.v[n : n + 1], rtol=0, atol=TOL)
+        np.testing.assert_allclose(row.v, full.v[n : n + 1], rtol=0, atol=TOL_COMMAND)
