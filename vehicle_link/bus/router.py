@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -25,6 +26,8 @@ from vehicle_link.mission.loader import ScenarioError
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 #: Seconds to wait for the router's own admin space to answer.
 ADMIN_TIMEOUT = 2.0
+#: Seconds a stopping router waits for its session to close (links that are gone hold it).
+CLOSE_TIMEOUT = 5.0
 
 
 def router_config(listen: tuple[str, ...], config_file: Path | None = None) -> zenoh.Config:
@@ -80,10 +83,20 @@ def run(args: argparse.Namespace) -> int:
         print("routing; Ctrl-C stops", flush=True)
         stop.wait()
     finally:
-        closing: Any = session  # the zenoh stubs leave close() untyped
-        try:
-            closing.close()
-        except zenoh.ZError as exc:  # a client whose link is gone cannot acknowledge it
-            print(f"swarm router: closing: {exc}", file=sys.stderr)
+        closer = threading.Thread(target=_close, args=(session,), daemon=True)
+        closer.start()
+        closer.join(CLOSE_TIMEOUT)
     print("stopped", flush=True)
+    if closer.is_alive():  # a link that is gone holds the close: do not wait for it
+        print(f"swarm router: links still closing after {CLOSE_TIMEOUT:g} s", file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(0)
     return 0
+
+
+def _close(session: zenoh.Session) -> None:
+    closing: Any = session  # the zenoh stubs leave close() untyped
+    try:
+        closing.close()
+    except zenoh.ZError as exc:  # a client whose link is gone cannot acknowledge it
+        print(f"swarm router: closing: {exc}", file=sys.stderr)
