@@ -183,6 +183,7 @@ class Watcher:
         self.events: list[StatusEvent] = []
         self.states: dict[int, VehicleState] = {}
         self.lock = threading.RLock()
+        self.changed = threading.Condition(self.lock)  # notified on every update
         self._bus: Bus | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -190,8 +191,9 @@ class Watcher:
         self._thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True)
 
     def _keep(self, update: Callable[[], None]) -> None:
-        with self.lock:
+        with self.changed:
             update()
+            self.changed.notify_all()
 
     def _on_command(self, _key: str, command: FormationCommand) -> None:
         estimate = self.estimates[-1] if self.estimates else None
@@ -363,19 +365,21 @@ class Run:
         return t
 
     def wait(self, test: Callable[[], T | None], timeout: float, what: str) -> T:
-        """The first true value of test(), polled every POLL s; AssertionError if a process
-        that should be running dies or `timeout` s pass first."""
+        """The first true value of test(), re-evaluated on each watcher update; AssertionError
+        if a process that should be running dies or `timeout` s pass first."""
         deadline = time.monotonic() + timeout
         while True:
             for child in self.group:
                 if child.popen.pid not in self.killed and not child.alive():
                     raise AssertionError(f"{what}: a process died\n{child.tail()}")
-            value = test()
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{what}: not within {timeout:g} s")
-            time.sleep(POLL)  # polling what the watcher has collected
+            with self.watcher.changed:
+                value = test()
+                if value:
+                    return value
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"{what}: not within {timeout:g} s")
+                # woken by the watcher's next update; at most POLL s to re-check the children
+                self.watcher.changed.wait(POLL)
 
     def formed(self, members: tuple[int, ...], since: float, timeout: float, what: str) -> float:
         """Wait until the formation of `members` is formed after `since`; its start time."""
