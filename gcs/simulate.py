@@ -83,7 +83,7 @@ def simulate(
         if leader is not None:
             p_c = p[leader].copy()
         centre = centre_step(p_c, p_t, v_t, guidance, control_period)
-        command = velocity_command(p, p_c, centre.v_c, sphere, laws, turn, centre.a_c)
+        command = velocity_command(p, p_c, centre.v_c, sphere, laws, turn, centre.a_c, v)
         turn = command.turn
 
         rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t

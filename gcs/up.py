@@ -7,11 +7,13 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
               target waits at its start until every vehicle is airborne)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
 
-The supervisor joins the bus as one more client of the gcs and keeps the flight's messages
-in memory. The run's clock starts at gcs.flight.run_start (formation formed, target moving) and
-ends `duration` s later; then every child is interrupted (SIGINT, then killed after
-STOP_TIMEOUT), and the metrics of `swarm sim` plus target_rmse are computed from what the
-supervisor saw, written to metrics.json with the trajectory and the figure. A child that
+The supervisor joins the bus as one more client of the gcs and follows the run from the
+formation commands it sees. The run's clock starts at gcs.flight.run_start (formation formed,
+target moving) and ends `duration` s later; then every child is interrupted (SIGINT, then
+killed after STOP_TIMEOUT), and the metrics of `swarm sim` plus target_rmse are computed
+from the flight folder the ground station recorded (the same record `swarm replay` reads;
+the supervisor's own copy can miss samples the bus dropped towards it under load), written
+to metrics.json with the trajectory and the figure. A child that
 exits on its own is a failure reported with its name and last log lines. Children are
 also asked by the kernel to stop if the supervisor dies (Linux parent-death signal).
 """
@@ -31,7 +33,14 @@ from pathlib import Path
 from typing import Any
 
 from gcs.figures import render_run_figure
-from gcs.flight import Flight, flight_metrics, formation_start, read_truth, run_start
+from gcs.flight import (
+    Flight,
+    flight_metrics,
+    formation_start,
+    read_flight,
+    read_truth,
+    run_start,
+)
 from gcs.progress import LazyProgress
 from gcs.recording import PROCESS_LOG_DIR, SCENARIO_FILE, TLOG_DIR, TRUTH_LOG, start_flight_folder
 from vehicle_link.bus import keys
@@ -237,8 +246,8 @@ def _collect(bus: Bus, flight: Flight, on_command: asyncio.Event) -> None:
     bus.subscribe(keys.formation_command(mission), FormationCommand, command)
 
 
-async def fly(options: UpOptions, folder: Path) -> tuple[Flight, float]:
-    """Run the scenario with its children; the flight as seen live and its duration (s)."""
+async def fly(options: UpOptions, folder: Path) -> float:
+    """Run the scenario with its children, recording into folder; its duration (s)."""
     scenario = load_scenario(folder / SCENARIO_FILE)
     duration = options.duration if options.duration is not None else scenario.duration
     stride = LAYOUTS[options.flavour][2]
@@ -294,8 +303,7 @@ async def fly(options: UpOptions, folder: Path) -> tuple[Flight, float]:
     finally:
         progress.close()
         await supervisor.stop()
-    flight.truth = read_truth(folder / TRUTH_LOG)
-    return flight, duration
+    return duration
 
 
 def _say(text: str) -> None:
@@ -319,8 +327,8 @@ def up(options: UpOptions) -> tuple[dict[str, Any], Path]:
     trajectories.npz written there)."""
     folder = flight_folder(options)
     started = time.perf_counter()
-    flight, duration = asyncio.run(fly(options, folder))
-    metrics, trajectory = flight_metrics(flight, duration)
+    duration = asyncio.run(fly(options, folder))
+    metrics, trajectory = flight_metrics(read_flight(folder), duration)
     metrics.update(
         seed=options.seed, flavour=options.flavour, wall_seconds=time.perf_counter() - started
     )

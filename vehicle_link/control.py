@@ -88,10 +88,12 @@ def formation_setpoint(
     ]
     horizon = params.max_extrapolation
     p = np.empty((len(fresh) + 1, 3))
-    p[0] = own.p
+    u = np.empty_like(p)
+    p[0], u[0] = own.p, own.v
     if fresh:
         age = np.minimum([t - s.t for s in fresh], horizon)[:, None]
-        p[1:] = np.array([s.p for s in fresh]) + np.array([s.v for s in fresh]) * age
+        u[1:] = [s.v for s in fresh]
+        p[1:] = np.array([s.p for s in fresh]) + u[1:] * age
     p_c, v_c = centre_at(command, t, horizon)
     is_leader = command.leader == own.id
     if command.leader is not None and not is_leader and command.leader in neighbours:
@@ -108,4 +110,4 @@ def formation_setpoint(
     turn = np.zeros((1, len(laws.obstacles)), dtype=np.int8)
     if turn_prev.shape == turn.shape:
         turn[0] = turn_prev[0]
-    return velocity_command_row(p, 0, p_c, v_c, member, laws, turn, a_c)
+    return velocity_command_row(p, 0, p_c, v_c, member, laws, turn, a_c, u)

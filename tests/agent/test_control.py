@@ -13,7 +13,7 @@ from vehicle_link.control import ControlParams, OwnState, centre_at, formation_s
 from vehicle_link.failsafe import Action, FailsafeParams, decide
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
 from vehicle_link.laws.command import LawSet, velocity_command
-from vehicle_link.laws.envelope import Envelope
+from vehicle_link.laws.envelope import Clip, Envelope
 from vehicle_link.laws.formation import FormationGains
 
 ENV = Envelope(
@@ -39,13 +39,15 @@ def _command(**changes: object) -> FormationCommand:
     return FormationCommand(**base)  # type: ignore[arg-type]
 
 
-def _state(vid: int, t: float, p: tuple[float, float, float]) -> VehicleState:
+def _state(
+    vid: int, t: float, p: tuple[float, float, float], v: tuple[float, float, float] = (0, 0, 0)
+) -> VehicleState:
     return VehicleState(
         id=vid,
         t=t,
         seq=0,
         p=p,
-        v=(0.0, 0.0, 0.0),
+        v=v,
         autopilot="px4",
         mode="OFFBOARD",
         armed=True,
@@ -62,12 +64,13 @@ def test_centre_is_extrapolated_with_velocity_and_acceleration() -> None:
 
 
 def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
-    """The networked agent computes exactly what the headless simulator computes."""
-    own = OwnState(id=1, t=10.0, p=(2.0, 0.5, 10.2), v=(0.0, 0.0, 0.0))
+    """The networked agent computes exactly what the headless simulator computes, its own
+    and its neighbours' velocities included (the separation stage's pair frames)."""
+    own = OwnState(id=1, t=10.0, p=(2.0, 0.5, 10.2), v=(0.4, -0.2, 0.0))
     others = {
-        2: _state(2, 10.0, (-1.0, 1.5, 9.0)),
-        3: _state(3, 10.0, (0.0, -2.0, 11.0)),
-        4: _state(4, 10.0, (0.3, 0.2, 8.0)),
+        2: _state(2, 10.0, (-1.0, 1.5, 9.0), (1.0, 0.0, 0.0)),
+        3: _state(3, 10.0, (0.0, -2.0, 11.0), (0.0, 2.0, -0.5)),
+        4: _state(4, 10.0, (3.5, 0.5, 10.2), (-4.0, 0.0, 0.0)),  # 1.5 m away, coming at it
     }
     cmd = formation_setpoint(own, _command(), others, PARAMS, np.zeros((1, 0), np.int8))
     p = np.array([own.p, *(others[k].p for k in (2, 3, 4))])
@@ -80,7 +83,9 @@ def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
         laws,
         np.zeros((4, 0), np.int8),
         np.array([0.0, 0.5, 0.0]),
+        np.array([own.v, *(others[k].v for k in (2, 3, 4))]),
     )
+    assert ref.clipped[0, Clip.SEPARATION]
     np.testing.assert_allclose(cmd.v[0], ref.v[0])
     np.testing.assert_allclose(cmd.a[0], ref.a[0])
 

@@ -13,8 +13,11 @@ Checked per received setpoint, against the vehicle's true state at arrival (p, v
   its telemetry, so q carries the agent's position error: a tolerance of
   POS_SLACK + LAG·|v| metres;
 * separation, where the envelope's later, harder stages cannot have overridden it (no
-  speed clipping, q clearly inside the band and the fence): no closing speed towards a
-  neighbour clearly nearer than min_separation.
+  speed clipping, q clearly inside the band and the fence): towards a neighbour clearly
+  nearer than min_separation (the test's neighbours are at rest), no closing speed beyond
+  half the vehicle's own (the pair's mean velocity, `closing_limit` being zero there). The
+  agent knows its velocity from telemetry up to LAG s old: a tolerance of half the speed
+  change the vehicle's acceleration limit allows in that time.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ SCENARIO = load_scenario("paper-1")
 SEGMENT = 1.5  # s each formation command is flown
 #: Position error of the agent's own estimate (telemetry age, loop jitter): m, and s × |v|.
 POS_SLACK, LAG = 0.05, 0.1
+#: Error (m/s) of the agent's own velocity: LAG s at the emulated vehicle's acceleration limit.
+VEL_SLACK = LAG * SCENARIO.vehicle.max_accel_h
 F32 = 1e-5  # relative rounding of MAVLink float32 fields
 
 
@@ -224,8 +229,12 @@ def _check(env: Envelope, got: Received) -> list[str]:
         r = float(np.linalg.norm(d))
         if slack < r < env.min_separation - slack:
             closing = float(v @ d) / r
-            if closing > 1e-3 + float(np.linalg.norm(v)) * 2 * slack / r:
-                bad.append(f"closing at {closing:.3f} m/s on a neighbour {r:.2f} m away")
+            allowed = 0.5 * max(float(got.v @ d) / r + VEL_SLACK, 0.0)
+            if closing > 1e-3 + allowed + float(np.linalg.norm(v)) * 2 * slack / r:
+                bad.append(
+                    f"closing at {closing:.3f} m/s (allowed {allowed:.3f}) on a neighbour "
+                    f"{r:.2f} m away"
+                )
     return bad
 
 

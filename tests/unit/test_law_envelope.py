@@ -10,8 +10,10 @@ from hypothesis import assume, example, given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from sim_vehicle.dynamics import step as vehicle_step
 from tests.strategies import SETTINGS, coord
 from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
+from vehicle_link.mission.schema import VehicleModel
 
 TRIANGLE = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 30.0]])
 HEXAGON = np.array(
@@ -357,34 +359,102 @@ def test_nonfinite_position_is_held():
 # --------------------------------------------------------------------------- separation
 
 
+def _pair_bound(p: np.ndarray, u: np.ndarray, env: Envelope) -> tuple[np.ndarray, float]:
+    """The separation bound of drone 0 towards drone 1, written out from the SPEC-level
+    rule: e towards the neighbour, b = max(r - d_min, 0) / (2 T) + w·e, w the mean velocity."""
+    d = p[1] - p[0]
+    r = float(np.linalg.norm(d))
+    e = d / r
+    w = 0.5 * (u[0] + u[1])
+    return e, max(r - env.min_separation, 0.0) / (2.0 * env.horizon) + float(w @ e)
+
+
 @SETTINGS
 @given(
-    u=hnp.arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)).filter(
+    direction=hnp.arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)).filter(
         lambda a: np.linalg.norm(a) > 1e-3
     ),
-    frac=st.floats(0.01, 0.99),
-    v0=hnp.arrays(np.float64, 3, elements=coord(50.0)),
-    min_sep=st.floats(0.5, 10.0),
+    gap=st.floats(0.05, 12.0),
+    v0=hnp.arrays(np.float64, 3, elements=coord(20.0)),
+    u=hnp.arrays(np.float64, (2, 3), elements=coord(5.0)),
+    min_sep=st.floats(0.5, 5.0),
+    horizon=st.floats(0.2, 3.0),
 )
-def test_separation_removes_closing_component(u, frac, v0, min_sep):
-    e = u / np.linalg.norm(u)
-    p = np.array([[1.0, 2.0, 50.0], [1.0, 2.0, 50.0] + frac * min_sep * e])
-    e = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
-    v = np.array([v0, [0.0, 0.0, 0.0]])
-    out = apply_envelope(p, v, wide(min_separation=min_sep))
-    closing = float(v0 @ e)
-    if closing > 0.0:
-        assert out.v[0] @ e <= 1e-9 * np.linalg.norm(v0)
-        np.testing.assert_allclose(out.v[0], v0 - closing * e, atol=1e-9 * np.linalg.norm(v0))
+def test_separation_bounds_the_closing_speed_in_the_pairs_frame(
+    direction, gap, v0, u, min_sep, horizon
+):
+    """Drone 0's setpoint closes on drone 1 at most at b; one that already does is kept
+    as is, one that does not loses just its excess along e (the nearest safe setpoint)."""
+    env = wide(min_separation=min_sep, horizon=horizon)
+    p = np.array([[1.0, 2.0, 50.0], [1.0, 2.0, 50.0] + gap * direction / np.linalg.norm(direction)])
+    e, b = _pair_bound(p, u, env)
+    out = apply_envelope(p, np.array([v0, u[1]]), env, u)
+    excess = float(v0 @ e) - b
+    scale = 1e-9 * (1.0 + np.abs(v0).max() + np.abs(u).max())
+    assert out.v[0] @ e <= b + scale
+    if excess > scale:
+        np.testing.assert_allclose(out.v[0], v0 - excess * e, atol=scale)
         assert out.clipped[0, Clip.SEPARATION]
-    else:
+    elif excess <= 0:
         np.testing.assert_array_equal(out.v[0], v0)
         assert not out.clipped[0, Clip.SEPARATION]
-    np.testing.assert_array_equal(out.v[1], 0.0)
-    # beyond min_separation nothing happens
-    far = np.array([[1.0, 2.0, 50.0], [1.0, 2.0, 50.0] + 1.01 * min_sep * e])
-    out = apply_envelope(far, v, wide(min_separation=min_sep))
+
+
+@SETTINGS
+@given(
+    gap=st.floats(0.5, 8.0),
+    closing=st.floats(0.0, 10.0),
+    drift=hnp.arrays(np.float64, 3, elements=coord(5.0)),
+    min_sep=st.floats(0.3, 2.0),
+)
+def test_separation_two_obeying_drones_never_predict_nearer_than_min_separation(
+    gap, closing, drift, min_sep
+):
+    """Head-on at any speed, both drones enveloped: the pair's predicted gap after the
+    horizon stays at least min_separation (or, already nearer, does not shrink)."""
+    env = wide(min_separation=min_sep, horizon=1.0)
+    p = np.array([[0.0, 0.0, 10.0], [gap, 0.0, 10.0]])
+    head_on = np.array([closing, 0.0, 0.0])
+    v = np.array([drift + head_on, drift - head_on])
+    out = apply_envelope(p, v, env, v)
+    predicted = (p[1] + out.v[1] * env.horizon) - (p[0] + out.v[0] * env.horizon)
+    assert predicted[0] >= min(gap, min_sep) - 1e-9
+
+
+def test_separation_does_not_slow_a_formation_flying_together():
+    """Drones translating at 8 m/s in a row 1 m apart: nothing to clip in their frame."""
+    p = np.array([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0], [2.0, 0.0, 10.0]])
+    v = np.tile([8.0, 0.0, 0.0], (3, 1))
+    out = apply_envelope(p, v, wide(min_separation=0.5), v)
     np.testing.assert_array_equal(out.v, v)
+    assert not out.clipped[:, Clip.SEPARATION].any()
+
+
+def test_separation_flees_a_neighbour_that_does_not_obey():
+    """A drone at rest with an intruder coming at it at 3 m/s (the intruder's own setpoint
+    is not limited: it is not enveloped here) is sent away from it."""
+    p = np.array([[0.0, 0.0, 10.0], [2.0, 0.0, 10.0]])
+    u = np.array([[0.0, 0.0, 0.0], [-3.0, 0.0, 0.0]])
+    out = apply_envelope(p, np.zeros((2, 3)), wide(min_separation=0.5), u)
+    assert out.v[0, 0] < -0.5
+
+
+def test_separation_brakes_a_head_on_pair_in_time():
+    """Two point-mass vehicles (the emulator's dynamics: first-order lag, acceleration
+    limits) sent head-on at 2 m/s each from 8 m apart with every setpoint enveloped: the
+    separation stage alone keeps them apart by nearly min_separation."""
+    model = VehicleModel(time_constant=0.3, max_accel_h=5.0, max_accel_v=3.0,
+                         max_speed_h=12.0, max_speed_v=4.0)  # fmt: skip
+    env = wide(min_separation=0.5, horizon=1.0)
+    p = np.array([[0.0, 0.0, 10.0], [8.0, 0.0, 10.0]])
+    v = np.array([[2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
+    wanted = v.copy()
+    closest = np.inf
+    for _ in range(400):  # 8 s at 50 Hz
+        command = apply_envelope(p, wanted, env, v).v
+        p, v = vehicle_step(p, v, command, model, 0.02)
+        closest = min(closest, float(np.linalg.norm(p[1] - p[0])))
+    assert 0.45 < closest < 0.6
 
 
 def test_separation_coincident_pair_is_finite_and_split():
@@ -402,4 +472,4 @@ def test_separation_no_closing_towards_any_close_neighbour():
     out = apply_envelope(p, v, wide(min_separation=5.0))
     for m in (1, 2):
         e = (p[m] - p[0]) / np.linalg.norm(p[m] - p[0])
-        assert out.v[0] @ e <= 1e-12
+        assert out.v[0] @ e <= 1e-9  # the projections stop within 1e-9 m/s of a bound

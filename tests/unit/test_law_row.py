@@ -96,6 +96,7 @@ def test_velocity_command_row_equals_row_n_of_the_swarm_command(
     data: st.DataObject,
 ) -> None:
     n_drones, k = len(p), len(laws.obstacles)
+    u = data.draw(vec((n_drones, 3), 6.0))  # the drones' current velocities
     sphere = np.array(data.draw(st.lists(st.booleans(), min_size=n_drones, max_size=n_drones)))
     turn = np.array(
         data.draw(
@@ -103,9 +104,9 @@ def test_velocity_command_row_equals_row_n_of_the_swarm_command(
         ),
         dtype=np.int8,
     ).reshape(n_drones, k)
-    full = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c)
+    full = velocity_command(p, p_c, v_c, sphere, laws, turn, a_c, u)
     for n in range(n_drones):
-        row = velocity_command_row(p, n, p_c, v_c, bool(sphere[n]), laws, turn[n : n + 1], a_c)
+        row = velocity_command_row(p, n, p_c, v_c, bool(sphere[n]), laws, turn[n : n + 1], a_c, u)
         np.testing.assert_allclose(
             row.v_formation, full.v_formation[n : n + 1], rtol=0, atol=TOL_COMMAND
         )

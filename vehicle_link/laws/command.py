@@ -96,8 +96,11 @@ def velocity_command(
     laws: LawSet,
     turn_prev: TurnState,
     a_c: Array | None = None,
+    u: Array | None = None,
 ) -> Command:
-    """Formation law, then tangent avoidance, then the envelope, for drones at p (N, 3).
+    """Formation law, then tangent avoidance, then the envelope, for drones at p (N, 3)
+    flying at u (N, 3) m/s (the envelope's separation stage works in each pair's mean
+    frame; default at rest).
 
     a_c: (3,) centre acceleration; it is passed on as feed-forward, saturated at the
     envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
@@ -105,7 +108,7 @@ def velocity_command(
     p = np.asarray(p, dtype=float)
     v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains)
     v_avoid, turn = avoidance_velocity(p, v_form, laws.obstacles, laws.avoidance, turn_prev)
-    return _command(v_form, v_avoid, turn, apply_envelope(p, v_avoid, laws.envelope), laws, a_c)
+    return _command(v_form, v_avoid, turn, apply_envelope(p, v_avoid, laws.envelope, u), laws, a_c)
 
 
 def velocity_command_row(
@@ -117,6 +120,7 @@ def velocity_command_row(
     laws: LawSet,
     turn_prev: TurnState,
     a_c: Array | None = None,
+    u: Array | None = None,
 ) -> Command:
     """Row n of `velocity_command` in O(N), for an agent that needs its own setpoint only:
     member is sphere[n], turn_prev (1, K) is row n of the turn state; returns one row."""
@@ -124,7 +128,7 @@ def velocity_command_row(
     v_form = formation_velocity_row(p, n, p_c, v_c, member, laws.gains)
     own = p[n : n + 1]
     v_avoid, turn = avoidance_velocity(own, v_form, laws.obstacles, laws.avoidance, turn_prev)
-    safe = apply_envelope_row(p, n, v_avoid, laws.envelope)
+    safe = apply_envelope_row(p, n, v_avoid, laws.envelope, u)
     return _command(v_form, v_avoid, turn, safe, laws, a_c)
 
 

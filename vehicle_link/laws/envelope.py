@@ -10,9 +10,16 @@ stage that changes a setpoint sets its flag in `EnvelopeResult.clipped`:
 
 A drone whose position or setpoint is not finite is held (zero velocity) and skips the
 other stages. The speed stage only scales or clips towards zero, so it never undoes the
-position limits (the fences and the band are convex and contain the drone). Separation (no
-closing speed towards a neighbour nearer than `min_separation`) is enforced as far as the
-later, harder limits allow.
+position limits (the fences and the band are convex and contain the drone).
+
+Separation is predictive too, and relative: in the frame moving with the mean velocity
+w = (u_n + u_m)/2 of a pair (u: the drones' current velocities), drone n closes on
+neighbour m, r metres away, at most at c = max(r - d_min, 0) / (2·horizon) m/s
+(d_min = `min_separation`): its half of the gap above d_min over the horizon. Two drones
+obeying it cannot predict to come nearer than d_min; a pair closing fast brakes early
+enough for the vehicles' lag, a formation translating together is not slowed, and a drone
+flees a neighbour that comes at it without obeying. It is enforced as far as the later,
+harder limits allow.
 """
 
 from __future__ import annotations
@@ -26,9 +33,13 @@ from numpy.typing import NDArray
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
 from vehicle_link.laws.neighbours import close_pairs
 
-#: Rounds of cyclic projection before a drone's setpoint falls back to a hold (separation)
-#: or to bisection (two fences at once).
+#: Rounds of cyclic projection before two fences at once fall back to bisection.
 _PROJECTION_ROUNDS = 4
+#: Separation: at most this many rounds of cyclic projection onto the neighbours' bounds
+#: (they converge geometrically; two bounds at a sharp angle take tens of rounds), and the
+#: excess (m/s) below which a bound counts as met.
+_SEPARATION_ROUNDS = 64
+_SEPARATION_TOLERANCE = 1e-9
 _BISECTION_STEPS = 30
 
 Array = NDArray[np.float64]
@@ -121,46 +132,71 @@ class EnvelopeResult:
     clipped: NDArray[np.bool_]
 
 
-def _unclose(p: Array, n: int, ms: NDArray[np.intp], v_n: Array) -> Array:
-    """Drone n's velocity v_n (3,) without closing components towards its neighbours ms
-    (ascending indices into p, each nearer than the minimum separation).
+def closing_limit(r: Array, min_sep: float, horizon: float) -> Array:
+    """c (m/s): the largest speed at which one drone may close on neighbours at distances
+    r (m), relative to the pair's mean velocity: half the gap above the minimum separation
+    min_sep (m) over horizon (s)."""
+    return np.maximum(np.asarray(r, dtype=float) - min_sep, 0.0) / (2.0 * horizon)
 
-    v_n is projected in turn onto the half-spaces v·e_m <= 0 (e_m: unit vector to neighbour
-    m); if a few rounds leave it still closing on someone, the drone holds (zero is always
-    safe). Exactly coincident drones are split along ∓x by index order."""
+
+def _bounds(
+    p: Array, u: Array, n: int, ms: NDArray[np.intp], v_n: Array, env: Envelope
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """For drone n (setpoint v_n) and its neighbours ms (indices into p and u, the current
+    velocities): unit vectors e (M, 3) towards them (exactly coincident drones are split
+    along ∓x by index order), the bounds b (M,) on v_n·e (closing limit plus the pair's
+    mean velocity along e), and which bounds can bind (b < |v_n| + |w|)."""
     d = p[ms] - p[n]
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     split = np.column_stack([np.where(n < ms, 1.0, -1.0), np.zeros((len(ms), 2))])
     e = np.where((r > 0)[:, None], d / np.where(r > 0, r, 1.0)[:, None], split)
+    w = 0.5 * (u[n][None, :] + u[ms])
+    b = closing_limit(r, env.min_separation, env.horizon) + np.einsum("ij,ij->i", w, e)
+    reach = float(np.linalg.norm(v_n)) + np.sqrt(np.einsum("ij,ij->i", w, w))
+    return e, b, b < reach
+
+
+def _unclose(p: Array, u: Array, n: int, ms: NDArray[np.intp], v_n: Array, env: Envelope) -> Array:
+    """Drone n's velocity v_n (3,) closing on its neighbours ms (ascending indices into p;
+    u: current velocities) at most at their `closing_limit` in each pair's mean frame.
+
+    v_n is projected in turn onto the half-spaces v·e_m <= b_m of the bounds that can bind
+    until it meets them all. Bounds that cannot all be met (neighbours coming at the drone
+    from opposite sides) leave the setpoint the projections reached or a hold (zero
+    velocity), whichever exceeds its worst bound less."""
+    e, b, binding = _bounds(p, u, n, ms, v_n, env)
+    e, b = e[binding], b[binding]
     v = np.array(v_n, dtype=float)
-    for _ in range(_PROJECTION_ROUNDS):
-        for e_m in e:
-            closing = float(v @ e_m)
-            if closing > 0:
-                v -= closing * e_m
-    if np.any(e @ v > 1e-12):
-        v[:] = 0.0
-    return v
+    for _ in range(_SEPARATION_ROUNDS):
+        met = True
+        for e_m, b_m in zip(e, b, strict=True):
+            excess = float(v @ e_m) - b_m
+            if excess > _SEPARATION_TOLERANCE:
+                v -= excess * e_m
+                met = False
+        if met:
+            return v
+    worst = float(np.max(e @ v - b, initial=0.0))
+    return v if worst <= max(float(np.max(-b, initial=0.0)), _SEPARATION_TOLERANCE) else 0.0 * v
 
 
-def _separate(p: Array, v: Array, min_sep: float) -> tuple[Array, NDArray[np.bool_]]:
-    """Remove the closing components of v towards every neighbour nearer than min_sep
-    (`_unclose` for each drone with a close neighbour; pairs from `close_pairs`, a k-d tree
-    for large N)."""
+def _separate(p: Array, v: Array, u: Array, env: Envelope) -> tuple[Array, NDArray[np.bool_]]:
+    """Every drone's setpoint through `_unclose` (candidate neighbours from `close_pairs`,
+    a k-d tree for large N, within the distance beyond which no bound can bind)."""
     flags = np.zeros(p.shape[0], dtype=bool)
-    pairs = close_pairs(p, min_sep)
+    fastest = float(np.linalg.norm(v, axis=1).max() + 2.0 * np.linalg.norm(u, axis=1).max())
+    pairs = close_pairs(p, env.min_separation + 2.0 * env.horizon * fastest)
     if pairs.size == 0:
         return v, flags
-    v = v.copy()
     neighbours: dict[int, list[int]] = {}
     for i, j in pairs.tolist():
         neighbours.setdefault(i, []).append(j)
         neighbours.setdefault(j, []).append(i)
+    out = v.copy()
     for n, ms in neighbours.items():
-        new = _unclose(p, n, np.sort(np.array(ms, dtype=np.intp)), v[n])
-        flags[n] = bool(np.any(new != v[n]))
-        v[n] = new
-    return v, flags
+        out[n] = _unclose(p, u, n, np.sort(np.array(ms, dtype=np.intp)), v[n], env)
+        flags[n] = bool(np.any(out[n] != v[n]))
+    return out, flags
 
 
 def _project_disc(q: Array, centre: tuple[float, float], radius: float) -> Array:
@@ -215,15 +251,25 @@ def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_]]
     return v, flags
 
 
-def apply_envelope(p: Array, v: Array, env: Envelope) -> EnvelopeResult:
-    """Clip velocity setpoints v (N, 3) of drones at p (N, 3) into the envelope."""
+def _velocities(u: Array | None, shape: tuple[int, ...]) -> Array:
+    """Current velocities (N, 3); None or non-finite entries count as at rest."""
+    if u is None:
+        return np.zeros(shape)
+    u = np.asarray(u, dtype=float).reshape(shape)
+    return np.where(np.isfinite(u), u, 0.0)
+
+
+def apply_envelope(p: Array, v: Array, env: Envelope, u: Array | None = None) -> EnvelopeResult:
+    """Clip velocity setpoints v (N, 3) of drones at p (N, 3), flying at u (N, 3; default
+    at rest), into the envelope."""
     p = np.asarray(p, dtype=float)
     v = np.array(v, dtype=float)
+    u = _velocities(u, p.shape)
     clipped = np.zeros((v.shape[0], len(Clip)), dtype=bool)
     if not (np.isfinite(v).all() and np.isfinite(p).all()):
         bad = ~(np.all(np.isfinite(v), axis=1) & np.all(np.isfinite(p), axis=1))
         good = ~bad
-        inner = apply_envelope(p[good], v[good], env)
+        inner = apply_envelope(p[good], v[good], env, u[good])
         v[bad] = 0.0
         v[good] = inner.v
         clipped[good] = inner.clipped
@@ -231,14 +277,16 @@ def apply_envelope(p: Array, v: Array, env: Envelope) -> EnvelopeResult:
         return EnvelopeResult(v=v, clipped=clipped)
 
     if env.min_separation > 0 and p.shape[0] > 1:
-        v, clipped[:, Clip.SEPARATION] = _separate(p, v, env.min_separation)
+        v, clipped[:, Clip.SEPARATION] = _separate(p, v, u, env)
     return _limits(p, v, clipped, env)
 
 
-def apply_envelope_row(p: Array, n: int, v: Array, env: Envelope) -> EnvelopeResult:
-    """Row n of `apply_envelope(p, V, env)`, v (1, 3) being row n of V, in O(N): only the
-    separation stage looks at the other drones (those of p with a finite position; the full
-    evaluation also skips a drone whose own setpoint is not finite). Returns one row."""
+def apply_envelope_row(
+    p: Array, n: int, v: Array, env: Envelope, u: Array | None = None
+) -> EnvelopeResult:
+    """Row n of `apply_envelope(p, V, env, u)`, v (1, 3) being row n of V, in O(N): only
+    the separation stage looks at the other drones (those of p with a finite position; the
+    full evaluation also skips a drone whose own setpoint is not finite). Returns one row."""
     p = np.asarray(p, dtype=float)
     v = np.array(v, dtype=float).reshape(1, 3)
     own = p[n : n + 1]
@@ -247,12 +295,11 @@ def apply_envelope_row(p: Array, n: int, v: Array, env: Envelope) -> EnvelopeRes
         clipped[0, Clip.NONFINITE] = True
         return EnvelopeResult(v=np.zeros((1, 3)), clipped=clipped)
     if env.min_separation > 0 and p.shape[0] > 1:
-        d = p - own
-        near = np.einsum("ij,ij->i", d, d) <= env.min_separation**2  # False where not finite
-        near[n] = False
-        ms = np.flatnonzero(near)
+        others = np.all(np.isfinite(p), axis=1)
+        others[n] = False
+        ms = np.flatnonzero(others)
         if ms.size:
-            new = _unclose(p, n, ms, v[0])
+            new = _unclose(p, _velocities(u, p.shape), n, ms, v[0], env)
             clipped[0, Clip.SEPARATION] = bool(np.any(new != v[0]))
             v[0] = new
     return _limits(own, v, clipped, env)

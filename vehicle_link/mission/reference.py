@@ -40,8 +40,14 @@ NOTES: dict[tuple[str, str], str] = {
     ("Envelope", "max_speed_v"): "vertical speed limit (m/s)",
     ("Envelope", "altitude_floor"): "lowest altitude, ENU z (m)",
     ("Envelope", "altitude_ceiling"): "highest altitude, ENU z (m)",
-    ("Envelope", "min_separation"): "m; no closing speed towards a nearer neighbour (0: off)",
-    ("Envelope", "horizon"): "s; the position limits hold for the position this far ahead",
+    ("Envelope", "min_separation"): (
+        "m; a drone closes on a neighbour r m away at most at (r - min_separation) / "
+        "(2 horizon) m/s (0: off)"
+    ),
+    (
+        "Envelope",
+        "horizon",
+    ): "s; the position limits hold for the position this far ahead, separation included",
     ("Envelope", "max_accel"): "m/s^2; bound of the acceleration feed-forward of a setpoint",
     ("VehicleModel", "time_constant"): "s; first-order velocity tracking",
     ("VehicleModel", "max_accel_h"): "horizontal acceleration limit (m/s^2)",
