@@ -1,13 +1,14 @@
 """A flown run as data: its bus messages (read from the flight folder's log, or collected
 live by `swarm up`), its ground truth, and the trajectory and metrics computed from them.
 
-Times are bus-clock UTC seconds. The run's t = 0 is the first formation command whose
-member list holds every sphere member of the scenario (all vehicles airborne and in the
-formation), or the moment the targets started if the emulator held them until then (as
-`swarm up` has it, so that t = 0 means "swarm in the air, target at its start" as in a
-headless run); metrics cover `duration` seconds from there (default: the scenario's). Vehicle
-positions are the ones the agents published (VehicleState, as in a real flight); the target
-is the ground truth when the run was emulated, else the fused estimate.
+Times are bus-clock UTC seconds. The run's t = 0 is the first formation command whose member
+list holds every sphere member of the scenario (the ground station starts the formation once
+every vehicle is at its start position), or the moment the targets started if the emulator
+held them until then (as `swarm up` has it, so that t = 0 means "drones at their start
+positions, target at its start" as in a headless run); metrics cover `duration` seconds from
+there (default: the scenario's). Vehicle positions are the ones the agents published
+(VehicleState, as in a real flight); the target is the ground truth when the run was
+emulated, else the fused estimate.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.metrics import compute_metrics
+from gcs.metrics import compute_metrics, error_traces, settle_index
 from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
 from gcs.trajectories import Trajectory
 from vehicle_link.bus.schema import (
@@ -35,7 +36,7 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.flight_log import FlightLogError, read_jsonl
 from vehicle_link.mission.loader import load_scenario
-from vehicle_link.mission.schema import Scenario
+from vehicle_link.mission.schema import MetricsConfig, Scenario
 from vehicle_link.records import RecordError, build_record
 
 Array = NDArray[np.float64]
@@ -43,6 +44,9 @@ Array = NDArray[np.float64]
 USABLE_TRACK = ("confirmed", "coasting")
 #: Sample period (s) of the trajectory built from a flight (the agents publish at >= 20 Hz).
 SAMPLE_PERIOD = 0.05
+#: How many times wider than the scenario's the settling bands of a flown run are (the
+#: end-to-end allowance for the orbit error, applied to every band).
+END_TO_END_BANDS = 2.0
 _KINDS: dict[str, type[Any]] = {
     k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
 }
@@ -158,7 +162,7 @@ def formation_start(flight: Flight) -> float | None:
 
 def run_start(flight: Flight) -> float | None:
     """The run's t = 0 (bus time): the formation formed and, when the emulator held the
-    targets until the swarm was airborne, the targets started."""
+    targets until the vehicles were at their start positions, the targets started."""
     formed = formation_start(flight)
     if formed is None or flight.truth is None or flight.truth.targets_start is None:
         return formed
@@ -237,13 +241,25 @@ def target_rmse(flight: Flight, start: float, end: float) -> float | None:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
+def end_to_end_bands(tol: MetricsConfig) -> MetricsConfig:
+    """The settling bands of a flown run: each of the scenario's END_TO_END_BANDS times as
+    wide (orbit and sphere errors, the Thomson ratio's excess over 1)."""
+    k = END_TO_END_BANDS
+    return replace(
+        tol, orbit_tol=k * tol.orbit_tol, sphere_tol=k * tol.sphere_tol,
+        ratio_tol=1.0 + k * (tol.ratio_tol - 1.0),
+    )  # fmt: skip
+
+
 def flight_metrics(
     flight: Flight, duration: float | None = None
 ) -> tuple[dict[str, Any], Trajectory]:
     """The metrics of `swarm sim` (gcs.metrics) for a flight, plus target_rmse (m), the
     orbit errors around the estimated target (what the formation steers by; the plain ones
-    are around the truth when emulated), the bus drop counts, and the run start (bus UTC
-    s); and the trajectory behind them."""
+    are around the truth when emulated) and the settle time around it in the end-to-end
+    bands (`end_to_end_bands`: the estimate moves with its noise and the laws act on
+    20-50 ms old states), the bus drop counts, and the run start (bus UTC s); and the
+    trajectory behind them."""
     trajectory, t0 = flight_trajectory(flight, duration)
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
     usable = flight.usable_estimates()
@@ -257,6 +273,10 @@ def flight_metrics(
         seen = compute_metrics(believed, flight.scenario.metrics)
         metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
         metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
+        settled = settle_index(error_traces(believed), end_to_end_bands(flight.scenario.metrics))
+        metrics["settle_time_end_to_end"] = (
+            None if settled is None else float(believed.t[settled])
+        )
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,

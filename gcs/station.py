@@ -7,12 +7,19 @@ event-driven) it publishes the TargetEstimate and the FormationCommand: the cent
 velocity and acceleration from the Lyapunov field around the *estimated* target plus the
 estimated target velocity, the member list, the sphere gains and the obstacles.
 
-Membership: a vehicle is a member while its presence token is alive, its state is younger
-than `member_max_age` and it reports `flying` or `holding`. Target lost (no usable
-estimate): the centre holds the orbit over the last estimate, or flies the expanding search
-circle around it (`gcs.search`), as the mission's `formation.on_target_lost` says, until the
-track is confirmed again. The agents' status events are kept for displays; `snapshot()`
-gives everything a display shows, as one immutable record.
+Staging: the formation starts once every vehicle of the mission is ready, i.e. at its start
+position (within `formation.stage_tolerance`, slow) or already flying a formation (a ground
+station restarted mid-run), or `formation.stage_timeout` s after the first one was, with
+whoever is there. Until then the command has no members and the centre waits, so a flown run
+starts where a headless one does (`vehicle_link.laws.staging`).
+
+Membership, once started: a vehicle is a member while its presence token is alive, its state
+is younger than `member_max_age` and it reports `staging`, `flying` or `holding`. Target
+lost (no usable estimate): the centre holds the orbit over the last estimate, or flies the
+expanding search circle around it (`gcs.search`), as the mission's
+`formation.on_target_lost` says, until the track is confirmed again. The agents' status
+events are kept for displays; `snapshot()` gives everything a display shows, as one
+immutable record.
 """
 
 from __future__ import annotations
@@ -42,13 +49,16 @@ from vehicle_link.bus.schema import (
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.guidance import CentreStep, centre_step
+from vehicle_link.laws.staging import staged
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
-MEMBER_STATUSES = ("flying", "holding")
-#: What the centre is doing: no target yet, orbiting the estimate, holding over the last
-#: estimate, flying the search pattern around it.
-GUIDANCE_MODES = ("waiting", "tracking", "holding", "searching")
+STAGING = "staging"  # the agents' status while flying to their start positions
+MEMBER_STATUSES = ("staging", "flying", "holding")
+#: What the centre is doing: waiting for the vehicles to reach their start positions, for
+#: a target, orbiting the estimate, holding over the last estimate, flying the search
+#: pattern around it.
+GUIDANCE_MODES = ("staging", "waiting", "tracking", "holding", "searching")
 EVENTS_KEPT = 50
 RATE_WINDOW = 20  # commands over which the command rate is measured
 
@@ -131,7 +141,9 @@ class GroundStation:
             None if cue is None else (np.array(cue, dtype=float), np.zeros(2))
         )
         self.estimate: Estimate | None = None
-        self.guidance = "waiting"
+        self.guidance = "staging"
+        self.started = False  # the formation: every vehicle staged, or the staging timeout
+        self._first_ready: float | None = None
         self.events: deque[StatusEvent] = deque(maxlen=EVENTS_KEPT)
         self.commands_sent = 0
         self._command_times: deque[float] = deque(maxlen=RATE_WINDOW)
@@ -162,18 +174,46 @@ class GroundStation:
         self._wake.set()
 
     # --- the command -----------------------------------------------------------------------
+    def _flying(self, now: float) -> dict[int, VehicleState]:
+        """The live, fresh vehicles that can be in a formation, by id."""
+        return {
+            vid: s
+            for vid, s in self.states.items()
+            if vid in self.present
+            and now - s.t <= self.config.member_max_age
+            and s.status in MEMBER_STATUSES
+        }
+
     def members(self, now: float) -> tuple[int, ...]:
-        """Vehicles in the formation now (sorted ids), the leader excluded."""
-        return tuple(
-            sorted(
-                vid
-                for vid, s in self.states.items()
-                if vid in self.present
-                and vid != self.leader
-                and now - s.t <= self.config.member_max_age
-                and s.status in MEMBER_STATUSES
-            )
-        )
+        """Vehicles in the formation now (sorted ids), the leader excluded; none before the
+        formation started."""
+        if not self.started:
+            return ()
+        return tuple(sorted(vid for vid in self._flying(now) if vid != self.leader))
+
+    def _stage(self, now: float) -> None:
+        """Start the formation once every vehicle is ready, or at the staging timeout."""
+        s = self.config.scenario
+        starts = s.start_positions()
+        ready = {
+            vid
+            for vid, state in self._flying(now).items()
+            if state.status != STAGING
+            or not 1 <= vid <= s.n_vehicles
+            or staged(
+                np.array(state.p), np.array(state.v), starts[vid - 1], s.formation.stage_tolerance
+            )[0]
+        }
+        if ready and self._first_ready is None:
+            self._first_ready = now
+        if set(range(1, s.n_vehicles + 1)) <= ready:
+            why = "every vehicle at its start position"
+        elif self._first_ready is not None and now - self._first_ready >= s.formation.stage_timeout:
+            why = f"staging timeout, vehicles {sorted(ready)} ready"
+        else:
+            return
+        self.started = True
+        log.info("formation started: %s", why)
 
     def step(self) -> FormationCommand:
         """Fuse, compute and publish one estimate and one formation command."""
@@ -200,7 +240,11 @@ class GroundStation:
         s = self.config.scenario
         if self.leader is not None and self.leader in self.states:
             self.centre = np.asarray(self.states[self.leader].p, dtype=float)
-        v_c, a_c = self._guide(now, dt, estimate.usable)
+        if not self.started:
+            self._stage(now)
+        v_c, a_c = np.zeros(3), np.zeros(3)  # staging: the centre waits
+        if self.started:
+            v_c, a_c = self._guide(now, dt, estimate.usable)
         command = FormationCommand(
             t=now,
             seq=self._seq,
@@ -224,6 +268,7 @@ class GroundStation:
         """The centre command (v_c, a_c) at now; the virtual centre first flies on from the
         previous step, dt s ago, to now (RK2)."""
         if self.target is None:
+            self._set_guidance("waiting")
             return np.zeros(3), np.zeros(3)  # no target yet: the centre waits where it is
         gains = self.config.scenario.guidance
         pattern = self.config.scenario.formation.on_target_lost

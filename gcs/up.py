@@ -4,7 +4,7 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
 
     gcs       `swarm gcs --headless`, the bus hub (it listens), recording bus.jsonl
     emulator  `swarm emulate` (the scenario's vehicles, ground truth to truth.jsonl; the
-              target waits at its start until every vehicle is airborne)
+              target waits at its start until every vehicle is at its start position)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
 
 The supervisor joins the bus as one more client of the gcs and follows the run from the
@@ -132,7 +132,7 @@ def child_commands(
             "emulate", "--scenario", mission, "--count", str(scenario.n_vehicles),
             "--flavour", options.flavour, "--base-port", str(base_port),
             "--seed", str(options.seed), "--truth-log", str(folder / TRUTH_LOG),
-            "--targets-wait-airborne",
+            "--targets-wait-staged",
         ],
         "agents": [
             "agent", "--all", "--mission", mission, "--layout", options.flavour,

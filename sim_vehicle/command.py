@@ -42,9 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the cameras (default 0)")
     p.add_argument(
-        "--targets-wait-airborne",
+        "--targets-wait-staged",
         action="store_true",
-        help="targets wait at their start until every vehicle is near its start altitude",
+        help="targets wait at their start until every vehicle is at its start position",
     )
 
 
@@ -71,7 +71,7 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             seed=args.seed,
             record=bool(args.record),
             truth_log=args.truth_log,
-            targets_wait_airborne=args.targets_wait_airborne,
+            targets_wait_staged=args.targets_wait_staged,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None

@@ -23,6 +23,7 @@ from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
 from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
 from sim_vehicle.world import CameraConfig, World
+from vehicle_link.laws.staging import staged
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
 
 DEFAULT_BASE_PORT = {"ardupilot": 5760, "px4": 14540}
@@ -31,8 +32,6 @@ DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
 GRID_SPACING = 5.0
 #: A message whose fields make the protocol handler fail is counted as bad, never fatal.
 HANDLER_ERRORS = (ValueError, TypeError, OverflowError, KeyError, IndexError, AttributeError)
-#: Airborne = within this many metres of the lowest scenario start altitude.
-AIRBORNE_MARGIN = 1.0
 #: A wall-clock lag (s) beyond which the clock stops trying to catch up.
 MAX_LAG = 0.5
 
@@ -62,9 +61,9 @@ class EmulatorConfig:
     #: write the ground truth to this JSON Lines file as the run goes (sim_vehicle.truth_log)
     truth_log: Path | None = None
     truth_rate: float = 10.0
-    #: targets wait at their start until every vehicle is airborne (near its scenario start
-    #: altitude): the run's t = 0 is then "swarm in the air", as in a headless run
-    targets_wait_airborne: bool = False
+    #: targets wait at their start until every vehicle is at its scenario start position
+    #: (`vehicle_link.laws.staging.staged`): the run's t = 0 is then the headless run's
+    targets_wait_staged: bool = False
 
     def __post_init__(self) -> None:
         if self.first < 0:
@@ -95,16 +94,6 @@ def parking(config: EmulatorConfig) -> tuple[Origin, np.ndarray, float, VehicleM
     return (s.origin if s else DEFAULT_ORIGIN), homes, ground, (s.vehicle if s else VehicleModel())
 
 
-def airborne_height(config: EmulatorConfig) -> float:
-    """Height above ground (m) from which a vehicle counts as airborne: AIRBORNE_MARGIN below
-    the lowest scenario start altitude of the emulated vehicles (GROUND_TOL without one)."""
-    s = config.scenario
-    if s is None or config.first >= s.n_vehicles:
-        return 2.0 * GROUND_TOL
-    starts = [v.position[2] - s.terrain_height for v in s.vehicles[config.first :]]
-    return max(min(starts) - AIRBORNE_MARGIN, 2.0 * GROUND_TOL)
-
-
 class Emulator:
     """The whole emulated fleet. `start`, then `serve` until the stop event, then `close`."""
 
@@ -131,9 +120,10 @@ class Emulator:
         )
         self.encoders = [Encoder(v.sysid, config.signing_key) for v in self.vehicles]
         self.endpoints: list[Endpoint] = []
-        if config.targets_wait_airborne:
+        self._stations: np.ndarray | None = None
+        if config.targets_wait_staged and s is not None:
             self.world.targets_start = None
-        self._airborne = airborne_height(config) + ground
+            self._stations = s.start_positions()[config.first : config.first + config.count]
         self.truth = (
             None
             if config.truth_log is None
@@ -226,6 +216,16 @@ class Emulator:
         if msgs and i < len(self.endpoints):
             self.endpoints[i].broadcast(self.encoders[i].pack_all(msgs))
 
+    def _staged(self) -> bool:
+        """Every emulated vehicle the scenario lists is at its start position (true ground
+        state, the scenario's stage_tolerance)."""
+        s, stations = self.config.scenario, self._stations
+        if s is None or stations is None:
+            return True
+        k = len(stations)
+        f = self.fleet
+        return bool(np.all(staged(f.p[:k], f.v[:k], stations, s.formation.stage_tolerance)))
+
     def _auto_disarm(self, t: float) -> None:
         """Disarm vehicles left armed on the ground without a take-off for their delay."""
         f = self.fleet
@@ -251,7 +251,7 @@ class Emulator:
         for i in events.expired:
             self._send(int(i), self.vehicles[int(i)].on_deadline(t))
         self._auto_disarm(t)
-        if self.world.targets_start is None and bool(np.all(self.fleet.p[:, 2] >= self._airborne)):
+        if self.world.targets_start is None and self._staged():
             self.world.targets_start = t
             if self.truth is not None:
                 self.truth.event("targets-start", t)

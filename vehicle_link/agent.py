@@ -67,6 +67,8 @@ LAUNCH_ATTEMPTS = 5
 RECONNECT_DELAY = 1.0
 #: Height above home (m) over which an armed vehicle counts as in the air.
 AIRBORNE_HEIGHT = 0.5
+#: Status while flying to the start position, before the formation takes the vehicle in.
+STAGING = "staging"
 #: How the agent launches: on the first formation command, or on an arm-takeoff request.
 LAUNCH_MODES = ("auto", "on-request")
 #: Connection strings of datagram links: kept open while the vehicle is away.
@@ -165,6 +167,7 @@ class Agent:
         self.status = "starting"
         self.command: FormationCommand | None = None
         self.command_time: float | None = None
+        self.joined = False  # once in a formation command's members (or leading one)
         self._feed = feed
         self.neighbours: dict[int, VehicleState] = {}
         self.own: OwnState | None = None
@@ -219,6 +222,9 @@ class Agent:
         ):
             return  # an older or repeated command
         self.command, self.command_time = command, self.clock()
+        vid = self.config.vehicle_id
+        if vid in command.members or (command.leader == vid and command.members):
+            self.joined = True  # taken into the formation: no more staging
         self._commanded.set()
         self._wake.set()
 
@@ -494,15 +500,23 @@ class Agent:
         own = OwnState(self.own.id, now, (p_now[0], p_now[1], p_now[2]), self.own.v)
         v, a = self._hold_velocity(own), None
         if self.phase is Phase.FLYING:
-            self._set_status(self.decision.status, self.decision.reason)
             action = self.decision.action
+            staging = (
+                action is Action.FORMATION
+                and not self.joined
+                and self.config.control.station is not None
+            )
+            if staging:
+                self._set_status(STAGING, "flying to the start position")
+            else:
+                self._set_status(self.decision.status, self.decision.reason)
             if action in (Action.LAND, Action.RTL):
                 await self._land(autopilot, action, f"failsafe: {self.decision.reason}", False)
                 self._publish_state(autopilot, link)
                 return
             if action is Action.FORMATION and self.command is not None:
                 out = formation_setpoint(
-                    own, self.command, self.neighbours, self.config.control, self._turn
+                    own, self.command, self.neighbours, self.config.control, self._turn, staging
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]

@@ -9,6 +9,7 @@ import asyncio
 import logging
 import signal
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from vehicle_link.agent import LAUNCH_MODES, Agent, AgentConfig, MissionFeed
@@ -70,8 +71,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="take off on the first formation command (auto) or on an arm-takeoff action",
     )
+    p.add_argument(
+        "--no-staging",
+        action="store_true",
+        help="join the formation from where the vehicle is, not from its mission start position",
+    )
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
     p.add_argument("--tlog-dir", type=Path, help="write DIR/vehicle-<id>.tlog for each agent")
+
+
+def station(scenario: Scenario, vid: int) -> tuple[float, float, float] | None:
+    """Vehicle vid's start position in the mission (None for a vehicle it does not list)."""
+    if not 1 <= vid <= scenario.n_vehicles:
+        return None
+    x, y, z = scenario.vehicles[vid - 1].position
+    return (float(x), float(y), float(z))
 
 
 def layout_urls(args: argparse.Namespace, scenario: Scenario) -> list[tuple[int, str]]:
@@ -124,7 +138,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
             mission=scenario.name,
             link=config,
             origin=scenario.origin,
-            control=control,
+            control=replace(control, station=None if args.no_staging else station(scenario, vid)),
             failsafe=failsafe,
             autopilot=args.autopilot,
             rate=args.rate or scenario.formation.setpoint_rate,

@@ -20,6 +20,7 @@ from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.command import Command, LawSet, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
+from vehicle_link.laws.staging import station_velocity
 
 Array = NDArray[np.float64]
 
@@ -27,12 +28,15 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True)
 class ControlParams:
     """max_age: neighbour states older than this are ignored (s); max_extrapolation: the
-    command and neighbour states are extrapolated at most this far ahead (s)."""
+    command and neighbour states are extrapolated at most this far ahead (s); station: the
+    vehicle's start position (mission frame, m), where it waits until the formation first
+    takes it in (None: it holds where it is)."""
 
     envelope: Envelope
     avoidance: AvoidanceParams
     max_age: float = 1.0
     max_extrapolation: float = 0.5
+    station: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         require_positive(self, "max_age", "max_extrapolation")
@@ -72,13 +76,16 @@ def formation_setpoint(
     neighbours: Mapping[int, VehicleState],
     params: ControlParams,
     turn_prev: TurnState,
+    staging: bool = False,
 ) -> Command:
     """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
     (`velocity_command_row`, O(N) in the number of neighbours). Returns a one-row Command
     (v, a, turn, clipped); turn_prev is the agent's own (1, K) avoidance state (reset when
     the obstacle count changes). A leader flies the centre command; a vehicle that is
     neither the leader nor in `command.members` holds (zero velocity) until the ground
-    station takes it in, avoiding and enveloped as always.
+    station takes it in. While `staging` (the formation has not taken the vehicle in yet)
+    a vehicle with a station flies to it instead (`station_velocity`), leader included.
+    Avoiding and enveloped as always.
     """
     t = own.t
     fresh = [
@@ -106,6 +113,8 @@ def formation_setpoint(
         p_c = p[0]
     elif not member:
         v_c, a_c = np.zeros(3), np.zeros(3)
+    if staging and params.station is not None:
+        v_c, a_c, member = station_velocity(p[0], np.array(params.station))[0], np.zeros(3), False
     laws = _command_laws(command, params)
     turn = np.zeros((1, len(laws.obstacles)), dtype=np.int8)
     if turn_prev.shape == turn.shape:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -15,6 +17,7 @@ from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
 from vehicle_link.laws.command import LawSet, velocity_command
 from vehicle_link.laws.envelope import Clip, Envelope
 from vehicle_link.laws.formation import FormationGains
+from vehicle_link.laws.staging import station_velocity
 
 ENV = Envelope(
     max_speed_h=10.0, max_speed_v=3.0, altitude_floor=1.0, altitude_ceiling=60.0, min_separation=0.5
@@ -180,3 +183,22 @@ def test_failsafe_chain() -> None:
         FailsafeParams(t_cmd=5.0, t_lost=2.0)
     with pytest.raises(ValueError, match="lost_action"):
         FailsafeParams(lost_action="explode")
+
+
+def test_a_staging_vehicle_flies_to_its_station_then_flies_the_formation() -> None:
+    """Before the formation takes it in, a vehicle with a station flies towards it (the
+    leader too); once staging is over it flies the command; without a station it holds."""
+    own = OwnState(id=1, t=10.0, p=(5.0, 0.0, 10.0), v=(0.0, 0.0, 0.0))
+    params = replace(PARAMS, station=(2.0, 0.0, 10.0))
+    for command in (_command(members=()), _command(members=(), leader=1)):
+        out = formation_setpoint(own, command, {}, params, np.zeros((1, 0), np.int8), True)
+        np.testing.assert_allclose(out.v[0], station_velocity(np.array(own.p), params.station)[0])
+        assert out.v[0, 0] < 0.0  # towards x = 2
+    member = _command(members=(1,))
+    flying = formation_setpoint(own, member, {}, params, np.zeros((1, 0), np.int8), False)
+    reference = formation_setpoint(own, member, {}, PARAMS, np.zeros((1, 0), np.int8))
+    np.testing.assert_allclose(flying.v, reference.v)
+    held = formation_setpoint(
+        own, _command(members=()), {}, PARAMS, np.zeros((1, 0), np.int8), True
+    )
+    np.testing.assert_allclose(held.v, 0.0)

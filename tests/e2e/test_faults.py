@@ -194,7 +194,7 @@ def test_target_leaves_every_view(tmp_path: Path) -> None:
     ids = tuple(range(1, scenario.n_vehicles + 1))
     with swarm_run(tmp_path, path) as run:
         gcs = run.gcs()
-        run.emulator("--targets-wait-airborne")
+        run.emulator("--targets-wait-staged")
         run.agents()
         truth = run.truths[0]
         t_start = run.wait(lambda: targets_start(truth), FORM_TIMEOUT, "the target started")

@@ -1,8 +1,9 @@
 """The ground station over real Zenoh peers: test publishers play four agents (presence,
 states, camera observations of a moving target); the station fuses the observations and
-publishes formation commands whose members follow presence and state age. When the
-observations stop, the centre flies the search pattern; when they come back, the orbit
-resumes."""
+publishes formation commands whose members follow presence and state age. It starts the
+formation only once every vehicle is at its start position (or at the staging timeout).
+When the observations stop, the centre flies the search pattern; when they come back, the
+orbit resumes."""
 
 from __future__ import annotations
 
@@ -154,7 +155,9 @@ async def _search() -> None:
     spirals out around the last estimate to the search radius; they resume: the track is
     confirmed again and the centre comes back to the orbit r_d."""
     pattern = TargetLostConfig(behaviour="search", growth=1.0, max_radius=5.0)
-    formation = dataclasses.replace(SCENARIO.formation, on_target_lost=pattern)
+    formation = dataclasses.replace(  # two of the four vehicles: start after 1 s of staging
+        SCENARIO.formation, on_target_lost=pattern, stage_timeout=1.0
+    )
     scenario = dataclasses.replace(SCENARIO, formation=formation)  # field speed 1.5 m/s
     target = TARGET_P  # standing still
     r_d, speed = scenario.guidance.r_d, scenario.guidance.k_a * scenario.guidance.v0
@@ -186,6 +189,8 @@ async def _search() -> None:
             TargetEstimate,
             lambda _k, e: statuses.append(e.status),
         )
+        for vid in (1, 2):
+            fleet.declare_presence(keys.vehicle_presence(scenario.name, vid))
         station = GroundStation(config, gcs_bus)
         tasks.create_task(station.run(stop))
         assert await fleet.wait_matching(keys.vehicle(scenario.name, 1, "observation"), 10.0)
@@ -235,3 +240,73 @@ async def _search() -> None:
 
 def test_station_searches_while_the_target_is_lost_and_resumes_the_orbit() -> None:
     asyncio.run(_search())
+
+
+async def _staging(timeout_case: bool) -> None:
+    """Four agents report `staging` away from their start positions: the commands have no
+    members and the centre waits. They arrive (all four, or three: then the staging
+    timeout starts it): the formation starts with every live vehicle as a member."""
+    formation = dataclasses.replace(SCENARIO.formation, stage_timeout=2.0)
+    scenario = dataclasses.replace(SCENARIO, formation=formation)
+    starts = scenario.start_positions()
+    where = {vid: starts[vid - 1] + [3.0, 0.0, 0.0] for vid in (1, 2, 3, 4)}
+    endpoint = zenoh_endpoint()
+    commands: asyncio.Queue[FormationCommand] = asyncio.Queue()
+    stop, running = asyncio.Event(), asyncio.Event()
+    running.set()
+
+    async def publish(bus: Bus) -> None:
+        seq = 0
+        while running.is_set():
+            seq += 1
+            for vid, p in where.items():
+                bus.publish(keys.vehicle(MISSION, vid, "state"), VehicleState(
+                    id=vid, t=bus_clock(), seq=seq, p=tuple(map(float, p)), v=(0.0, 0.0, 0.0),
+                    autopilot="ardupilot", mode="GUIDED", armed=True, status="staging",
+                ))  # fmt: skip
+            await asyncio.sleep(0.1)  # the publication rate
+
+    async with (
+        Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
+        Bus(BusConfig(connect=(endpoint,))) as fleet,
+        asyncio.TaskGroup() as tasks,
+    ):
+        fleet.subscribe(
+            keys.formation_command(MISSION), FormationCommand, lambda _k, c: commands.put_nowait(c)
+        )
+        for vid in where:
+            fleet.declare_presence(keys.vehicle_presence(MISSION, vid))
+        station = GroundStation(StationConfig(scenario=scenario), gcs_bus)
+        tasks.create_task(station.run(stop))
+        assert await fleet.wait_matching(keys.vehicle(MISSION, 1, "state"), 10.0)
+        tasks.create_task(publish(fleet))
+        try:
+            async with asyncio.timeout(10):
+                while len(station.states) < 4:  # every vehicle heard, away from its start
+                    await commands.get()
+                for _ in range(10):
+                    command = await commands.get()
+                    assert command.members == () and command.v_c == (0.0, 0.0, 0.0)
+                    assert command.centre == scenario.formation.centre_start
+            assert station.snapshot().guidance == "staging"
+            arrived = (1, 2, 3) if timeout_case else (1, 2, 3, 4)
+            for vid in arrived:  # within stage_tolerance of the start
+                where[vid] = starts[vid - 1] + [0.05, 0.0, 0.0]
+            moved = bus_clock()
+            async with asyncio.timeout(10):
+                while not (command := await commands.get()).members:
+                    pass
+            assert command.members == (1, 2, 3, 4)  # the late one joins from where it is
+            waited = command.t - moved
+            if timeout_case:
+                assert waited >= formation.stage_timeout - 0.2
+            else:
+                assert waited < formation.stage_timeout
+        finally:
+            running.clear()
+            stop.set()
+
+
+@pytest.mark.parametrize("timeout_case", [False, True], ids=["all-staged", "stage-timeout"])
+def test_station_starts_the_formation_once_the_vehicles_are_staged(timeout_case: bool) -> None:
+    asyncio.run(_staging(timeout_case))

@@ -43,6 +43,7 @@ STATUSES: Final = (
     "connecting",
     "ready",
     "taking-off",
+    "staging",
     "flying",
     "holding",
     "landing",

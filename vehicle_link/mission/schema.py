@@ -67,13 +67,18 @@ class Origin:
 class FormationConfig:
     """mode: "virtual" (centre integrated by the ground station) or "leader" (the centre is
     vehicle `leader`, 0-based); centre_start: initial virtual centre (m, ENU);
-    setpoint_rate: rate at which laws run and setpoints are sent (Hz); on_target_lost: the
-    table [formation.on_target_lost] (TargetLostConfig)."""
+    setpoint_rate: rate at which laws run and setpoints are sent (Hz); stage_tolerance: a
+    flown run starts once every vehicle is this near its start position (m, and slow);
+    stage_timeout: if some never are, it starts this long (s) after the first one was, with
+    those that are;
+    on_target_lost: the table [formation.on_target_lost] (TargetLostConfig)."""
 
     mode: str = "virtual"
     leader: int = 0
     centre_start: Vec3 = (0.0, 0.0, 0.0)
     setpoint_rate: float = 20.0
+    stage_tolerance: float = 0.1
+    stage_timeout: float = 30.0
     on_target_lost: TargetLostConfig = field(default_factory=TargetLostConfig)
 
     def __post_init__(self) -> None:
@@ -83,7 +88,7 @@ class FormationConfig:
             )
         if self.leader < 0:
             raise ValueError(f"leader: must be a vehicle index >= 0, got {self.leader!r}")
-        require_positive(self, "setpoint_rate")
+        require_positive(self, "setpoint_rate", "stage_tolerance", "stage_timeout")
 
 
 @dataclass(frozen=True)
