@@ -274,9 +274,7 @@ def flight_metrics(
         metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
         metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
         settled = settle_index(error_traces(believed), end_to_end_bands(flight.scenario.metrics))
-        metrics["settle_time_end_to_end"] = (
-            None if settled is None else float(believed.t[settled])
-        )
+        metrics["settle_time_end_to_end"] = None if settled is None else float(believed.t[settled])
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,

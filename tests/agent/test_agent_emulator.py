@@ -29,20 +29,20 @@ R_A = 2.0
 K_S = 1.0
 
 
-T0 = bus_clock()
 V_C = np.array([0.5, 0.0, 0.0])  # the centre drifts east, so a holding vehicle is visible
 
 
-def centre_at(t: float) -> np.ndarray:
-    return CENTRE + V_C * (t - T0)
+def centre_at(t: float, t0: float) -> np.ndarray:
+    """The commanded centre at bus time t of a flight that started at t0."""
+    return CENTRE + V_C * (t - t0)
 
 
-def _command(seq: int) -> FormationCommand:
+def _command(seq: int, t0: float) -> FormationCommand:
     t = bus_clock()
     return FormationCommand(
         t=t,
         seq=seq,
-        centre=tuple(centre_at(t)),
+        centre=tuple(centre_at(t, t0)),
         v_c=tuple(V_C),
         a_c=(0.0, 0.0, 0.0),
         members=(1,),
@@ -53,13 +53,13 @@ def _command(seq: int) -> FormationCommand:
     )
 
 
-async def _publish_commands(bus: Bus, running: asyncio.Event) -> None:
+async def _publish_commands(bus: Bus, running: asyncio.Event, t0: float) -> None:
     """The ground station's command at 10 Hz while `running` is set."""
     seq = 0
     while True:
         await running.wait()
         seq += 1
-        bus.publish(keys.formation_command(MISSION), _command(seq))
+        bus.publish(keys.formation_command(MISSION), _command(seq, t0))
         await asyncio.sleep(0.1)  # the command rate
 
 
@@ -91,7 +91,8 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
             )
             agent = Agent(config, agent_bus)
             tasks.create_task(agent.run(stop))
-            publisher = tasks.create_task(_publish_commands(gcs_bus, publishing))
+            t0 = bus_clock()
+            publisher = tasks.create_task(_publish_commands(gcs_bus, publishing, t0))
             publishing.set()
             try:
                 # the vehicle reaches the sphere around the commanded centre and stays there
@@ -99,7 +100,7 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
                 async with asyncio.timeout(60):
                     while on_sphere < 20:
                         state = await states.get()
-                        r = np.linalg.norm(np.array(state.p) - centre_at(state.t))
+                        r = np.linalg.norm(np.array(state.p) - centre_at(state.t, t0))
                         on_sphere = on_sphere + 1 if abs(r - R_A) < 0.15 else 0
                 assert state.status == "flying" and state.armed
                 # the ground station goes quiet: the agent holds within T_cmd + 0.5 s
@@ -125,7 +126,7 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
                 # garbage, truncated and wrong-version payloads on every key the agent reads
                 command_key = keys.formation_command(MISSION)
                 state_key = keys.vehicle(MISSION, 9, "state")
-                good = encode(_command(10**6))
+                good = encode(_command(10**6, t0))
                 for key in (command_key, state_key):
                     gcs_bus.put_raw(key, b"\x00\xff garbage")
                     gcs_bus.put_raw(key, good[:-3])

@@ -119,12 +119,14 @@ def derived_scenario(
 
 
 def five_vehicles(folder: Path) -> tuple[Path, Scenario]:
-    """paper-1 with a fifth vehicle (the double tetrahedron)."""
-    return derived_scenario(
-        folder,
-        "faults-five",
-        lambda d: d["vehicles"].append({"position": [0.0, 1.0, 10.2]}),
-    )
+    """paper-1 with a fifth vehicle (the double tetrahedron), and a 5 s staging timeout:
+    where the fifth starts later, the first four do not wait the default 30 s for it."""
+
+    def edit(d: dict[str, Any]) -> None:
+        d["vehicles"].append({"position": [0.0, 1.0, 10.2]})
+        d["formation"]["stage_timeout"] = 5.0
+
+    return derived_scenario(folder, "faults-five", edit)
 
 
 # --- the bus watcher ---------------------------------------------------------------------

@@ -5,8 +5,9 @@ station as processes on real MAVLink and Zenoh) against the headless run of the 
 The headless run steers around the true target; the networked one around its estimate from
 noisy cameras. The orbit error is therefore compared around what each run steered by (the
 estimate, `orbit_radius_error_mean_vs_estimate`); the error around the truth adds the
-estimate's own error, reported as target_rmse. What remains is the transport and loop delay
-(bench/latency.py measures it)."""
+estimate's own error, reported as target_rmse. Both runs start alike: the networked agents
+fly to their start positions first and the formation and the target start once they are
+there. What remains is the transport and loop delay (bench/latency.py measures it)."""
 
 from __future__ import annotations
 
@@ -43,15 +44,22 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
             "orbit_radius_error_mean_vs_estimate",
             "min_obstacle_clearance", "min_ellipse_radius", "settle_time",
         )
-    } | {"target_rmse": (None, flown["target_rmse"])}  # fmt: skip
+    } | {
+        "settle_time_end_to_end": (None, flown["settle_time_end_to_end"]),
+        "target_rmse": (None, flown["target_rmse"]),
+    }  # fmt: skip
     report = f"{name} (headless, end to end): {table}"
+    print(report)
     assert abs(flown["orbit_radius_error_mean"] - headless["orbit_radius_error_mean"]) < 0.1, report
     assert abs(flown["thomson_energy_ratio"] - headless["thomson_energy_ratio"]) < 0.01, report
+    assert abs(flown["min_separation"] - headless["min_separation"]) < 0.3, report
+    # the foundation's bounds, end to end (the orbit error's twice as loose, issue #5)
     if scenario.obstacles:
         assert headless["min_obstacle_clearance"] > 0 and flown["min_obstacle_clearance"] > 0
-    print(report)
-    if abs(flown["min_separation"] - headless["min_separation"]) >= 0.3:
-        # known gap: the closest approach differs (the networked run joins from its take-off
-        # positions; the headless one starts in the air, 1 m apart; in the obstacle
-        # passages the drones come closer end to end). Reported, not hidden.
-        pytest.xfail(f"min separation differs by more than 0.3 m: {report}")
+        assert flown["min_separation"] > scenario.envelope.min_separation, report
+        assert flown["thomson_energy_ratio"] <= 1.01, report
+    else:
+        assert flown["thomson_energy_ratio"] <= 1.001, report
+        assert flown["orbit_radius_error_mean"] <= 0.1, report
+        settle = flown["settle_time_end_to_end"]
+        assert settle is not None and settle <= 20.0, report
