@@ -4,7 +4,7 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
 
     gcs       `swarm gcs --headless`, the bus hub (it listens), recording bus.jsonl
     emulator  `swarm emulate` (the scenario's vehicles, ground truth to truth.jsonl; the
-              target waits at its start until every vehicle is at its start position)
+              target waits at its start until SIGUSR1, sent when the formation starts)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
 
 The supervisor joins the bus as one more client of the gcs and follows the run from the
@@ -132,7 +132,7 @@ def child_commands(
             "emulate", "--scenario", mission, "--count", str(scenario.n_vehicles),
             "--flavour", options.flavour, "--base-port", str(base_port),
             "--seed", str(options.seed), "--truth-log", str(folder / TRUTH_LOG),
-            "--targets-wait-staged",
+            "--targets-wait-signal",
         ],
         "agents": [
             "agent", "--all", "--mission", mission, "--layout", options.flavour,
@@ -261,7 +261,7 @@ async def fly(options: UpOptions, folder: Path) -> float:
         await supervisor.start("gcs", commands["gcs"])
         await _wait_listening(endpoint, supervisor)
         async with Bus(BusConfig(mode="client", connect=(endpoint,))) as bus:
-            await supervisor.start("emulator", commands["emulator"])
+            emulator = await supervisor.start("emulator", commands["emulator"])
             await supervisor.start("agents", commands["agents"])
             commanded, formed, started, finished = (asyncio.Event() for _ in range(4))
 
@@ -269,8 +269,10 @@ async def fly(options: UpOptions, folder: Path) -> float:
                 while not finished.is_set():
                     await commanded.wait()
                     commanded.clear()
-                    if formation_start(flight) is not None:
+                    if not formed.is_set() and formation_start(flight) is not None:
                         formed.set()
+                        with contextlib.suppress(ProcessLookupError):  # the target starts
+                            emulator.proc.send_signal(signal.SIGUSR1)  # with the formation
                     t0 = run_start(flight) if started.is_set() else None
                     if t0 is not None:
                         flown = flight.commands[-1].t - t0
@@ -293,7 +295,7 @@ async def fly(options: UpOptions, folder: Path) -> float:
                     formed, options.join_timeout, "the vehicles did not all join the formation"
                 )
                 await supervisor.wait_or_fail(
-                    started, options.join_timeout, "the swarm did not reach its start altitude"
+                    started, options.join_timeout, "the emulator did not start the target"
                 )
                 _say(f"formation formed, target moving; flying {duration:g} s")
                 await supervisor.wait_or_fail(finished, duration + 30.0, "the run did not end")

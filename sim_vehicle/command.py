@@ -42,9 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the cameras (default 0)")
     p.add_argument(
-        "--targets-wait-staged",
+        "--targets-wait-signal",
         action="store_true",
-        help="targets wait at their start until every vehicle is at its start position",
+        help="targets wait at their start until the process gets SIGUSR1 (swarm up sends it "
+        "when the formation starts)",
     )
 
 
@@ -71,7 +72,7 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             seed=args.seed,
             record=bool(args.record),
             truth_log=args.truth_log,
-            targets_wait_staged=args.targets_wait_staged,
+            targets_wait=args.targets_wait_signal,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None
@@ -83,6 +84,7 @@ async def _main(config: EmulatorConfig, record: str | None) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    loop.add_signal_handler(signal.SIGUSR1, emulator.start_targets)
     await emulator.start()
     try:
         print(f"{'sysid':>5}  {'mode':<12} endpoint  ({config.flavour}, x{config.speedup:g})")

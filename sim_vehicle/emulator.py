@@ -23,7 +23,6 @@ from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
 from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
 from sim_vehicle.world import CameraConfig, World
-from vehicle_link.laws.staging import staged
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
 
 DEFAULT_BASE_PORT = {"ardupilot": 5760, "px4": 14540}
@@ -61,9 +60,10 @@ class EmulatorConfig:
     #: write the ground truth to this JSON Lines file as the run goes (sim_vehicle.truth_log)
     truth_log: Path | None = None
     truth_rate: float = 10.0
-    #: targets wait at their start until every vehicle is at its scenario start position
-    #: (`vehicle_link.laws.staging.staged`): the run's t = 0 is then the headless run's
-    targets_wait_staged: bool = False
+    #: targets wait at their start until `start_targets` (`swarm emulate` calls it on
+    #: SIGUSR1, which `swarm up` sends when the formation starts): the run's t = 0 is then
+    #: the headless run's, drones at their start positions and target at its start
+    targets_wait: bool = False
 
     def __post_init__(self) -> None:
         if self.first < 0:
@@ -120,10 +120,9 @@ class Emulator:
         )
         self.encoders = [Encoder(v.sysid, config.signing_key) for v in self.vehicles]
         self.endpoints: list[Endpoint] = []
-        self._stations: np.ndarray | None = None
-        if config.targets_wait_staged and s is not None:
+        self._targets_go = not config.targets_wait
+        if config.targets_wait:
             self.world.targets_start = None
-            self._stations = s.start_positions()[config.first : config.first + config.count]
         self.truth = (
             None
             if config.truth_log is None
@@ -216,15 +215,9 @@ class Emulator:
         if msgs and i < len(self.endpoints):
             self.endpoints[i].broadcast(self.encoders[i].pack_all(msgs))
 
-    def _staged(self) -> bool:
-        """Every emulated vehicle the scenario lists is at its start position (true ground
-        state, the scenario's stage_tolerance)."""
-        s, stations = self.config.scenario, self._stations
-        if s is None or stations is None:
-            return True
-        k = len(stations)
-        f = self.fleet
-        return bool(np.all(staged(f.p[:k], f.v[:k], stations, s.formation.stage_tolerance)))
+    def start_targets(self) -> None:
+        """Let waiting targets start moving at the next physics step."""
+        self._targets_go = True
 
     def _auto_disarm(self, t: float) -> None:
         """Disarm vehicles left armed on the ground without a take-off for their delay."""
@@ -251,7 +244,7 @@ class Emulator:
         for i in events.expired:
             self._send(int(i), self.vehicles[int(i)].on_deadline(t))
         self._auto_disarm(t)
-        if self.world.targets_start is None and self._staged():
+        if self.world.targets_start is None and self._targets_go:
             self.world.targets_start = t
             if self.truth is not None:
                 self.truth.event("targets-start", t)

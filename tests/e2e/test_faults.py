@@ -7,6 +7,7 @@ times it measured as one "fault NAME: ..." line, for the fault table."""
 from __future__ import annotations
 
 import math
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -194,8 +195,10 @@ def test_target_leaves_every_view(tmp_path: Path) -> None:
     ids = tuple(range(1, scenario.n_vehicles + 1))
     with swarm_run(tmp_path, path) as run:
         gcs = run.gcs()
-        run.emulator("--targets-wait-staged")
+        emulator = run.emulator("--targets-wait-signal")
         run.agents()
+        _formed_first(run, ids)
+        emulator.popen.send_signal(signal.SIGUSR1)  # the target starts with the formation
         truth = run.truths[0]
         t_start = run.wait(lambda: targets_start(truth), FORM_TIMEOUT, "the target started")
         estimates = run.watcher.estimates_since
