@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.metrics import compute_metrics, error_traces, settle_index
+from gcs.metrics import ErrorTraces, compute_metrics, error_traces, settle_index
 from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
 from gcs.trajectories import Trajectory
 from vehicle_link.bus.schema import (
@@ -47,6 +47,10 @@ SAMPLE_PERIOD = 0.05
 #: How many times wider than the scenario's the settling bands of a flown run are (the
 #: end-to-end allowance for the orbit error, applied to every band).
 END_TO_END_BANDS = 2.0
+#: Window (s) of the running mean taken of a flown run's error traces before its settle
+#: time: the estimate's noise moves the orbit error from sample to sample faster than any
+#: formation can follow (single samples 0.1 m out, the mean around 0.02 m).
+SETTLE_WINDOW = 1.0
 _KINDS: dict[str, type[Any]] = {
     k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
 }
@@ -241,6 +245,23 @@ def target_rmse(flight: Flight, start: float, end: float) -> float | None:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
+def _running_mean(x: Array, n: int) -> Array:
+    """Centred running mean of x (T, ...) along time over n samples (fewer at the ends)."""
+    kernel = np.ones(n)
+    flat = x.reshape(x.shape[0], -1)
+    sums = np.column_stack([np.convolve(col, kernel, mode="same") for col in flat.T])
+    counts = np.convolve(np.ones(x.shape[0]), kernel, mode="same")
+    return np.asarray((sums / counts[:, None]).reshape(x.shape), dtype=float)
+
+
+def smoothed(traces: ErrorTraces, n: int) -> ErrorTraces:
+    """The error traces as running means over n samples."""
+    ratio = None if traces.ratio is None else _running_mean(traces.ratio, n)
+    return ErrorTraces(
+        orbit=_running_mean(traces.orbit, n), sphere=_running_mean(traces.sphere, n), ratio=ratio
+    )
+
+
 def end_to_end_bands(tol: MetricsConfig) -> MetricsConfig:
     """The settling bands of a flown run: each of the scenario's END_TO_END_BANDS times as
     wide (orbit and sphere errors, the Thomson ratio's excess over 1)."""
@@ -256,10 +277,10 @@ def flight_metrics(
 ) -> tuple[dict[str, Any], Trajectory]:
     """The metrics of `swarm sim` (gcs.metrics) for a flight, plus target_rmse (m), the
     orbit errors around the estimated target (what the formation steers by; the plain ones
-    are around the truth when emulated) and the settle time around it in the end-to-end
-    bands (`end_to_end_bands`: the estimate moves with its noise and the laws act on
-    20-50 ms old states), the bus drop counts, and the run start (bus UTC s); and the
-    trajectory behind them."""
+    are around the truth when emulated) and the settle time around it: the errors'
+    SETTLE_WINDOW running means in the end-to-end bands (`end_to_end_bands`; the estimate
+    moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, and
+    the run start (bus UTC s); and the trajectory behind them."""
     trajectory, t0 = flight_trajectory(flight, duration)
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
     usable = flight.usable_estimates()
@@ -273,7 +294,8 @@ def flight_metrics(
         seen = compute_metrics(believed, flight.scenario.metrics)
         metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
         metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
-        settled = settle_index(error_traces(believed), end_to_end_bands(flight.scenario.metrics))
+        traces = smoothed(error_traces(believed), round(SETTLE_WINDOW / SAMPLE_PERIOD))
+        settled = settle_index(traces, end_to_end_bands(flight.scenario.metrics))
         metrics["settle_time_end_to_end"] = None if settled is None else float(believed.t[settled])
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus

@@ -24,14 +24,20 @@ from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 SEED = 3
+#: Seconds flown where the scenario's 60 s are more than the comparison needs (both runs
+#: settle within 10 s without obstacles; CI time is counted).
+DURATION = {"paper-1": 30.0, "paper-2": 30.0}
 
 
 @pytest.mark.parametrize("name", ["paper-1", "paper-2", "paper-3", "paper-4"])
 def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
     scenario = load_scenario(name)
-    headless = compute_metrics(simulate(scenario, SimOptions(seed=SEED)), scenario.metrics)
+    duration = DURATION.get(name, scenario.duration)
+    headless = compute_metrics(
+        simulate(scenario, SimOptions(duration=duration, seed=SEED)), scenario.metrics
+    )
     result = subprocess.run(
-        swarm("up", name, "--seed", str(SEED), "--out", str(tmp_path)),
+        swarm("up", name, "--seed", str(SEED), "--duration", str(duration), "--out", str(tmp_path)),
         check=False, capture_output=True, text=True, timeout=280,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
