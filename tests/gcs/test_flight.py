@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -122,6 +123,34 @@ def test_a_perfect_flight_measures_perfect() -> None:
     assert metrics["thomson_energy_ratio"] == pytest.approx(1.0, abs=1e-5)
     assert metrics["target_rmse"] == pytest.approx(0.1)
     assert metrics["settle_time"] == 0.0
+
+
+def test_the_end_to_end_settle_time_takes_running_means_in_twice_the_bands() -> None:
+    """Around the estimate (0.1 m off the truth here), with every band twice as wide: a
+    single estimate sample 0.15 m off late in the run does not unsettle the run (its 1 s
+    running mean is 0.01 m); a 2 s stretch 0.15 m off does, until it ends."""
+    flight, _ = _orbit_flight()
+    estimates = flight.estimates
+    metrics, _ = flight_metrics(flight, duration=30.0)
+    assert metrics["settle_time_end_to_end"] == 0.0
+    spike = 20 * 25  # the sample 25 s in
+    flight.estimates = [
+        *estimates[:spike],
+        replace_x(estimates[spike], 0.25),
+        *estimates[spike + 1 :],
+    ]
+    metrics, _ = flight_metrics(flight, duration=30.0)
+    assert metrics["settle_time_end_to_end"] == 0.0
+    assert metrics["orbit_radius_error_max_vs_estimate"] > 0.1  # the sample itself is out
+    stretch = range(20 * 20, 20 * 22)  # 20 s to 22 s in
+    flight.estimates = [replace_x(e, 0.25) if k in stretch else e for k, e in enumerate(estimates)]
+    metrics, _ = flight_metrics(flight, duration=30.0)
+    assert metrics["settle_time_end_to_end"] == pytest.approx(22.5, abs=0.6)
+
+
+def replace_x(estimate: TargetEstimate, x: float) -> TargetEstimate:
+    """The estimate moved to (x, 0)."""
+    return dataclasses.replace(estimate, x=(x, 0.0, 0.0, 0.0))
 
 
 def test_the_recorded_log_gives_the_live_metrics(tmp_path: Path) -> None:
