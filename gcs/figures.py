@@ -16,7 +16,8 @@ All positions are in the mission frame (local ENU: x east, y north, z up), metre
     sphere-radius error over the members.
 (d) Thomson energy ratio as E/E_min - 1 (log scale, clipped at 1e-6); below it the minimum
     inter-drone distance and, with obstacles, the minimum drone-to-box clearance (< 0: inside).
-The settle time, when there is one, is a vertical line in (c) and (d).
+The settle time (a flown run's end-to-end one), when there is one, is a vertical line in
+(c) and (d).
 """
 
 from __future__ import annotations
@@ -48,14 +49,22 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
     return "n/a" if value is None else f"{value:{spec}}{unit}"
 
 
+def _settle(m: Mapping[str, Any]) -> tuple[float | None, str]:
+    """The settle time to show and how it was measured: a flown run's end-to-end one
+    (around the estimate, gcs.flight), else the headless one."""
+    if "settle_time_end_to_end" in m:
+        return m["settle_time_end_to_end"], " (end to end)"
+    return m.get("settle_time"), ""
+
+
 def _title(traj: Trajectory, m: Mapping[str, Any]) -> str:
-    settle = m.get("settle_time")
+    settle, how = _settle(m)
     return (
         f"{traj.scenario}: N = {traj.p.shape[1]}, "
         f"orbit error mean {_fmt(m.get('orbit_radius_error_mean'), '.3f', ' m')}, "
         f"E/E_min {_fmt(m.get('thomson_energy_ratio'), '.4f')}, "
         f"min separation {_fmt(m.get('min_separation'), '.2f', ' m')}, "
-        f"settle time {'not settled' if settle is None else f'{settle:.1f} s'}"
+        f"settle time{how} {'not settled' if settle is None else f'{settle:.1f} s'}"
     )
 
 
@@ -208,5 +217,5 @@ def render_run_figure(traj: Trajectory, metrics: Mapping[str, Any], out_path: Pa
         ax_clear.axhline(0.0, color="r", lw=0.8, ls=":")
         ax_clear.set(ylabel="clearance (m)")
     axes[-1].set_xlabel("time (s)")
-    _finish(axes, metrics.get("settle_time"))
+    _finish(axes, _settle(metrics)[0])
     fig.savefig(out_path, dpi=DPI, format="png")
