@@ -59,6 +59,7 @@ async def _main(
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     async with Bus(bus_config) as bus:
+        log.info("on the bus, listening on %s", ", ".join(bus_config.listen) or "no endpoint")
         if recorder is not None:
             recorder.attach(bus)
         station = GroundStation(config, bus)

@@ -279,20 +279,6 @@ def formed(s: Sample, members: tuple[int, ...]) -> bool:
 
 
 # --- the system --------------------------------------------------------------------------
-def wait_listening(endpoint: str, child: Child, timeout: float = START_TIMEOUT) -> None:
-    """Until a process accepts TCP connections on a Zenoh endpoint (or exits: error)."""
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert child.alive(), f"exited before listening\n{child.tail()}"
-        try:
-            socket.create_connection((host, int(port)), timeout=1.0).close()
-            return
-        except OSError:
-            time.sleep(0.2)  # still starting: poll its port
-    raise AssertionError(f"nothing listens on {endpoint} after {timeout:g} s\n{child.tail()}")
-
-
 @dataclass
 class Run:
     """One flight's processes, the watcher and the ports; `killed` children are expected to
@@ -338,7 +324,7 @@ class Run:
                 "--zenoh-connect", self.watcher.endpoint,
             )
         )  # fmt: skip
-        wait_listening(self.gcs_endpoint, child)
+        child.wait_for_match(r"on the bus, listening on", START_TIMEOUT, stream="stderr")
         return child
 
     def _agent(self, *args: str) -> Child:
@@ -593,7 +579,7 @@ def flood(run: Run, ids: tuple[int, ...], seconds: float, rate: float = 4.0) -> 
             sent.rounds += 1
             sent.bus += len(garbage)
             assert mav.is_alive(), "the MAVLink flood stopped"
-            time.sleep(1.0 / rate)  # pacing the flood
+            stop.wait(1.0 / rate)  # pacing the flood
     finally:
         stop.set()
         mav.join(timeout=10)
