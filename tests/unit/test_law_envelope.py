@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ from hypothesis.extra import numpy as hnp
 
 from sim_vehicle.dynamics import step as vehicle_step
 from tests.strategies import SETTINGS, coord
-from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
+from vehicle_link.laws.envelope import Clip, Envelope, _project_halfspaces, apply_envelope
 from vehicle_link.mission.schema import VehicleModel
 
 TRIANGLE = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 30.0]])
@@ -473,3 +474,46 @@ def test_separation_no_closing_towards_any_close_neighbour():
     for m in (1, 2):
         e = (p[m] - p[0]) / np.linalg.norm(p[m] - p[0])
         assert out.v[0] @ e <= 1e-9  # the projections stop within 1e-9 m/s of a bound
+
+
+def _nearest_by_enumeration(v0: np.ndarray, e: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The nearest point of {v: e·v <= b} to v0 by brute force: the projections of v0 onto
+    every intersection of up to three of the planes (and v0 itself), the nearest that
+    meets every bound."""
+    best, gap = None, np.inf
+    for size in range(4):
+        for face in itertools.combinations(range(len(b)), size):
+            rows = list(face)
+            if size:
+                gram = e[rows] @ e[rows].T
+                if abs(np.linalg.det(gram)) < 1e-9:
+                    continue
+                point = v0 - e[rows].T @ np.linalg.solve(gram, e[rows] @ v0 - b[rows])
+            else:
+                point = v0
+            if np.all(e @ point - b <= 1e-9) and np.sum((point - v0) ** 2) < gap:
+                best, gap = point, float(np.sum((point - v0) ** 2))
+    assert best is not None
+    return best
+
+
+@SETTINGS
+@given(
+    v0=hnp.arrays(np.float64, 3, elements=st.floats(-10, 10)),
+    normals=hnp.arrays(np.float64, (6, 3), elements=st.floats(-1, 1)),
+    b=hnp.arrays(np.float64, 6, elements=st.floats(0, 5)),
+    count=st.integers(1, 6),
+)
+def test_separation_projection_is_the_nearest_point_meeting_every_bound(v0, normals, b, count):
+    """The separation stage's projection is exact: the nearest velocity to the setpoint
+    that meets every neighbour's bound (here with a hold meeting them all), equal to a
+    brute-force search over the bounds' faces."""
+    lengths = np.linalg.norm(normals[:count], axis=1)
+    assume(np.all(lengths > 0.1))
+    e = normals[:count] / lengths[:, None]
+    padded_e = np.zeros((1, count + 1, 3))
+    padded_b = np.full((1, count + 1), np.inf)
+    padded_e[0, :count], padded_b[0, :count] = e, b[:count]
+    got = _project_halfspaces(v0[None], padded_e, padded_b)[0]
+    assert np.all(e @ got - b[:count] <= 1e-9)
+    np.testing.assert_allclose(got, _nearest_by_enumeration(v0, e, b[:count]), atol=1e-6)

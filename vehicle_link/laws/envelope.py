@@ -139,64 +139,141 @@ def closing_limit(r: Array, min_sep: float, horizon: float) -> Array:
     return np.maximum(np.asarray(r, dtype=float) - min_sep, 0.0) / (2.0 * horizon)
 
 
-def _bounds(
-    p: Array, u: Array, n: int, ms: NDArray[np.intp], v_n: Array, env: Envelope
+def _pair_bounds(
+    p: Array, u: Array, v: Array, n: NDArray[np.intp], m: NDArray[np.intp], env: Envelope
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """For drone n (setpoint v_n) and its neighbours ms (indices into p and u, the current
-    velocities): unit vectors e (M, 3) towards them (exactly coincident drones are split
-    along ∓x by index order), the bounds b (M,) on v_n·e (closing limit plus the pair's
-    mean velocity along e), and which bounds can bind (b < |v_n| + |w|)."""
-    d = p[ms] - p[n]
+    """For the ordered pairs (n_k, m_k) (drone n_k with setpoint v[n_k], neighbour m_k;
+    indices into p, u and v, u the current velocities): unit vectors e (K, 3) from n_k
+    towards m_k (exactly coincident drones are split along ∓x by index order), the bounds
+    b (K,) on v_n·e (closing limit plus the pair's mean velocity along e), and which bounds
+    can bind (b < |v_n| + |w|)."""
+    d = p[m] - p[n]
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
-    split = np.column_stack([np.where(n < ms, 1.0, -1.0), np.zeros((len(ms), 2))])
+    split = np.column_stack([np.where(n < m, 1.0, -1.0), np.zeros((len(m), 2))])
     e = np.where((r > 0)[:, None], d / np.where(r > 0, r, 1.0)[:, None], split)
-    w = 0.5 * (u[n][None, :] + u[ms])
+    w = 0.5 * (u[n] + u[m])
     b = closing_limit(r, env.min_separation, env.horizon) + np.einsum("ij,ij->i", w, e)
-    reach = float(np.linalg.norm(v_n)) + np.sqrt(np.einsum("ij,ij->i", w, w))
+    reach = np.sqrt(np.einsum("ij,ij->i", v[n], v[n])) + np.sqrt(np.einsum("ij,ij->i", w, w))
     return e, b, b < reach
 
 
-def _unclose(p: Array, u: Array, n: int, ms: NDArray[np.intp], v_n: Array, env: Envelope) -> Array:
-    """Drone n's velocity v_n (3,) closing on its neighbours ms (ascending indices into p;
-    u: current velocities) at most at their `closing_limit` in each pair's mean frame.
+#: The faces an active-set step may land on: subsets of (the up to three active bounds,
+#: slots 0-2, and the most violated one, slot 3) that contain the most violated one.
+_FACES = ((3,), (0, 3), (1, 3), (2, 3), (0, 1, 3), (0, 2, 3), (1, 2, 3))
 
-    v_n is projected in turn onto the half-spaces v·e_m <= b_m of the bounds that can bind
-    until it meets them all. Bounds that cannot all be met (neighbours coming at the drone
-    from opposite sides) leave the setpoint the projections reached or a hold (zero
-    velocity), whichever exceeds its worst bound less."""
-    e, b, binding = _bounds(p, u, n, ms, v_n, env)
-    e, b = e[binding], b[binding]
-    v = np.array(v_n, dtype=float)
+
+def _face_points(v0: Array, e: Array, b: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """Projections of v0 (L, 3) onto the planes' intersections e (L, F, 3) · v = b (L, F)
+    (F <= 3 planes of unit normals), and which exist (the normals are independent)."""
+    r = np.einsum("lfj,lj->lf", e, v0) - b
+    if e.shape[1] == 1:
+        return v0 - r * e[:, 0], np.ones(v0.shape[0], dtype=bool)
+    if e.shape[1] == 2:  # the 2 x 2 Gram matrix [[1, c], [c, 1]] inverted in closed form
+        c = np.einsum("lj,lj->l", e[:, 0], e[:, 1])
+        det = 1.0 - c * c
+        solvable = det > 1e-12
+        det = np.where(solvable, det, 1.0)
+        lam = np.column_stack([r[:, 0] - c * r[:, 1], r[:, 1] - c * r[:, 0]]) / det[:, None]
+        return v0 - np.einsum("lfj,lf->lj", e, lam), solvable
+    gram = np.einsum("lfj,lgj->lfg", e, e)
+    solvable = np.abs(np.linalg.det(gram)) > 1e-12
+    gram[~solvable] = np.eye(e.shape[1])
+    lam = np.linalg.solve(gram, r[..., None])[..., 0]
+    return v0 - np.einsum("lfj,lf->lj", e, lam), solvable
+
+
+def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
+    """The nearest point v to each v0[i] (R, 3) with v·e[i, k] <= b[i, k] for every k
+    (e (R, K, 3) unit vectors, b (R, K); padding slots have b = +inf).
+
+    A dual active-set method: from v = v0, add the most violated bound and move v to the
+    nearest point of the polyhedron of the active bounds and that one (the nearest of its
+    faces' projections that meets them); in three dimensions at most three bounds stay
+    active, and |v - v0| grows at every step, so it ends. Bounds that cannot all be met
+    (neighbours coming at the drone from opposite sides) leave the last point reached or a
+    hold (zero velocity), whichever exceeds its worst bound less."""
+    v = np.array(v0, dtype=float)
+    active = np.full((v.shape[0], 3), -1, dtype=np.intp)
+    live = np.arange(v.shape[0])
     for _ in range(_SEPARATION_ROUNDS):
-        met = True
-        for e_m, b_m in zip(e, b, strict=True):
-            excess = float(v @ e_m) - b_m
-            if excess > _SEPARATION_TOLERANCE:
-                v -= excess * e_m
-                met = False
-        if met:
-            return v
-    worst = float(np.max(e @ v - b, initial=0.0))
-    return v if worst <= max(float(np.max(-b, initial=0.0)), _SEPARATION_TOLERANCE) else 0.0 * v
+        every = live.size == v.shape[0]  # no copies of e and b while every row is live
+        e_l, b_l = (e, b) if every else (e[live], b[live])
+        excess = np.einsum("lkj,lj->lk", e_l, v[live]) - b_l
+        held_row, held_slot = np.nonzero(active[live] >= 0)
+        excess[held_row, active[live][held_row, held_slot]] = -np.inf  # on their planes
+        worst = np.argmax(excess, axis=1)
+        keep = excess[np.arange(live.size), worst] > _SEPARATION_TOLERANCE
+        live, worst = live[keep], worst[keep]
+        if live.size == 0:
+            break
+        slots = np.column_stack([active[live], worst])  # (L, 4), -1: no bound
+        index = np.where(slots >= 0, slots, 0)
+        e_s, b_s = e[live[:, None], index], b[live[:, None], index]
+        b_met = np.where(slots >= 0, b_s, np.inf)
+        best, best_gap = v[live], np.full(live.size, np.inf)
+        best_face = np.full((live.size, 3), -1, dtype=np.intp)
+        for face in _FACES:
+            ok = np.all(slots[:, face] >= 0, axis=1)
+            if not ok.any():
+                continue
+            point, solvable = _face_points(v0[live], e_s[:, face], b_s[:, face])
+            ok &= solvable
+            meets = np.einsum("lsj,lj->ls", e_s, point) - b_met <= _SEPARATION_TOLERANCE
+            gap = np.sum((point - v0[live]) ** 2, axis=1)
+            better = ok & np.all(meets, axis=1) & (gap < best_gap)
+            best = np.where(better[:, None], point, best)
+            best_gap = np.where(better, gap, best_gap)
+            chosen = np.full((live.size, 3), -1, dtype=np.intp)
+            chosen[:, : len(face)] = slots[:, face]
+            best_face = np.where(better[:, None], chosen, best_face)
+        moved = np.isfinite(best_gap)  # no face meets them all: the bounds cannot be met
+        v[live], active[live] = best, best_face
+        live = live[moved]
+    worst_excess = np.max(np.einsum("ikj,ij->ik", e, v) - b, axis=1, initial=0.0)
+    tolerated = np.maximum(np.max(-b, axis=1, initial=0.0), _SEPARATION_TOLERANCE)
+    return np.where((worst_excess <= tolerated)[:, None], v, 0.0)
 
 
-def _separate(p: Array, v: Array, u: Array, env: Envelope) -> tuple[Array, NDArray[np.bool_]]:
-    """Every drone's setpoint through `_unclose` (candidate neighbours from `close_pairs`,
-    a k-d tree for large N, within the distance beyond which no bound can bind)."""
+def _separate(
+    p: Array, v: Array, u: Array, n: NDArray[np.intp], m: NDArray[np.intp], env: Envelope
+) -> tuple[Array, NDArray[np.bool_]]:
+    """The setpoints v (N, 3) with every drone closing on its candidate neighbours (the
+    ordered pairs (n_k, m_k), sorted by n then m) at most at their `closing_limit` in each
+    pair's mean frame; and which setpoints changed."""
     flags = np.zeros(p.shape[0], dtype=bool)
+    e, b, binding = _pair_bounds(p, u, v, n, m, env)
+    n, e, b = n[binding], e[binding], b[binding]
+    # Where a hold meets every bound, the nearest point is no farther from v_n than the
+    # hold, |v_n|: a bound that no velocity within |v_n| of v_n exceeds cannot matter.
+    lowest = np.full(p.shape[0], np.inf)
+    np.minimum.at(lowest, n, b)
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+    reached = np.einsum("ij,ij->i", e, v[n]) + speed[n] >= b - _SEPARATION_TOLERANCE
+    keep = reached | (lowest[n] < 0.0)
+    n, e, b = n[keep], e[keep], b[keep]
+    if n.size == 0:
+        return v, flags
+    rows, first, count = np.unique(n, return_index=True, return_counts=True)
+    slot = np.arange(n.size) - np.repeat(first, count)
+    row = np.repeat(np.arange(rows.size), count)
+    e_rk = np.zeros((rows.size, int(count.max()), 3))
+    b_rk = np.full((rows.size, int(count.max())), np.inf)
+    e_rk[row, slot], b_rk[row, slot] = e, b
+    out = v.copy()
+    out[rows] = _project_halfspaces(v[rows], e_rk, b_rk)
+    flags[rows] = np.any(out[rows] != v[rows], axis=1)
+    return out, flags
+
+
+def _candidate_pairs(p: Array, v: Array, u: Array, env: Envelope) -> tuple[NDArray[np.intp], ...]:
+    """Ordered pairs (n, m), sorted by n then m, of drones near enough for a bound to bind
+    (`close_pairs`, a k-d tree for large N, within d_min + 2·horizon·(max|v| + 2·max|u|))."""
     fastest = float(np.linalg.norm(v, axis=1).max() + 2.0 * np.linalg.norm(u, axis=1).max())
     pairs = close_pairs(p, env.min_separation + 2.0 * env.horizon * fastest)
-    if pairs.size == 0:
-        return v, flags
-    neighbours: dict[int, list[int]] = {}
-    for i, j in pairs.tolist():
-        neighbours.setdefault(i, []).append(j)
-        neighbours.setdefault(j, []).append(i)
-    out = v.copy()
-    for n, ms in neighbours.items():
-        out[n] = _unclose(p, u, n, np.sort(np.array(ms, dtype=np.intp)), v[n], env)
-        flags[n] = bool(np.any(out[n] != v[n]))
-    return out, flags
+    n = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    m = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.argsort(n * p.shape[0] + m)
+    return n[order], m[order]
 
 
 def _project_disc(q: Array, centre: tuple[float, float], radius: float) -> Array:
@@ -277,7 +354,8 @@ def apply_envelope(p: Array, v: Array, env: Envelope, u: Array | None = None) ->
         return EnvelopeResult(v=v, clipped=clipped)
 
     if env.min_separation > 0 and p.shape[0] > 1:
-        v, clipped[:, Clip.SEPARATION] = _separate(p, v, u, env)
+        n, m = _candidate_pairs(p, v, u, env)
+        v, clipped[:, Clip.SEPARATION] = _separate(p, v, u, n, m, env)
     return _limits(p, v, clipped, env)
 
 
@@ -299,9 +377,11 @@ def apply_envelope_row(
         others[n] = False
         ms = np.flatnonzero(others)
         if ms.size:
-            new = _unclose(p, _velocities(u, p.shape), n, ms, v[0], env)
-            clipped[0, Clip.SEPARATION] = bool(np.any(new != v[0]))
-            v[0] = new
+            full = np.zeros_like(p)
+            full[n] = v[0]
+            new, changed = _separate(p, full, _velocities(u, p.shape), np.full_like(ms, n), ms, env)
+            clipped[0, Clip.SEPARATION] = changed[n]
+            v[0] = new[n]
     return _limits(own, v, clipped, env)
 
 
