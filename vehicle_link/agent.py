@@ -1,11 +1,15 @@
 """The per-vehicle agent: one autopilot link, one bus identity, the control loop.
 
 Per agent: a `MavlinkLink` (one reader), the `Autopilot` profile detected from the
-HEARTBEAT, and the bus. The control loop runs at `rate` Hz and also right away whenever a
-formation command arrives (event-driven, the period is the floor rate). Each step decides
-the failsafe action, computes the setpoint and streams it, and publishes the vehicle state.
-Operator actions (`ActionRequest`) are acted on one at a time, as are launches. Every
-status transition and every action's outcome is logged and published as a StatusEvent.
+HEARTBEAT, and the bus. The control loop steps on deadlines `rate` Hz apart and also right
+away whenever a formation command arrives (event-driven, the period is the floor rate).
+Each step decides the failsafe action, computes the setpoint and streams it, and publishes
+the vehicle state. Operator actions (`ActionRequest`) are acted on one at a time, as are
+launches. Every status transition and every action's outcome is logged and published as a
+StatusEvent. MAVLink messages that cannot be true (a position no vehicle can be at) are
+dropped and counted in `Agent.drops`, with the setpoints a busy process could not send in
+time, as the bus counts its own in `Bus.drops`; both are logged when they change (every
+DROP_LOG_PERIOD s at most) and when the agent stops.
 
 A link session lasts from the autopilot's heartbeat until it is lost (no heartbeat for the
 failsafe's heartbeat_timeout). Then the agent reports `link-lost` and waits for the vehicle:
@@ -32,7 +36,9 @@ from vehicle_link.actions import Step, remember, respond, screen
 from vehicle_link.autopilot import Autopilot, result_name
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
+    MAX_COORD,
     MAX_ID,
+    MAX_SPEED,
     ActionRequest,
     BusDecodeError,
     FormationCommand,
@@ -53,7 +59,7 @@ from vehicle_link.failsafe import (
     after_reconnect,
     decide,
 )
-from vehicle_link.frames import geodetic_to_enu
+from vehicle_link.frames import Array, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
@@ -83,6 +89,51 @@ PHASE_OF = {
 #: Telemetry the agent needs, message id -> Hz; GLOBAL_POSITION_INT (33) comes at the
 #: control rate (at least 20 Hz): the sphere law closes its loop on it.
 STREAMS = {33: 20.0, 1: 2.0, 245: 2.0}  # GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE
+#: The message setpoints go out in (`Autopilot.send_velocity`).
+SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
+#: Seconds between two looks at the drop counters (logged when they changed).
+DROP_LOG_PERIOD = 10.0
+
+
+def mission_position(lat: float, lon: float, alt: float, origin: Origin) -> Array:
+    """A geodetic position (deg, deg, m AMSL) in the mission frame (ENU, m). Raises
+    ValueError with a short reason where no vehicle or target can be: "no fix" (0/0, what
+    an autopilot reports before its first fix), "not a position" (lat/lon out of range),
+    "not finite", "too far" (beyond the bus schema's MAX_COORD from the origin)."""
+    if lat == 0.0 and lon == 0.0:
+        raise ValueError("no fix")
+    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
+        raise ValueError("not a position")
+    p = geodetic_to_enu(lat, lon, alt, origin)
+    if not np.all(np.isfinite(p)):
+        raise ValueError("not finite")
+    if np.linalg.norm(p) > MAX_COORD:
+        raise ValueError("too far")
+    return p
+
+
+class DropLog:
+    """Logs a drop counter ((key or message, reason) -> count) when it has changed: at
+    most every DROP_LOG_PERIOD s on `tick`, and on `flush`."""
+
+    def __init__(self, name: str, counter: Counter[tuple[str, str]]) -> None:
+        self.name, self.counter = name, counter
+        self._logged: Counter[tuple[str, str]] = Counter()
+        self._next = -math.inf
+
+    def tick(self, now: float) -> None:
+        """Flush if DROP_LOG_PERIOD s have passed since the last look (now: monotonic s)."""
+        if now >= self._next:
+            self._next = now + DROP_LOG_PERIOD
+            self.flush()
+
+    def flush(self) -> None:
+        if self.counter != self._logged:
+            totals = ", ".join(
+                f"{what} {why}: {n}" for (what, why), n in sorted(self.counter.items())
+            )
+            log.warning("%s dropped (totals): %s", self.name, totals)
+            self._logged = Counter(self.counter)
 
 
 @dataclass(frozen=True)
@@ -118,10 +169,12 @@ class MissionFeed:
     them: the latest state of every vehicle, the formation commands and the operator
     requests, each decoded once and handed to every agent. The process's own agents put
     their states in the table directly; only the others' are decoded. (With 50 agents in
-    one process, decoding every state once per agent took more than a core.)"""
+    one process, decoding every state once per agent took more than a core.) `drop_log`
+    logs the bus's drops, once for all of them."""
 
     def __init__(self, bus: Bus, mission: str) -> None:
         self.bus, self.mission = bus, mission
+        self.drop_log = DropLog("bus", bus.drops)
         self.states: dict[int, VehicleState] = {}
         self.agents: dict[int, Agent] = {}
         bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state)
@@ -189,7 +242,11 @@ class Agent:
         self._commanding = asyncio.Lock()  # one launch or operator action at a time
         self._requests: asyncio.Queue[ActionRequest] = asyncio.Queue()
         self._seen: frozenset[tuple[float, int]] = frozenset()
-        self.observations_dropped: Counter[str] = Counter()
+        self._fix: Message | None = None  # the last GLOBAL_POSITION_INT taken
+        #: MAVLink messages dropped, by (message type, reason): received ones that cannot
+        #: be true, setpoints not sent because the control loop came too late
+        self.drops: Counter[tuple[str, str]] = Counter()
+        self._drop_log = DropLog(f"vehicle {config.vehicle_id}: MAVLink", self.drops)
 
     # --- bus -----------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -232,9 +289,24 @@ class Agent:
         self._requests.put_nowait(request)
 
     # --- vehicle ---------------------------------------------------------------------------
+    def _drop(self, msg: Message, exc: ValueError) -> None:
+        """Count a dropped message under its type and the reason (the error up to ":")."""
+        self.drops[(msg.get_type(), str(exc).partition(":")[0])] += 1
+
     def _on_position(self, msg: Message) -> None:
-        p = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.config.origin)
+        """GLOBAL_POSITION_INT -> the own state (mission frame). A position no vehicle can be
+        at (`mission_position`) or a speed over the bus's MAX_SPEED is dropped and counted
+        in `drops`: the agent goes on from its last good state (and holds once it is older
+        than the failsafe's t_position)."""
         v = (msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01)  # NED cm/s -> ENU m/s
+        try:
+            p = mission_position(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.config.origin)
+            if math.hypot(*v) > MAX_SPEED:
+                raise ValueError("too fast")
+        except ValueError as exc:
+            self._drop(msg, exc)
+            return
+        self._fix = msg
         self.own = OwnState(
             id=self.config.vehicle_id,
             t=self.clock(),
@@ -243,13 +315,14 @@ class Agent:
         )
 
     def _on_camera(self, msg: Message) -> None:
-        """CAMERA_TRACKING_GEO_STATUS -> an Observation on the bus (mission frame); one that
-        is not active or not valid is dropped and counted in `observations_dropped`."""
-        if msg.tracking_status != mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE:
-            return
-        p = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, self.config.origin)
+        """CAMERA_TRACKING_GEO_STATUS -> an Observation on the bus: position (mission frame,
+        m), h_acc (m, 1 sigma), velocity (ENU m/s) with vel_acc when both are finite. One
+        that is not active or not valid is dropped and counted in `drops`."""
         has_velocity = all(math.isfinite(x) for x in (msg.vel_n, msg.vel_e, msg.vel_acc))
         try:
+            if msg.tracking_status != mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE:
+                raise ValueError("not active")
+            p = mission_position(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, self.config.origin)
             observation = Observation(
                 observer=self.config.vehicle_id,
                 t=self.clock(),
@@ -261,7 +334,7 @@ class Agent:
                 dist=float(msg.dist) if math.isfinite(msg.dist) and msg.dist >= 0 else None,
             )
         except ValueError as exc:
-            self.observations_dropped[str(exc).partition(":")[0]] += 1
+            self._drop(msg, exc)
             return
         key = keys.vehicle(self.config.mission, self.config.vehicle_id, "observation")
         self.bus.publish(key, observation)
@@ -272,7 +345,7 @@ class Agent:
         battery = link.last.get("SYS_STATUS")
         remaining = (
             None
-            if battery is None or battery.battery_remaining < 0
+            if battery is None or not 0 <= battery.battery_remaining <= 100  # -1: unknown
             else (battery.battery_remaining / 100.0)
         )
         state = VehicleState(
@@ -316,7 +389,8 @@ class Agent:
         return await link.wait_message("HEARTBEAT", timeout, lambda m: m is link.heartbeat)
 
     async def _connect(self, link: MavlinkLink, heartbeat: Message) -> tuple[Autopilot, Message]:
-        """The autopilot's profile, its streams asked for, and its first position."""
+        """The autopilot's profile, its streams asked for, and its first valid position
+        (taken by `_on_position`, subscribed to since the link opened)."""
         if self.config.autopilot == "auto":
             profile = Autopilot.for_heartbeat(heartbeat)
         else:
@@ -324,10 +398,13 @@ class Agent:
         autopilot = profile(link)
         results = await autopilot.request_streams({**STREAMS, 33: max(20.0, self.config.rate)})
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
-        position = await link.wait_message("GLOBAL_POSITION_INT", self.config.connect_timeout)
+        position = await link.wait_message(
+            "GLOBAL_POSITION_INT", self.config.connect_timeout, lambda m: m is self._fix
+        )
         if position is None:
-            raise TimeoutError("no GLOBAL_POSITION_INT: the position estimate is not streaming")
-        self._on_position(position)
+            raise TimeoutError(
+                "no valid GLOBAL_POSITION_INT: the position estimate is not streaming"
+            )
         return autopilot, position
 
     async def _session(self, link: MavlinkLink, heartbeat: Message, stop: asyncio.Event) -> bool:
@@ -482,6 +559,7 @@ class Agent:
             self.config.failsafe,
             held=self._held,
             launched=self._launched,
+            last_position=self.own.t,
         )
         if self.decision.action is Action.LINK_LOST:
             self._set_status(self.decision.status, self.decision.reason)
@@ -528,13 +606,31 @@ class Agent:
             self._prestreamed.set()
         self._publish_state(autopilot, link)
 
-    async def _loop(self, stop: asyncio.Event) -> None:
+    async def _loop(self, stop: asyncio.Event, feed: MissionFeed) -> None:
+        """Step on deadlines `rate` Hz apart, each one period after the one before, and at
+        once when woken (a formation command) in between. The schedule starts again one
+        period after a step that was woken early or that came a whole period late: at most
+        one step per period plus one per command. The deadlines passed by a late step are
+        counted in `drops` as late setpoints. Looks at the drop counters now and then."""
+        clock = asyncio.get_running_loop().time
         period = 1.0 / self.config.rate
+        due = clock()
         while not stop.is_set():
             self._wake.clear()
             await self.step()
+            now = clock()
+            late = now - due
+            if 0.0 <= late < period:
+                due += period
+            else:
+                if late > 0.0:  # the process was busy: the deadlines passed are not made up
+                    self.drops[(SETPOINT, "late")] += int(late // period)
+                due = now + period
+            self._drop_log.tick(now)
+            feed.drop_log.tick(now)
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), period)
+                async with asyncio.timeout_at(due):
+                    await self._wake.wait()
 
     async def run(self, stop: asyncio.Event) -> None:
         """Connect, wait on the ground for the launch (the first formation command, or an
@@ -547,10 +643,12 @@ class Agent:
         self.bus.declare_presence(keys.vehicle_presence(mission, vid))
         try:
             async with asyncio.TaskGroup() as tasks:
-                tasks.create_task(self._loop(stop))
+                tasks.create_task(self._loop(stop, feed))
                 await self._supervise(stop)
         finally:
             del feed.agents[vid]
+            self._drop_log.flush()
+            feed.drop_log.flush()
         self._set_status("stopped", "agent stopped")
 
     async def _supervise(self, stop: asyncio.Event) -> None:

@@ -1,11 +1,15 @@
 """`swarm agent`: one agent (`--id I --mavlink CONN`) or every agent of a scenario (`--all`)
 in one process, each with its own MAVLink link and bus identity, sharing one Zenoh session.
+With `--keys DIR` (a `swarm keys init` folder) each link signs with its vehicle's key and
+each agent has a session of its own, with its vehicle's certificate, so that the bus's
+access control holds every agent to its own vehicle's keys.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import signal
 import sys
@@ -15,9 +19,11 @@ from pathlib import Path
 from vehicle_link.agent import LAUNCH_MODES, Agent, AgentConfig, MissionFeed
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
+from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
+from vehicle_link.keys import fleet_keys, vehicle_identity
 from vehicle_link.mavlink_io import LinkConfig, read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
@@ -45,6 +51,47 @@ def add_layout_arguments(p: argparse.ArgumentParser, when: str) -> None:
     p.add_argument("--count", type=int, help=f"{when}: number of vehicles (default: the rest)")
 
 
+def add_keys_arguments(p: argparse.ArgumentParser) -> None:
+    """--signing-key FILE (one key for every link) or --keys DIR (each vehicle's own)."""
+    signing = p.add_mutually_exclusive_group()
+    signing.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
+    signing.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="keys folder of `swarm keys init`: each vehicle's signing key, and the bus over "
+        "TLS (tls/ endpoints) with the vehicle's certificate",
+    )
+
+
+def signing_keys(
+    args: argparse.Namespace, scenario: Scenario, vehicle_ids: list[int]
+) -> dict[int, bytes | None]:
+    """Each vehicle's MAVLink signing key (None: unsigned) from add_keys_arguments' options
+    (ScenarioError naming the option and the file, never a key)."""
+    try:
+        if args.keys is not None:
+            return dict(fleet_keys(args.keys, scenario.name, vehicle_ids))
+        key = None if args.signing_key is None else read_key_file(args.signing_key, "signing-key")
+    except ValueError as exc:
+        raise ScenarioError(f"--{exc}") from None
+    return dict.fromkeys(vehicle_ids, key)
+
+
+def keyed_bus(args: argparse.Namespace, identity: str) -> BusConfig:
+    """The bus settings of the --zenoh-* options; with --keys, TLS with the certificate of
+    `identity` and the fleet's access control (ValueError "option: reason")."""
+    config = bus_config_of(args)
+    if args.keys is None:
+        return config
+    if config.security is not None:
+        raise ValueError("keys: gives the bus identity; leave out --zenoh-keys/--zenoh-identity")
+    try:
+        return replace(config, security=bus_security(args.keys, identity))
+    except ValueError as exc:
+        raise ValueError(f"keys: {exc}") from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, help="vehicle id on the bus, 1..65535 (default 1)")
     p.add_argument("--mavlink", help="connection string: udpin:H:P, udpout:H:P, tcp:H:P, DEV,BAUD")
@@ -66,6 +113,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--lost-action", choices=LOST_ACTIONS, default="land")
     p.add_argument(
+        "--neighbour-max-age",
+        type=float,
+        default=ControlParams.max_age,
+        metavar="SECONDS",
+        help="ignore neighbour states older than this, s (default %(default)s)",
+    )
+    p.add_argument(
         "--launch",
         choices=LAUNCH_MODES,
         default="auto",
@@ -76,7 +130,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="join the formation from where the vehicle is, not from its mission start position",
     )
-    p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
+    add_keys_arguments(p)
     p.add_argument("--tlog-dir", type=Path, help="write DIR/vehicle-<id>.tlog for each agent")
 
 
@@ -107,14 +161,19 @@ def layout_urls(args: argparse.Namespace, scenario: Scenario) -> list[tuple[int,
 
 
 def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
-    control = ControlParams(envelope=scenario.envelope, avoidance=scenario.avoidance)
+    if not 0.0 < args.neighbour_max_age < float("inf"):
+        raise ScenarioError(f"--neighbour-max-age: must be > 0 s, got {args.neighbour_max_age}")
+    control = ControlParams(
+        envelope=scenario.envelope, avoidance=scenario.avoidance, max_age=args.neighbour_max_age
+    )
     failsafe = FailsafeParams(lost_action=args.lost_action)
-    key = None
-    if args.signing_key:
-        try:
-            key = read_key_file(args.signing_key, "--signing-key")
-        except ValueError as exc:
-            raise ScenarioError(str(exc)) from None
+    if args.all:
+        urls = layout_urls(args, scenario)
+    else:
+        if not args.mavlink:
+            raise ScenarioError("--mavlink: required without --all")
+        urls = [(1 if args.id is None else args.id, args.mavlink)]
+    keys = signing_keys(args, scenario, [vid for vid, _ in urls])
     if args.tlog_dir:
         try:
             args.tlog_dir.mkdir(parents=True, exist_ok=True)
@@ -123,20 +182,13 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
 
     def link(url: str, vid: int) -> LinkConfig:
         tlog = args.tlog_dir / f"vehicle-{vid}.tlog" if args.tlog_dir else None
-        return LinkConfig(url, signing_key=key, tlog=tlog)
+        return LinkConfig(url, signing_key=keys[vid], tlog=tlog)
 
-    if args.all:
-        links = [(vid, link(url, vid)) for vid, url in layout_urls(args, scenario)]
-    else:
-        if not args.mavlink:
-            raise ScenarioError("--mavlink: required without --all")
-        vid = 1 if args.id is None else args.id
-        links = [(vid, link(args.mavlink, vid))]
     return [
         AgentConfig(
             vehicle_id=vid,
             mission=scenario.name,
-            link=config,
+            link=link(url, vid),
             origin=scenario.origin,
             control=replace(control, station=None if args.no_staging else station(scenario, vid)),
             failsafe=failsafe,
@@ -144,32 +196,48 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
             rate=args.rate or scenario.formation.setpoint_rate,
             launch=args.launch,
         )
-        for vid, config in links
+        for vid, url in urls
     ]
 
 
-async def _main(configs: list[AgentConfig], bus_config: BusConfig) -> None:
+def agents_of(args: argparse.Namespace, scenario: Scenario) -> list[tuple[AgentConfig, BusConfig]]:
+    """Each agent's configuration and bus settings (ValueError, ScenarioError on bad input)."""
+    return [
+        (config, keyed_bus(args, vehicle_identity(config.vehicle_id)))
+        for config in _configs(args, scenario)
+    ]
+
+
+async def _main(agents: list[tuple[AgentConfig, BusConfig]]) -> None:
+    """Fly each (agent, its bus settings) until SIGINT or SIGTERM. Agents with equal bus
+    settings share one session: all of them without --keys; with it each agent has its own
+    identity, hence its own session. Every agent reads the bus through one MissionFeed (one
+    mission: each message decoded once), on the first session."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    async with Bus(bus_config) as bus, asyncio.TaskGroup() as tasks:
-        feed = MissionFeed(bus, configs[0].mission)  # one mission: each message decoded once
-        for config in configs:
-            tasks.create_task(Agent(config, bus, feed=feed).run(stop))
+    async with contextlib.AsyncExitStack() as stack:
+        sessions: dict[BusConfig, Bus] = {}
+        for _, bus_config in agents:
+            if bus_config not in sessions:
+                sessions[bus_config] = await stack.enter_async_context(Bus(bus_config))
+        feed = MissionFeed(next(iter(sessions.values())), agents[0][0].mission)
+        async with asyncio.TaskGroup() as tasks:
+            for config, bus_config in agents:
+                tasks.create_task(Agent(config, sessions[bus_config], feed=feed).run(stop))
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     try:
-        configs = _configs(args, scenario)
-        bus_config = bus_config_of(args)
+        agents = agents_of(args, scenario)
     except (ValueError, OSError) as exc:
         raise ScenarioError(f"--{exc}") from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     failures: list[BaseException] = []
     try:
-        asyncio.run(_main(configs, bus_config))
+        asyncio.run(_main(agents))
     except* (OSError, TimeoutError, RuntimeError) as group:
         failures.extend(group.exceptions)
     for failure in failures:

@@ -5,6 +5,7 @@ the vehicle reports when its link comes back.
     no formation command for t_lost since the command     -> lost_action: land, rtl or hold
       or the launch, whichever is later
     operator hold                                         -> hold position
+    no valid own position for t_position                  -> hold position
     formation command fresh (age <= t_cmd)                -> fly the formation
     command older than t_cmd                              -> hold position (zero velocity,
                                                              setpoints keep streaming)
@@ -63,15 +64,18 @@ LOST_ACTIONS = ("land", "rtl", "hold")
 
 @dataclass(frozen=True)
 class FailsafeParams:
-    """t_cmd, t_lost, heartbeat_timeout in s; lost_action one of land, rtl, hold."""
+    """t_cmd, t_lost, heartbeat_timeout, t_position in s; lost_action one of land, rtl,
+    hold. t_position: the own position's age (since the last valid GLOBAL_POSITION_INT)
+    beyond which the formation law is not flown on it."""
 
     t_cmd: float = 1.0
     t_lost: float = 10.0
     heartbeat_timeout: float = 3.0
     lost_action: str = "land"
+    t_position: float = 1.0
 
     def __post_init__(self) -> None:
-        require_positive(self, "t_cmd", "t_lost", "heartbeat_timeout")
+        require_positive(self, "t_cmd", "t_lost", "heartbeat_timeout", "t_position")
         if self.t_lost <= self.t_cmd:
             raise ValueError(f"t_lost: must exceed t_cmd ({self.t_cmd} s), got {self.t_lost}")
         if self.lost_action not in LOST_ACTIONS:
@@ -102,10 +106,12 @@ def decide(
     *,
     held: bool = False,
     launched: float | None = None,
+    last_position: float | None = None,
 ) -> Decision:
     """The failsafe decision at time `now` given the arrival times of the last formation
     command and of the last vehicle heartbeat (None: never), whether an operator asked for
-    a hold, and when the vehicle was launched (None: not known)."""
+    a hold, when the vehicle was launched and when its last valid position arrived (None:
+    not known)."""
     heartbeat_age = _age(now, last_heartbeat)
     if heartbeat_age > params.heartbeat_timeout:
         return Decision(Action.LINK_LOST, f"no vehicle heartbeat for {heartbeat_age:.1f} s")
@@ -115,6 +121,8 @@ def decide(
         return Decision(Action(params.lost_action), f"formation command {what}")
     if held:
         return Decision(Action.HOLD, "operator hold")
+    if last_position is not None and now - last_position > params.t_position:
+        return Decision(Action.HOLD, f"no valid position for {now - last_position:.1f} s")
     if command_age <= params.t_cmd:
         return Decision(Action.FORMATION, "formation command fresh")
     if last_command is None:

@@ -1,7 +1,8 @@
 """Test support for the agent tests: an emulated fleet serving on free loopback ports in
 the test's own event loop (stopped and started again on the same ports when a test needs a
-restarted vehicle), the connection strings its vehicles answer on, and a test publisher of
-formation commands playing the ground station."""
+restarted vehicle), the connection strings its vehicles answer on, a test publisher of
+formation commands playing the ground station, a relay that can silence or rewrite a
+vehicle's MAVLink, and MAVLink messages as the agent's link decodes them."""
 
 from __future__ import annotations
 
@@ -15,17 +16,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
 from tests.netutil import free_port, free_port_block
 from vehicle_link.agent import AgentConfig
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import FormationCommand, M, bus_clock
-from vehicle_link.bus.zenoh_io import Bus
+from vehicle_link.bus.schema import FormationCommand, M, StatusEvent, bus_clock
+from vehicle_link.bus.schema import Message as BusMessage  # not a MAVLink one
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.command import LAYOUTS
 from vehicle_link.control import ControlParams
-from vehicle_link.mavlink_io import LinkConfig
+from vehicle_link.mavlink_io import LinkConfig, Message
 from vehicle_link.mission.schema import Scenario
 
 #: Radial stiffness 2 k_s r_a^2 = 8 1/s: stable with a 20 Hz loop on 20 Hz telemetry (the
@@ -156,18 +159,57 @@ def watch(bus: Bus, mission: str, vehicle_id: int | str, topic: str, kind: type[
     return queue
 
 
+async def until_status(events: Queue[StatusEvent], status: str) -> StatusEvent:
+    """The next status event with `status` (the ones before it are consumed)."""
+    while (event := await events.get()).status != status:
+        pass
+    return event
+
+
+def packed(msg: Message, sender: Message) -> bytes:
+    """msg on the wire as if `sender`'s system and component had sent it."""
+    mav = mavlink.MAVLink(None, sender.get_srcSystem(), sender.get_srcComponent())
+    return bytes(msg.pack(mav))
+
+
+def decoded(msg: Message, system: int = 1) -> Message:
+    """msg as the agent's link hands it over: packed by `system`'s autopilot, then parsed."""
+    mav = mavlink.MAVLink(None, system, mavlink.MAV_COMP_ID_AUTOPILOT1)
+    return mav.decode(bytearray(msg.pack(mav)))
+
+
+def forward(msg: Message) -> bytes:
+    """A relayed message as it came (the default `Relay.rewrite`)."""
+    return bytes(msg.get_msgbuf())
+
+
 class Relay:
     """A loopback relay between an agent and one emulated vehicle that goes silent while
     `paused` (drops every byte both ways, connections stay up): a radio out of range.
+    With `rewrite`, every MAVLink message from the vehicle is parsed and replaced by the
+    bytes rewrite(msg) returns (`forward` passes it on, `packed` sends another one).
 
     TCP: agents connect to `port`, each connection relayed to the vehicle's TCP server.
     UDP (PX4 layout): the vehicle sends to `port` (its remote), relayed to the agent's
     `udpin` port, and the agent's replies go back to the vehicle."""
 
-    def __init__(self, kind: int, upstream: int) -> None:
+    def __init__(
+        self, kind: int, upstream: int, rewrite: Callable[[Message], bytes] | None = None
+    ) -> None:
         self.kind, self.upstream, self.paused = kind, upstream, False
+        self.rewrite = rewrite
         self.port = free_port(kind)
         self._closers: list[Callable[[], object]] = []
+
+    def from_vehicle(self) -> Callable[[bytes], bytes]:
+        """What one stream of the vehicle's bytes is relayed as (`rewrite` applied with a
+        parser of its own, which keeps the stream's framing across reads)."""
+        rewrite = self.rewrite
+        if rewrite is None:
+            return lambda data: data
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True  # bytes that are no message come through as BAD_DATA
+        return lambda data: b"".join(rewrite(m) for m in parser.parse_buffer(data) or ())
 
     async def __aenter__(self) -> Relay:
         loop = asyncio.get_running_loop()
@@ -193,14 +235,21 @@ class Relay:
             return
         self._closers += [writer.close, up_writer.close]
         await asyncio.gather(
-            self._pump(reader, up_writer), self._pump(up_reader, writer), return_exceptions=True
+            self._pump(reader, up_writer, lambda data: data),
+            self._pump(up_reader, writer, self.from_vehicle()),
+            return_exceptions=True,
         )
 
-    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    async def _pump(
+        self,
+        reader: asyncio.StreamReader,
+        writer: asyncio.StreamWriter,
+        relayed: Callable[[bytes], bytes],
+    ) -> None:
         try:
             while data := await reader.read(65536):
                 if not self.paused:
-                    writer.write(data)
+                    writer.write(relayed(data))
         finally:
             writer.close()
 
@@ -211,6 +260,7 @@ class _UdpRelay(asyncio.DatagramProtocol):
         self.agent = ("127.0.0.1", relay.upstream)
         self.vehicle: tuple[str, int] | None = None
         self.transport: asyncio.DatagramTransport | None = None
+        self.relayed = relay.from_vehicle()
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
@@ -218,7 +268,41 @@ class _UdpRelay(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         sender = (str(addr[0]), int(addr[1]))
         if sender != self.agent:
-            self.vehicle = sender
+            self.vehicle, data = sender, self.relayed(data)
         to = self.agent if sender != self.agent else self.vehicle
         if to is not None and self.transport is not None and not self.relay.paused:
             self.transport.sendto(data, to)
+
+
+@asynccontextmanager
+async def relayed(
+    flavour: str, scenario: Scenario, rewrite: Callable[[Message], bytes] | None = None
+) -> AsyncIterator[tuple[Serving, Relay, str]]:
+    """One vehicle of `flavour` serving behind a `Relay`; yields the fleet, the relay and
+    the connection string an agent uses to reach the vehicle through it."""
+    async with contextlib.AsyncExitStack() as stack:
+        if flavour == "ardupilot":
+            fleet, urls = await stack.enter_async_context(serving(flavour, 1, scenario))
+            upstream = int(urls[0].rpartition(":")[2])
+            relay = await stack.enter_async_context(Relay(socket.SOCK_STREAM, upstream, rewrite))
+            url = f"tcp:127.0.0.1:{relay.port}"
+        else:
+            agent_port = free_port(socket.SOCK_DGRAM)
+            relay = await stack.enter_async_context(Relay(socket.SOCK_DGRAM, agent_port, rewrite))
+            fleet, _ = await stack.enter_async_context(
+                serving(flavour, 1, scenario, base_port=relay.port)
+            )
+            url = f"udpin:127.0.0.1:{agent_port}"
+        yield fleet, relay, url
+
+
+class RecordingBus(Bus):
+    """A bus that is never opened: what is published on it is kept in `published`, for
+    tests of an agent's message handlers."""
+
+    def __init__(self) -> None:
+        super().__init__(BusConfig())
+        self.published: list[tuple[str, BusMessage]] = []
+
+    def publish(self, key: str, message: BusMessage) -> None:
+        self.published.append((key, message))

@@ -126,18 +126,18 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
                 # garbage, truncated and wrong-version payloads on every key the agent reads
                 command_key = keys.formation_command(MISSION)
                 state_key = keys.vehicle(MISSION, 9, "state")
+                action_key = keys.action(MISSION)
                 good = encode(_command(10**6, t0))
-                for key in (command_key, state_key):
+                for key in (command_key, state_key, action_key):
                     gcs_bus.put_raw(key, b"\x00\xff garbage")
                     gcs_bus.put_raw(key, good[:-3])
                     gcs_bus.put_raw(key, good.replace(b"_schema\x01", b"_schema\x07"))
                 async with asyncio.timeout(10):
-                    while sum(agent_bus.drops.values()) < 6:
+                    while sum(agent_bus.drops.values()) < 9:
                         await states.get()
-                assert agent_bus.drops[(command_key, "not msgpack")] == 2
-                assert agent_bus.drops[(command_key, "wrong version")] == 1
-                assert agent_bus.drops[(state_key, "not msgpack")] == 2
-                assert agent_bus.drops[(state_key, "wrong version")] == 1
+                for key in (command_key, state_key, action_key):
+                    assert agent_bus.drops[(key, "not msgpack")] == 2
+                    assert agent_bus.drops[(key, "wrong version")] == 1
                 assert (await states.get()).status == "flying"  # and it keeps flying
                 # the vehicle goes silent: link-lost within 3.5 s
                 await emulator.close()
@@ -152,5 +152,13 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
-def test_agent_flies_to_the_formation_holds_and_resumes(flavour: str) -> None:
+def test_agent_flies_to_the_formation_holds_and_resumes(
+    flavour: str, caplog: pytest.LogCaptureFixture
+) -> None:
     asyncio.run(_fly_to_formation_then_hold(flavour))
+    # the bus drops are in the agent's log (at the latest when it stops), key by key
+    logged = [r.getMessage() for r in caplog.records if r.getMessage().startswith("bus dropped")]
+    assert logged, "no bus drops logged"
+    last = logged[-1]
+    assert f"{keys.action(MISSION)} wrong version: 1" in last
+    assert f"{keys.formation_command(MISSION)} not msgpack: 2" in last

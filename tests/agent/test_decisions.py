@@ -76,6 +76,15 @@ def test_the_lost_command_failsafe_counts_from_the_launch_when_later() -> None:
     assert decide(100.0, None, 99.9, FS, launched=85.0).action is Action.LAND
 
 
+def test_a_stale_own_position_holds_but_not_past_the_failsafe() -> None:
+    fresh = decide(100.0, 99.9, 99.9, FS, last_position=99.5)
+    assert fresh.action is Action.FORMATION
+    stale = decide(100.0, 99.9, 99.9, FS, last_position=100.0 - FS.t_position - 0.1)
+    assert stale.action is Action.HOLD and stale.reason == "no valid position for 1.1 s"
+    assert decide(100.0, 80.0, 99.9, FS, last_position=50.0).action is Action.LAND
+    assert decide(100.0, 99.9, 95.0, FS, last_position=50.0).action is Action.LINK_LOST
+
+
 @pytest.mark.parametrize(
     ("phase", "armed", "airborne", "plan"),
     [
