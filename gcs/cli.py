@@ -92,6 +92,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
             duration=args.duration,
             flavour=args.flavour,
             join_timeout=args.join_timeout,
+            keys=args.keys,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None
@@ -165,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_up.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
     p_up.add_argument(
         "--join-timeout", type=float, default=90.0, help="s allowed to take off and join"
+    )
+    p_up.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="fly secured with this `swarm keys init` folder of the scenario: the bus over TLS "
+        "with access control, every vehicle link signed with its vehicle's key",
     )
     p_up.set_defaults(func=_cmd_up)
 

@@ -7,6 +7,12 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
               target waits at its start until SIGUSR1, sent when the formation starts)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
 
+With `keys` (a `swarm keys init` folder of the scenario) every child gets the folder: the
+gcs listens on a tls/ endpoint as `gcs`, each agent joins with its vehicle's certificate,
+each emulated vehicle and its agent's link sign with that vehicle's key; the supervisor
+joins as `gcs` too. The keys stay where they are: a flight folder, which gets shared,
+holds no secret.
+
 The supervisor joins the bus as one more client of the gcs and follows the run from the
 formation commands it sees. The run's clock starts at gcs.flight.run_start (formation formed,
 target moving) and ends `duration` s later; then every child is interrupted (SIGINT, then
@@ -52,8 +58,10 @@ from vehicle_link.bus.schema import (
     VehicleState,
     bus_clock,
 )
+from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.command import LAYOUTS
+from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
 from vehicle_link.loopback import free_port, free_port_block
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
@@ -76,7 +84,7 @@ class ChildFailedError(RuntimeError):
 @dataclass(frozen=True)
 class UpOptions:
     """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
-    take off and join the formation."""
+    take off and join the formation; keys: the fleet's keys folder (None: no security)."""
 
     scenario: str
     out: Path = Path("runs")
@@ -84,6 +92,7 @@ class UpOptions:
     duration: float | None = None
     flavour: str = "ardupilot"
     join_timeout: float = 90.0
+    keys: Path | None = None
 
     def __post_init__(self) -> None:
         if self.duration is not None and not self.duration > 0:
@@ -92,6 +101,15 @@ class UpOptions:
             raise ValueError(f"flavour: one of {', '.join(LAYOUTS)}, got {self.flavour!r}")
         if not self.join_timeout > 0:
             raise ValueError(f"join-timeout: must be > 0 s, got {self.join_timeout}")
+        if self.keys is not None:  # every key the children will read, before any starts
+            scenario = load_scenario(self.scenario)
+            vehicle_ids = range(1, scenario.n_vehicles + 1)
+            fleet_keys(self.keys, scenario.name, vehicle_ids)
+            for identity in (GCS, *map(vehicle_identity, vehicle_ids)):
+                try:
+                    bus_security(self.keys, identity)
+                except ValueError as exc:
+                    raise ValueError(f"keys: {exc}") from None
 
 
 def _die_with_parent() -> None:
@@ -123,21 +141,26 @@ def child_commands(
     """The `swarm` command line of each child; endpoint: the gcs's bus endpoint (the agents
     connect to it as Zenoh clients, so the gcs routes between them and the supervisor)."""
     mission = str(folder / SCENARIO_FILE)
+    keys: list[str] = []
+    gcs_keys: list[str] = []
+    if options.keys is not None:
+        path = str(options.keys.resolve())
+        keys, gcs_keys = ["--keys", path], ["--zenoh-keys", path, "--zenoh-identity", GCS]
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",
-            "--zenoh-listen", endpoint, "--record", str(folder),
+            "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys,
         ],
         "emulator": [
             "emulate", "--scenario", mission, "--count", str(scenario.n_vehicles),
             "--flavour", options.flavour, "--base-port", str(base_port),
             "--seed", str(options.seed), "--truth-log", str(folder / TRUTH_LOG),
-            "--targets-wait-signal",
+            "--targets-wait-signal", *keys,
         ],
         "agents": [
             "agent", "--all", "--mission", mission, "--layout", options.flavour,
             "--base-port", str(base_port), "--zenoh-connect", endpoint,
-            "--tlog-dir", str(folder / TLOG_DIR),
+            "--tlog-dir", str(folder / TLOG_DIR), *keys,
         ],
     }  # fmt: skip
 
@@ -212,8 +235,8 @@ class Supervisor:
 
 
 async def _wait_listening(endpoint: str, supervisor: Supervisor) -> None:
-    """Until the gcs accepts TCP connections on its bus endpoint."""
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    """Until the gcs accepts TCP connections on its bus endpoint (tcp/ or tls/)."""
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
     deadline = time.monotonic() + LISTEN_TIMEOUT
     while time.monotonic() < deadline:
         if supervisor.failure is not None:
@@ -252,7 +275,8 @@ async def fly(options: UpOptions, folder: Path) -> float:
     duration = options.duration if options.duration is not None else scenario.duration
     stride = LAYOUTS[options.flavour][2]
     base_port = free_port_block(scenario.n_vehicles, stride)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = f"{'tcp' if options.keys is None else 'tls'}/127.0.0.1:{free_port()}"
+    security = None if options.keys is None else bus_security(options.keys, GCS)
     commands = child_commands(scenario, folder, options, base_port, endpoint)
     supervisor = Supervisor(folder)
     flight = Flight(scenario=scenario)
@@ -260,7 +284,7 @@ async def fly(options: UpOptions, folder: Path) -> float:
     try:
         await supervisor.start("gcs", commands["gcs"])
         await _wait_listening(endpoint, supervisor)
-        async with Bus(BusConfig(mode="client", connect=(endpoint,))) as bus:
+        async with Bus(BusConfig(mode="client", connect=(endpoint,), security=security)) as bus:
             emulator = await supervisor.start("emulator", commands["emulator"])
             await supervisor.start("agents", commands["agents"])
             commanded, formed, started, finished = (asyncio.Event() for _ in range(4))

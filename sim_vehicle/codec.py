@@ -7,16 +7,14 @@ it drops. Message objects are the dialect's own classes; `MAV` builds them.
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import struct
-import time
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 from fastcrc import crc16
 from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from vehicle_link import signing
 
 Message = Any  # a pymavlink MAVLink_message (the dialect is untyped for mypy here)
 
@@ -24,14 +22,6 @@ Message = Any  # a pymavlink MAVLink_message (the dialect is untyped for mypy he
 MAV = dialect.MAVLink(None, 0, 0)
 
 COMPONENT_ID = 1
-#: MAVLink signing timestamps count 10 µs units since 2015-01-01 00:00 UTC.
-_SIGNING_EPOCH = 1420070400
-
-
-def _signing_timestamp() -> int:
-    return int((time.time() - _SIGNING_EPOCH) * 100_000)
-
-
 _HEADER = struct.Struct("<BBBBBBBHB")
 #: Messages without array fields: decoded by the fast path (everything else by pymavlink).
 _SIMPLE = {
@@ -50,7 +40,7 @@ class Encoder:
         if key is not None:
             self._mav.signing.secret_key = key
             self._mav.signing.sign_outgoing = True
-            self._mav.signing.timestamp = _signing_timestamp()
+            self._mav.signing.timestamp = signing.timestamp()
         self.sent = 0
         self.pack_errors = 0
 
@@ -137,26 +127,7 @@ class Parser:
         self._mav.robust_parsing = True
         self._counters = counters
         self._key = key
-        #: last accepted signing timestamp per (link id, system, component)
-        self._stamps: dict[tuple[int, int, int], int] = {}
-
-    def _authentic(self, msg: Message) -> bool:
-        """MAVLink 2 signature check: HMAC first, then the per-stream timestamp must grow.
-
-        (pymavlink's own check records a stream's timestamp before checking the HMAC, so a
-        forged frame with a future timestamp would lock the real sender out.)"""
-        buf = bytes(msg.get_msgbuf())
-        if len(buf) < 13 + 12 or buf[0] != 0xFD or not buf[2] & 1:
-            return False
-        expected = hashlib.sha256(typing.cast(bytes, self._key) + buf[:-6]).digest()[:6]
-        if not hmac.compare_digest(expected, buf[-6:]):
-            return False
-        stream = (buf[-13], msg.get_srcSystem(), msg.get_srcComponent())
-        stamp = int.from_bytes(buf[-12:-6], "little")
-        if stamp <= self._stamps.get(stream, -1):
-            return False
-        self._stamps[stream] = stamp
-        return True
+        self._signatures = None if key is None else signing.SignatureCheck(key)
 
     def parse(self, data: bytes) -> list[Message]:
         """Messages decoded from data (plus whatever was buffered before)."""
@@ -178,7 +149,9 @@ class Parser:
                 self._drop(str(msg.reason).split(" ", maxsplit=1)[0])
             elif isinstance(msg, dialect.MAVLink_unknown):
                 self._counters.unknown += 1
-            elif self._key is not None and not self._authentic(msg):
+            elif self._signatures is not None and not self._signatures.accept(
+                bytes(msg.get_msgbuf()), signing.timestamp()
+            ):
                 self._counters.unsigned += 1
             else:
                 self._counters.received += 1

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
+from vehicle_link.keys import fleet_keys
 from vehicle_link.mavlink_io import read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 
@@ -33,7 +34,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bind", default="127.0.0.1", help="local address (default 127.0.0.1)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated clock rate (default 1)")
     p.add_argument("--ready-delay", type=float, default=3.0, help="s until arming is possible")
-    p.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, hex or text)")
+    p.add_argument(
+        "--refuse-message-interval",
+        action="store_true",
+        help="answer SET_MESSAGE_INTERVAL with UNSUPPORTED, like old firmware (clients fall "
+        "back to REQUEST_DATA_STREAM)",
+    )
+    signing = p.add_mutually_exclusive_group()
+    signing.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, hex or text)")
+    signing.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="keys folder of `swarm keys init` (needs --scenario): each vehicle signs with, "
+        "and accepts only, its own key",
+    )
     p.add_argument("--record", help="write targets' ground truth and camera reports (.npz)")
     p.add_argument(
         "--truth-log",
@@ -58,6 +73,15 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
     count = args.count or (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
+    signing_keys: tuple[bytes, ...] = ()
+    if args.keys:
+        if scenario is None:
+            raise ScenarioError("--keys: needs --scenario, the mission the keys were made for")
+        vehicle_ids = range(args.first + 1, args.first + count + 1)
+        try:
+            signing_keys = tuple(fleet_keys(args.keys, scenario.name, vehicle_ids).values())
+        except ValueError as exc:
+            raise ScenarioError(f"--{exc}") from None
     try:
         return EmulatorConfig(
             count=count,
@@ -67,8 +91,12 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             bind=args.bind,
             speedup=args.speedup,
             signing_key=key,
+            signing_keys=signing_keys,
             scenario=scenario,
-            vehicle=VehicleOptions(ready_delay=args.ready_delay),
+            vehicle=VehicleOptions(
+                ready_delay=args.ready_delay,
+                refuse_message_interval=args.refuse_message_interval,
+            ),
             seed=args.seed,
             record=bool(args.record),
             truth_log=args.truth_log,

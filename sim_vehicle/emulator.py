@@ -39,7 +39,9 @@ MAX_LAG = 0.5
 class EmulatorConfig:
     """count vehicles of `flavour`; base_port 0 = ephemeral ports (tests). px4_local_base:
     first local UDP port of the PX4 layout (None = base_port + 40, 0 = ephemeral). first:
-    index of the scenario vehicle emulated as vehicle 0 (one host's share of a swarm)."""
+    index of the scenario vehicle emulated as vehicle 0 (one host's share of a swarm).
+    signing_key: one MAVLink 2 signing key for every vehicle; signing_keys instead: one per
+    vehicle, in order (each accepts only frames signed with its own, and signs with it)."""
 
     count: int = 1
     first: int = 0
@@ -51,6 +53,7 @@ class EmulatorConfig:
     speedup: float = 1.0
     dt: float = 0.02
     signing_key: bytes | None = field(default=None, repr=False)
+    signing_keys: tuple[bytes, ...] = field(default=(), repr=False)
     scenario: Scenario | None = None
     vehicle: VehicleOptions = field(default_factory=VehicleOptions)
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -74,6 +77,16 @@ class EmulatorConfig:
             raise ValueError(f"flavour: must be one of {', '.join(FLAVOURS)}")
         if not self.speedup > 0:
             raise ValueError(f"speedup: must be > 0, got {self.speedup}")
+        if self.signing_keys and (
+            self.signing_key is not None or len(self.signing_keys) != self.count
+        ):
+            raise ValueError(
+                f"signing-keys: one per vehicle ({self.count}) and no fleet-wide signing_key"
+            )
+
+    def key_of(self, i: int) -> bytes | None:
+        """The signing key of vehicle i (0-based; None: unsigned)."""
+        return self.signing_keys[i] if self.signing_keys else self.signing_key
 
     @property
     def port(self) -> int:
@@ -118,7 +131,7 @@ class Emulator:
             s.obstacles if s else (),
             config.record,
         )
-        self.encoders = [Encoder(v.sysid, config.signing_key) for v in self.vehicles]
+        self.encoders = [Encoder(v.sysid, config.key_of(v.i)) for v in self.vehicles]
         self.endpoints: list[Endpoint] = []
         self._targets_go = not config.targets_wait
         if config.targets_wait:
@@ -138,11 +151,11 @@ class Emulator:
             for v in self.vehicles:
                 sink = self._sink(v.i)
                 if c.flavour == "ardupilot":
-                    tcp = TcpEndpoint(sink, v.counters, c.signing_key)
+                    tcp = TcpEndpoint(sink, v.counters, c.key_of(v.i))
                     self.endpoints.append(tcp)
                     await tcp.open(c.bind, c.port + 10 * v.i if c.port else 0)
                 else:
-                    udp = UdpEndpoint(sink, v.counters, c.signing_key)
+                    udp = UdpEndpoint(sink, v.counters, c.key_of(v.i))
                     self.endpoints.append(udp)
                     local = c.port + 40 if c.px4_local_base is None else c.px4_local_base
                     remote = (c.remote_host, c.port + v.i)

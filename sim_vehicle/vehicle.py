@@ -52,9 +52,12 @@ MIN_SPEED = 0.1
 @dataclass(frozen=True)
 class VehicleOptions:
     """ready_delay: simulated s after boot before the position estimate is ready (arming,
-    GUIDED and home are refused/absent before that)."""
+    GUIDED and home are refused/absent before that). refuse_message_interval: answer
+    MAV_CMD_SET/GET_MESSAGE_INTERVAL with MAV_RESULT_UNSUPPORTED, as firmware older than the
+    command does (streams then follow REQUEST_DATA_STREAM and the SR0_* parameters only)."""
 
     ready_delay: float = 3.0
+    refuse_message_interval: bool = False
 
 
 class Vehicle:
@@ -106,6 +109,8 @@ class Vehicle:
             CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
             CMD_GET_HOME_POSITION: self._cmd_home,
         }
+        if options.refuse_message_interval:
+            del self._commands[CMD_SET_MESSAGE_INTERVAL], self._commands[CMD_GET_MESSAGE_INTERVAL]
         self._pending: list[Message] = []
 
     # -- state -------------------------------------------------------------------------------

@@ -26,6 +26,16 @@ _IGNORE_ACC = 0b111 << 6
 _IGNORE_YAW = 0b11 << 10
 VELOCITY_MASK = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW
 VELOCITY_ACCEL_MASK = _IGNORE_POS | _IGNORE_YAW
+#: The REQUEST_DATA_STREAM group (MAV_DATA_STREAM_*) that ArduPilot sends a message in.
+DATA_STREAM_OF = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: mavlink.MAV_DATA_STREAM_POSITION,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: mavlink.MAV_DATA_STREAM_POSITION,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: mavlink.MAV_DATA_STREAM_EXTRA2,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: mavlink.MAV_DATA_STREAM_EXTRA3,
+}
 
 
 def result_name(result: int) -> str:
@@ -122,22 +132,28 @@ class Autopilot(ABC):
         return await self.link.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     async def request_streams(self, rates: Mapping[int, float]) -> dict[int, int]:
-        """Ask for each message id at its rate (Hz) with SET_MESSAGE_INTERVAL; where that
-        is not accepted, fall back to REQUEST_DATA_STREAM (all streams at the highest rate).
-        Returns the MAV_RESULT per message id."""
+        """Ask for each message id at its rate (Hz) with SET_MESSAGE_INTERVAL. For the ones
+        not accepted (firmware older than the command), fall back to REQUEST_DATA_STREAM:
+        each one's stream group (`DATA_STREAM_OF`) at the highest rate asked of the group,
+        after MAV_DATA_STREAM_ALL at the rate of those of no known group (the groups then
+        override it). Returns the SET_MESSAGE_INTERVAL MAV_RESULT per message id."""
         results: dict[int, int] = {}
         for msg_id, hz in rates.items():
             results[msg_id] = await self.link.command(
                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz
             )
-        if any(r != MAV_RESULT_ACCEPTED for r in results.values()) and self.link.target_system:
+        groups: dict[int, float] = {}
+        for msg_id, hz in rates.items():
+            if results[msg_id] != MAV_RESULT_ACCEPTED:
+                group = DATA_STREAM_OF.get(msg_id, mavlink.MAV_DATA_STREAM_ALL)
+                groups[group] = max(hz, groups.get(group, 0.0))
+        target = self.link.target_system
+        if target is None:  # no autopilot heard yet: every command timed out
+            return results
+        for group, hz in sorted(groups.items()):  # MAV_DATA_STREAM_ALL (0) first
             self.link.send(
                 self.link.mav.request_data_stream_encode(
-                    self.link.target_system,
-                    mavlink.MAV_COMP_ID_AUTOPILOT1,
-                    mavlink.MAV_DATA_STREAM_ALL,
-                    round(max(rates.values())),
-                    1,
+                    target, mavlink.MAV_COMP_ID_AUTOPILOT1, group, max(round(hz), 1), 1
                 )
             )
         return results

@@ -3,12 +3,13 @@ the bus, printed as a table of pass / warn / fail (or JSON with --json).
 
 The vehicles are the ones `swarm agent` would fly: the mission's vehicles on a SITL/emulator
 layout (`--layout`, `--base-port`, `--first`, `--count`, as `swarm agent --all`), or each
-`--mavlink CONN [--id I]` given. Each link is opened with the agent's own `MavlinkLink`,
-the autopilot detected from its HEARTBEAT, the streams asked for as the agent asks for
-them; then the doctor only listens and reads: AUTOPILOT_VERSION, GPS_RAW_INT and the
-estimator report through MAV_CMD_REQUEST_MESSAGE, the failsafe parameters through
-PARAM_REQUEST_READ. It never switches a mode, arms, or sends a setpoint: it never moves a
-vehicle. The checks themselves are `vehicle_link.doctor`.
+`--mavlink CONN [--id I]` given; with `--keys DIR` each link signs with its vehicle's key and
+the bus probe is a TLS session with the first vehicle's certificate. Each link is opened
+with the agent's own `MavlinkLink`, the autopilot detected from its HEARTBEAT, the streams
+asked for as the agent asks for them; then the doctor only listens and reads:
+AUTOPILOT_VERSION, GPS_RAW_INT and the estimator report through MAV_CMD_REQUEST_MESSAGE,
+the failsafe parameters through PARAM_REQUEST_READ. It never switches a mode, arms, or
+sends a setpoint: it never moves a vehicle. The checks themselves are `vehicle_link.doctor`.
 
 Exit status: 0 nothing failed, 1 some check failed, 2 bad input.
 """
@@ -22,7 +23,6 @@ import json
 import sys
 import time
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import Any
 
 from rich.console import Console
@@ -32,10 +32,16 @@ from rich.text import Text
 from vehicle_link.agent import STREAMS
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus import keys
-from vehicle_link.bus.options import add_bus_arguments, bus_config_of
+from vehicle_link.bus.options import add_bus_arguments
 from vehicle_link.bus.schema import MAX_ID, FormationCommand, VehicleState, bus_clock, decode
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import add_layout_arguments, layout_urls
+from vehicle_link.command import (
+    add_keys_arguments,
+    add_layout_arguments,
+    keyed_bus,
+    layout_urls,
+    signing_keys,
+)
 from vehicle_link.doctor import (
     ESTIMATOR_MESSAGE,
     FAILSAFE_PARAMS,
@@ -53,13 +59,13 @@ from vehicle_link.doctor import (
     vehicle_checks,
 )
 from vehicle_link.failsafe import FailsafeParams
+from vehicle_link.keys import vehicle_identity
 from vehicle_link.mavlink_io import (
     MAV_RESULT_ACCEPTED,
     RESULT_TIMEOUT,
     LinkConfig,
     MavlinkLink,
     Message,
-    read_key_file,
 )
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
@@ -110,7 +116,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rate", type=float, help="the agents' control rate, Hz (default: the mission's)"
     )
-    p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
+    add_keys_arguments(p)
     p.add_argument(
         "--timeout",
         type=float,
@@ -123,12 +129,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
     """The links to check: the agents' connection strings (ScenarioError on bad input)."""
-    key = None
-    if args.signing_key:
-        try:
-            key = read_key_file(args.signing_key, "--signing-key")
-        except ValueError as exc:
-            raise ScenarioError(str(exc)) from None
     if args.mavlink:
         ids = args.ids or list(range(1, len(args.mavlink) + 1))
         if len(ids) != len(args.mavlink):
@@ -141,13 +141,15 @@ def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
             raise ScenarioError("--id: only with --mavlink")
         pairs = layout_urls(args, scenario)
     seen: set[int] = set()
-    targets = []
-    for vid, url in pairs:
+    for vid, _ in pairs:
         if not 1 <= vid <= MAX_ID or vid in seen:
             raise ScenarioError(f"--id: vehicle ids are distinct, 1..{MAX_ID}, got {vid}")
         seen.add(vid)
+    keys = signing_keys(args, scenario, [vid for vid, _ in pairs])
+    targets = []
+    for vid, url in pairs:
         try:
-            targets.append(Target(vid, LinkConfig(url, signing_key=key)))
+            targets.append(Target(vid, LinkConfig(url, signing_key=keys[vid])))
         except ValueError as exc:
             raise ScenarioError(f"--mavlink: {exc}") from None
     return targets
@@ -280,7 +282,7 @@ class _ProbeBusConfig(BusConfig):
 
     def to_zenoh(self) -> Any:
         config = super().to_zenoh()
-        if self.mode == "client":
+        if json.loads(config.get_json("mode")) == "client":
             config.insert_json5("connect/timeout_ms", json.dumps(int(self.timeout * 1e3)))
         return config
 
@@ -383,7 +385,7 @@ def run(args: argparse.Namespace) -> int:
     bus_config = None
     if args.zenoh_connect or args.zenoh_listen or args.zenoh_config:
         try:
-            bus_config = bus_config_of(args)
+            bus_config = keyed_bus(args, vehicle_identity(targets[0].vehicle_id))
         except ValueError as exc:
             raise ScenarioError(f"--{exc}") from None
     needs = needs_of(scenario, args.rate)

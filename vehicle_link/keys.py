@@ -21,7 +21,7 @@ import json
 import os
 import secrets
 import stat
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +29,8 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from vehicle_link.mavlink_io import read_key
 
 MANIFEST = "manifest.json"
 FORMAT = 1
@@ -66,6 +68,18 @@ class Manifest:
             known = ", ".join(self.certificates)
             raise ValueError(f"{self.folder / MANIFEST}: no identity {name!r} (one of {known})")
         return self.certificates[name]
+
+    def signing_key(self, vehicle_id: int) -> bytes:
+        """The 32-byte MAVLink signing key of a vehicle's link (its own or the fleet key);
+        ValueError, one line naming the file (never the key), if it is missing or group or
+        others may access it."""
+        if vehicle_id not in self.signing_keys:
+            raise ValueError(f"{self.folder / MANIFEST}: no signing key for vehicle {vehicle_id}")
+        path = check_private(self.signing_keys[vehicle_id])
+        try:
+            return read_key(path.read_bytes())
+        except OSError as exc:
+            raise ValueError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def _name(common_name: str) -> x509.Name:
@@ -239,6 +253,20 @@ def read_manifest(folder: Path) -> Manifest:
         raise ValueError(f"{path}: cannot read it: {exc.strerror or exc}") from None
     except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as exc:
         raise ValueError(f"{path}: not a keys manifest ({exc})") from None
+
+
+def fleet_keys(folder: Path, mission: str, vehicle_ids: Iterable[int]) -> dict[int, bytes]:
+    """Each listed vehicle's signing key from a keys folder made for `mission`; ValueError
+    "keys: ..." (one line naming the file, never a key) otherwise."""
+    try:
+        manifest = read_manifest(folder)
+        if manifest.mission != mission:
+            raise ValueError(
+                f"{folder / MANIFEST}: keys of mission {manifest.mission!r}, not {mission!r}"
+            )
+        return {vid: manifest.signing_key(vid) for vid in vehicle_ids}
+    except ValueError as exc:
+        raise ValueError(f"keys: {exc}") from None
 
 
 def check_private(path: Path) -> Path:

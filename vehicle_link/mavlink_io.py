@@ -6,7 +6,9 @@ loop. Sending queues the message for a writer thread, so the loop never blocks o
 that is down (pymavlink's TCP reconnect sleeps inside its write). Connection strings are
 the ones users know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
 `tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`). Optionally both
-threads write every message they handle to a tlog.
+threads write every message they handle to a tlog. With a signing key, incoming frames pass
+`vehicle_link.signing`'s strict check instead of pymavlink's (which a forged frame can use
+to lock the vehicle out).
 """
 
 from __future__ import annotations
@@ -33,10 +35,14 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_link.signing import SignatureCheck, frame_timestamp
+
 Message = Any  # pymavlink messages are untyped
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 #: Result reported when no COMMAND_ACK arrived after every retry (not a MAV_RESULT value).
 RESULT_TIMEOUT = -1
+#: pymavlink's BAD_DATA reason for a frame whose signature check failed.
+_BAD_SIGNATURE = "Invalid signature"
 _URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "udp:")
 #: What pymavlink raises while a connection is down or reconnecting (its TCP reconnect
 #: briefly leaves the socket None, hence AttributeError).
@@ -82,6 +88,22 @@ def parse_url(url: str) -> tuple[str, int | None]:
     raise ValueError(
         f"url: {url!r} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD"
     )
+
+
+def check_signatures_strictly(mav: Any, key: bytes) -> None:
+    """Make a pymavlink `MAVLink` object check incoming signatures with `SignatureCheck`
+    (its own check would let a forged frame move a stream's timestamp); as pymavlink does,
+    an accepted timestamp ahead of ours moves our own signing timestamp up to it."""
+    check, state = SignatureCheck(key), mav.signing
+
+    def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        frame = bytes(msgbuf)
+        if not check.accept(frame, state.timestamp):
+            return False
+        state.timestamp = max(state.timestamp, frame_timestamp(frame))
+        return True
+
+    mav.check_signature = check_signature
 
 
 def read_key_file(path: Path, option: str = "--signing-key") -> bytes:
@@ -195,6 +217,7 @@ class MavlinkLink:
         self._conn = await asyncio.to_thread(mavutil.mavlink_connection, device, **kwargs)
         if self.config.signing_key is not None:
             self._conn.setup_signing(self.config.signing_key, sign_outgoing=True)
+            check_signatures_strictly(self._conn.mav, self.config.signing_key)
         self._reader = threading.Thread(target=self._read, name=f"mavlink {device}", daemon=True)
         self._reader.start()
         self._writer = threading.Thread(
@@ -240,6 +263,8 @@ class MavlinkLink:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.received["BAD_DATA"] += 1
+            if msg.reason == _BAD_SIGNATURE:  # unsigned, wrongly signed or replayed
+                self.received["bad-signature"] += 1
             return
         if kind == "HEARTBEAT" and self._is_autopilot(msg):
             if self.target_system is None:

@@ -1,10 +1,12 @@
 """The authenticated bus over real Zenoh sessions on 127.0.0.1: mutual TLS keeps out peers
 without a fleet certificate, and access control lets only the ground station command the
-formation and each agent put only its own vehicle's keys."""
+formation and each agent put only its own vehicle's keys; a router whose configuration
+names an exposed private key does not start."""
 
 from __future__ import annotations
 
 import asyncio
+import subprocess
 from collections import Counter
 from collections.abc import AsyncIterator, Callable
 from contextlib import AsyncExitStack, asynccontextmanager, suppress
@@ -15,6 +17,7 @@ import zenoh
 
 from gcs.cli import main
 from gcs.keys_command import ROUTER_CONFIG
+from tests import procs
 from vehicle_link.bus import keys
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -170,3 +173,21 @@ def test_a_peer_without_a_fleet_certificate_cannot_connect(
         legit.close()  # type: ignore[no-untyped-call]
     finally:
         hub.close()  # type: ignore[no-untyped-call]
+
+
+def test_router_refuses_a_config_naming_an_exposed_private_key(tmp_path: Path) -> None:
+    """`swarm router --zenoh-config DIR/router.json5` with the router's key left 0644 exits
+    2 before it opens a session, with one line naming the file (and no key material)."""
+    folder = tmp_path / "keys"
+    assert main(["keys", "init", str(folder), "--mission", MISSION]) == 0
+    key = (folder / "tls" / "router.key").resolve()
+    key.chmod(0o644)
+    argv = ["router", "--zenoh-config", str(folder / ROUTER_CONFIG), "--listen", _endpoint()]
+    command = procs.swarm(*argv)
+    result = subprocess.run(command, check=False, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == [
+        f"swarm: error: --zenoh-config: {key} may be accessed by group or others "
+        "(mode 0644); chmod 600 it"
+    ]
+    assert "PRIVATE KEY" not in result.stdout + result.stderr

@@ -41,8 +41,9 @@ async def two_peers() -> AsyncIterator[tuple[Bus, Bus]]:
 def test_config_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match="mode: one of"):
         BusConfig(mode="mesh")
-    with pytest.raises(ValueError, match="endpoint: expected"):
-        BusConfig(connect=("127.0.0.1:7447",))
+    for endpoint in ("127.0.0.1:7447", "tcp/", "/127.0.0.1:7447"):
+        with pytest.raises(ValueError, match="endpoint: expected PROTOCOL/ADDRESS"):
+            BusConfig(connect=(endpoint,))
 
 
 def test_keys() -> None:

@@ -1,4 +1,5 @@
-"""The fleet's keys folder (`swarm keys init`) and the bus security made from it."""
+"""The fleet's keys folder (`swarm keys init`), the bus security made from it, and how the
+commands' --keys hand each vehicle its own signing key and bus identity."""
 
 from __future__ import annotations
 
@@ -11,13 +12,18 @@ import pytest
 from cryptography import x509
 from cryptography.hazmat.primitives.asymmetric import ec
 
-from gcs.cli import main
+from gcs.cli import build_parser, main
 from gcs.keys_command import ROUTER_CONFIG
+from gcs.up import UpOptions, child_commands
+from vehicle_link.agent import AgentConfig
 from vehicle_link.bus import keys as bus_keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.tls import access_control, bus_security
-from vehicle_link.keys import MANIFEST, identity_names, init_keys, read_manifest
+from vehicle_link.bus.zenoh_io import BusConfig, ZenohConfigError
+from vehicle_link.command import agents_of
+from vehicle_link.keys import MANIFEST, fleet_keys, identity_names, init_keys, read_manifest
 from vehicle_link.mavlink_io import read_key_file
+from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(60)
 MISSION = "keys-test"
@@ -155,3 +161,88 @@ def test_cli_prints_no_key_material(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert capsys.readouterr().err.strip().splitlines() == [
         f"swarm: error: {folder}: already exists; refusing to overwrite it"
     ]
+
+
+def test_fleet_keys_check_the_mission_the_vehicles_and_the_modes(tmp_path: Path) -> None:
+    folder = tmp_path / "keys"
+    manifest = init_keys(folder, MISSION, [1, 2])
+    signing = fleet_keys(folder, MISSION, [1, 2])
+    assert signing == {v: read_key_file(manifest.signing_keys[v]) for v in (1, 2)}
+    assert signing[1] != signing[2] and all(len(k) == 32 for k in signing.values())
+    with pytest.raises(ValueError, match=rf"^keys: .*manifest.json: keys of mission '{MISSION}'"):
+        fleet_keys(folder, "other", [1])
+    with pytest.raises(ValueError, match=r"^keys: .*manifest.json: no signing key for vehicle 3$"):
+        fleet_keys(folder, MISSION, [1, 3])
+    exposed = manifest.signing_keys[2]
+    exposed.chmod(0o640)
+    with pytest.raises(ValueError) as refused:
+        fleet_keys(folder, MISSION, [1, 2])
+    assert str(refused.value) == (
+        f"keys: {exposed} may be accessed by group or others (mode 0640); chmod 600 it"
+    )
+    assert not [s for s in _secrets(folder) if s in str(refused.value)]
+    fleet = init_keys(tmp_path / "fleet", MISSION, [1, 2], "fleet")
+    assert len(set(fleet_keys(fleet.folder, MISSION, [1, 2]).values())) == 1
+
+
+def test_zenoh_config_files_naming_exposed_private_keys_are_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "keys"
+    assert main(["keys", "init", str(folder), "--mission", "paper-1"]) == 0
+    router = folder / ROUTER_CONFIG
+    BusConfig(config_file=router)  # its own key is owner-only
+    exposed = tmp_path / "client.key"
+    exposed.write_bytes((folder / "tls" / "gcs.key").read_bytes())
+    exposed.chmod(0o604)
+    client = tmp_path / "client.json5"
+    client.write_text(json.dumps({"transport": {"link": {"tls": {
+        "connect_private_key": str(exposed)}}}}))  # fmt: skip
+    with pytest.raises(ZenohConfigError) as refused:
+        BusConfig(config_file=client)
+    assert str(refused.value) == (
+        f"zenoh-config: {exposed} may be accessed by group or others (mode 0604); chmod 600 it"
+    )
+    with pytest.raises(ZenohConfigError, match=r"^zenoh-config: .*nope.json5: "):
+        BusConfig(config_file=tmp_path / "nope.json5")
+
+
+def _agents(*argv: str) -> list[tuple[AgentConfig, BusConfig]]:
+    args = build_parser().parse_args(["agent", "--all", "--mission", "paper-1", *argv])
+    return agents_of(args, load_scenario("paper-1"))
+
+
+def test_agents_with_keys_sign_and_join_the_bus_each_as_its_vehicle(tmp_path: Path) -> None:
+    folder = tmp_path / "keys"
+    manifest = init_keys(folder, "paper-1", [1, 2, 3, 4])
+    agents = _agents("--keys", str(folder), "--zenoh-connect", "tls/127.0.0.1:7447")
+    assert [config.vehicle_id for config, _ in agents] == [1, 2, 3, 4]
+    for config, bus in agents:
+        vid = config.vehicle_id
+        assert config.link.signing_key == manifest.signing_key(vid)
+        assert bus.security == bus_security(folder, f"vehicle-{vid}")
+    assert len(set(bus for _, bus in agents)) == 4  # one session each
+    plain = _agents("--zenoh-connect", "tcp/127.0.0.1:7447")
+    assert len(set(bus for _, bus in plain)) == 1  # one session for all
+    assert all(config.link.signing_key is None for config, _ in plain)
+    with pytest.raises(ValueError, match=r"^keys: endpoint: with keys, expected tls/HOST:PORT"):
+        _agents("--keys", str(folder), "--zenoh-connect", "tcp/127.0.0.1:7447")
+    with pytest.raises(ValueError, match=r"^keys: gives the bus identity"):
+        _agents("--keys", str(folder), "--zenoh-keys", str(folder), "--zenoh-identity", "gcs")
+
+
+def test_up_with_keys_hands_them_to_every_child(tmp_path: Path) -> None:
+    folder = tmp_path / "keys"
+    init_keys(folder, "paper-1", [1, 2, 3, 4])
+    options = UpOptions("paper-1", keys=folder)
+    scenario = load_scenario("paper-1")
+    commands = child_commands(scenario, tmp_path, options, 5760, "tls/127.0.0.1:7447")
+    keys = ["--keys", str(folder.resolve())]
+    assert " ".join(keys) in " ".join(commands["agents"])
+    assert " ".join(keys) in " ".join(commands["emulator"])
+    assert "--zenoh-keys" in commands["gcs"] and "--keys" not in commands["gcs"]
+    gcs = build_parser().parse_args(commands["gcs"])
+    assert bus_config_of(gcs).security == bus_security(folder.resolve(), "gcs")
+    with pytest.raises(ValueError, match=r"^keys: .*keys of mission 'paper-1', not 'paper-2'"):
+        UpOptions("paper-2", keys=folder)
+    (folder / "tls" / "gcs.key").chmod(0o644)
+    with pytest.raises(ValueError, match=r"^keys: .*gcs.key may be accessed by group or others"):
+        UpOptions("paper-1", keys=folder)

@@ -1,8 +1,10 @@
 """The --zenoh-* command-line options shared by every command that joins the swarm bus.
 
-Without --zenoh-mode, a session that only connects (no --zenoh-listen) is a Zenoh client and
-one that listens is a peer: clients are routed by the peer or router they connect to, while
-two peers connected to a third do not hear each other (peers route only for clients).
+With --zenoh-config, the file's settings hold except where an option is given (see
+`BusConfig`). Without --zenoh-mode, the mode is the file's; without a file, a session that
+only connects (no --zenoh-listen) is a Zenoh client and one that listens is a peer: clients
+are routed by the peer or router they connect to, while two peers connected to a third do
+not hear each other (peers route only for clients).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zenoh-mode",
         choices=("peer", "client"),
-        help="default: client when only connecting, else peer",
+        help="default: the --zenoh-config file's, else client when only connecting, else peer",
     )
     p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 configuration file")  # fmt: skip
     p.add_argument(
@@ -47,8 +49,11 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bus_config_of(args: argparse.Namespace) -> BusConfig:
-    """The bus settings of the --zenoh-* options (ValueError on a bad one)."""
-    mode = args.zenoh_mode or ("client" if args.zenoh_connect and not args.zenoh_listen else "peer")
+    """The bus settings of the --zenoh-* options (ValueError on a bad one, ZenohConfigError
+    on a bad --zenoh-config file)."""
+    mode = args.zenoh_mode
+    if mode is None and args.zenoh_config is None:
+        mode = "client" if args.zenoh_connect and not args.zenoh_listen else "peer"
     security = None
     if args.zenoh_keys is not None or args.zenoh_identity is not None:
         if args.zenoh_keys is None or args.zenoh_identity is None:

@@ -4,7 +4,9 @@ peers (`--zenoh-connect tcp/ROUTER:7447`); it forwards every key of the swarm bu
 them and keeps their liveliness tokens. Runs until Ctrl-C or SIGTERM (exit status 0).
 
 The router's admin space is enabled read-only: it is where the router reads back the
-locators it actually listens on (a 0.0.0.0 endpoint expands to every interface).
+locators it actually listens on (a 0.0.0.0 endpoint expands to every interface). A
+`--zenoh-config` naming a TLS private key that group or others may access is refused
+(exit status 2), as every key file is.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any
 
 import zenoh
 
-from vehicle_link.bus.zenoh_io import BusConfig
+from vehicle_link.bus.zenoh_io import BusConfig, ZenohConfigError
 from vehicle_link.mission.loader import ScenarioError
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
@@ -64,10 +66,10 @@ def run(args: argparse.Namespace) -> int:
     listen = tuple(args.listen) or (DEFAULT_LISTEN,)
     try:
         config = router_config(listen, args.zenoh_config)
+    except ZenohConfigError as exc:
+        raise ScenarioError(f"--{exc}") from None
     except ValueError as exc:
         raise ScenarioError(f"--listen: {str(exc).partition(': ')[2]}") from None
-    except zenoh.ZError as exc:
-        raise ScenarioError(f"--zenoh-config: {args.zenoh_config}: {exc}") from None
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -15,14 +15,21 @@ applies the same access control on its links, default deny:
 
 A peer without a fleet certificate cannot open a session; one that reached a session
 otherwise (a cleartext link) matches no subject and gets nothing through.
+
+A Zenoh configuration file given instead (`--zenoh-config`, e.g. the router's) names its
+private keys itself: `check_private_keys` holds them to the same 0600 rule (`BusConfig`
+checks every file it reads).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import zenoh
 
 from vehicle_link import keys as fleet_keys
 from vehicle_link.bus import keys
@@ -31,6 +38,9 @@ from vehicle_link.bus import keys
 _SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 #: What a publisher sends: samples and liveliness tokens.
 _PUBLISH = ["put", "liveliness_token"]
+_TLS = "transport/link/tls"
+#: The settings of a Zenoh configuration that name a TLS private key file.
+PRIVATE_KEY_SETTINGS = (f"{_TLS}/listen_private_key", f"{_TLS}/connect_private_key")
 
 
 @dataclass(frozen=True)
@@ -47,15 +57,14 @@ class BusSecurity:
         """Zenoh configuration path -> value: the same certificate to listen and to connect,
         mutual TLS, host names verified on connect (the certificates list 127.0.0.1 and
         localhost, and the hosts given to `swarm keys init`)."""
-        tls = "transport/link/tls"
         return {
-            f"{tls}/root_ca_certificate": str(self.root_ca),
-            f"{tls}/listen_certificate": str(self.certificate),
-            f"{tls}/listen_private_key": str(self.private_key),
-            f"{tls}/connect_certificate": str(self.certificate),
-            f"{tls}/connect_private_key": str(self.private_key),
-            f"{tls}/enable_mtls": True,
-            f"{tls}/verify_name_on_connect": True,
+            f"{_TLS}/root_ca_certificate": str(self.root_ca),
+            f"{_TLS}/listen_certificate": str(self.certificate),
+            f"{_TLS}/listen_private_key": str(self.private_key),
+            f"{_TLS}/connect_certificate": str(self.certificate),
+            f"{_TLS}/connect_private_key": str(self.private_key),
+            f"{_TLS}/enable_mtls": True,
+            f"{_TLS}/verify_name_on_connect": True,
             "access_control": self.access_control,
         }
 
@@ -130,3 +139,12 @@ def bus_security(folder: Path, identity: str) -> BusSecurity:
         private_key=fleet_keys.check_private(private_key),
         access_control=access_control(manifest.mission, manifest.vehicles),
     )
+
+
+def check_private_keys(config: zenoh.Config) -> None:
+    """ValueError (naming the file, never its content) unless every TLS private key that a
+    Zenoh configuration names may be accessed by its owner only."""
+    for setting in PRIVATE_KEY_SETTINGS:
+        path = json.loads(config.get_json(setting))
+        if path is not None:
+            fleet_keys.check_private(Path(path))

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -20,48 +21,128 @@ from typing import Any, Self
 import zenoh
 
 from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
-from vehicle_link.bus.tls import BusSecurity
+from vehicle_link.bus.tls import BusSecurity, check_private_keys
 
 BUS_MODES = ("peer", "client", "router")
 #: Seconds a client session keeps trying its endpoints when it opens (a peer does not wait).
 CLIENT_CONNECT_TIMEOUT = 30.0
+#: What a session gets for a setting that neither `BusConfig` nor its file sets (Zenoh's own
+#: defaults would listen on every interface and scout by multicast).
+DEFAULTS: dict[str, Any] = {
+    "mode": "peer",
+    "connect/endpoints": [],
+    "listen/endpoints": [],
+    "scouting/multicast/enabled": False,
+}
+#: Where Zenoh's messages say which line of its own source raised them.
+_SOURCE_SITE = re.compile(r" at \S+\.rs:\d+\.?")
+#: A JSON5 syntax error: "--> LINE:COLUMN ... = REASON".
+_SYNTAX = re.compile(r"-->\s*(\d+):(\d+).*=\s*(.+)", re.DOTALL)
+#: A value error: 'msg: "REASON", location: Some(Location { line: L, column: C })'.
+_VALUE = re.compile(r'msg: "(.+?)", location: Some\(Location \{ line: (\d+), column: (\d+)')
+
+
+class ZenohConfigError(ValueError):
+    """A Zenoh configuration file that cannot be used; the message is one line, "zenoh-config:
+    FILE: REASON"."""
+
+
+def _reason(error: zenoh.ZError) -> str:
+    """Zenoh's error message as one line: the reason and where in the file it is."""
+    text = _SOURCE_SITE.sub("", str(error))
+    if found := _SYNTAX.search(text):
+        return f"line {found[1]}, column {found[2]}: {found[3].strip()}"
+    if found := _VALUE.search(text):
+        return f"line {found[2]}, column {found[3]}: {found[1]}"
+    return " ".join(text.split())
+
+
+def _check_endpoints(endpoints: Iterable[str], security: BusSecurity | None) -> None:
+    for endpoint in endpoints:
+        protocol, _, address = endpoint.partition("/")
+        if not protocol or not address:
+            raise ValueError(f"endpoint: expected PROTOCOL/ADDRESS, got {endpoint!r}")
+        if security is not None and protocol != "tls":
+            raise ValueError(f"endpoint: with keys, expected tls/HOST:PORT, got {endpoint!r}")
+
+
+def _setting(config: zenoh.Config, path: str) -> Any:
+    return json.loads(config.get_json(path))
+
+
+def _endpoints(config: zenoh.Config, mode: str) -> list[str]:
+    """The endpoints a session of `mode` connects to and listens on (a file may give a list
+    per mode: {"peer": [...], "client": [...]})."""
+    found: list[str] = []
+    for kind in ("connect", "listen"):
+        value = _setting(config, f"{kind}/endpoints")
+        found.extend(value.get(mode, []) if isinstance(value, dict) else value)
+    return found
 
 
 @dataclass(frozen=True)
 class BusConfig:
-    """Zenoh session settings. Endpoints look like "tcp/127.0.0.1:7447". A `config_file`
-    (Zenoh JSON5) is read first; the explicit settings here override it. With `security`
-    (TLS identity and access control, see `vehicle_link.bus.tls`) every endpoint is tls/."""
+    """Zenoh session settings. Endpoints look like "tcp/127.0.0.1:7447".
 
-    mode: str = "peer"
+    A `config_file` (Zenoh JSON5) is read first and the settings given here override it;
+    one left unset (None, or no endpoints) keeps the file's value, and one that the file
+    leaves at Zenoh's default too gets `DEFAULTS` (peer, no endpoints, no multicast
+    scouting). A client waits CLIENT_CONNECT_TIMEOUT s for its endpoints unless the file
+    sets connect/timeout_ms. With `security` (TLS identity and access control, see
+    `vehicle_link.bus.tls`) every endpoint, the file's included, is tls/. The file is read
+    and checked on construction: ZenohConfigError if it cannot be used, ValueError for a
+    bad setting given here."""
+
+    mode: str | None = None
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
-    multicast_scouting: bool = False
+    multicast_scouting: bool | None = None
     config_file: Path | None = None
     security: BusSecurity | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in BUS_MODES:
+        if self.mode is not None and self.mode not in BUS_MODES:
             raise ValueError(f"mode: one of {', '.join(BUS_MODES)}, got {self.mode!r}")
-        for endpoint in (*self.connect, *self.listen):
-            if "/" not in endpoint:
-                raise ValueError(f"endpoint: expected PROTOCOL/ADDRESS, got {endpoint!r}")
-            if self.security is not None and not endpoint.startswith("tls/"):
-                raise ValueError(f"endpoint: with keys, expected tls/HOST:PORT, got {endpoint!r}")
+        _check_endpoints((*self.connect, *self.listen), self.security)
+        self.to_zenoh()
+
+    def _file(self) -> zenoh.Config:
+        """The file's configuration; ZenohConfigError if it cannot be read or names a TLS
+        private key that group or others may access."""
+        if self.config_file is None:
+            return zenoh.Config()
+        try:
+            config = zenoh.Config.from_file(str(self.config_file))
+            check_private_keys(config)
+        except zenoh.ZError as exc:
+            raise ZenohConfigError(f"zenoh-config: {self.config_file}: {_reason(exc)}") from None
+        except ValueError as exc:
+            raise ZenohConfigError(f"zenoh-config: {exc}") from None
+        return config
 
     def to_zenoh(self) -> zenoh.Config:
-        if self.config_file is not None:
-            config = zenoh.Config.from_file(str(self.config_file))
-        else:
-            config = zenoh.Config()
-        config.insert_json5("mode", json.dumps(self.mode))
-        config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        if self.mode == "client":  # wait for the hub to come up rather than fail at once
+        config, built_in = self._file(), zenoh.Config()
+        given = {
+            "mode": self.mode,
+            "connect/endpoints": list(self.connect) or None,
+            "listen/endpoints": list(self.listen) or None,
+            "scouting/multicast/enabled": self.multicast_scouting,
+        }
+        for path, value in given.items():
+            if value is not None:
+                config.insert_json5(path, json.dumps(value))
+            elif config.get_json(path) == built_in.get_json(path):
+                config.insert_json5(path, json.dumps(DEFAULTS[path]))
+        mode = _setting(config, "mode")
+        if mode == "client" and _setting(config, "connect/timeout_ms") is None:
             config.insert_json5("connect/timeout_ms", json.dumps(int(CLIENT_CONNECT_TIMEOUT * 1e3)))
         for path, value in (self.security.zenoh_settings() if self.security else {}).items():
             config.insert_json5(path, json.dumps(value))
+        if self.config_file is not None:  # the given endpoints were checked already
+            try:
+                _check_endpoints(_endpoints(config, mode), self.security)
+            except ValueError as exc:
+                raise ZenohConfigError(f"zenoh-config: {self.config_file}: {exc}") from None
         return config
 
 
