@@ -1,16 +1,19 @@
 """Every command the user guide (docs/*.md) shows is exercised.
 
-The shell commands of the ```sh blocks are extracted and, after substituting the guide's
-placeholders (DEVICE, HOST, FOLDER), each one is checked:
+The shell commands of the ```sh blocks are extracted (tests/guide.py) and, after
+substituting the guide's placeholders (DEVICE, HOST, FOLDER), each one is checked:
 
 * `swarm ...`: the command line accepts it (`gcs.cli.build_parser().parse_args`) and its
-  subcommand's `--help` works; the cheap ones really run (`swarm scenarios`, `swarm check`,
+  subcommand's `--help` works; the cheap ones run here (`swarm scenarios`, `swarm check`,
   `swarm keys init`, a `swarm sim` of at most 5 s, `swarm plot` on a `swarm sim` folder);
-  commands that need autopilots, a bus or a long run are checked for parsing only;
-* `mavlogdump.py ...`: run on a tlog written here with pymavlink;
+  every other one must be run end to end by tests/e2e/test_guide.py (`tests.guide.walked`),
+  or be listed there as to do (an expected failure here): anything else fails;
+* `mavlogdump.py ...`: run on a tlog written here with pymavlink (and by test_guide on a
+  flight's own);
 * `python -m vehicle_link.mission.reference`: run;
-* `make TARGET`: the target exists (`make demo` and `make test` exercise themselves);
-* `pip install .`: exercised by tests/test_packaging.py.
+* `make TARGET`: `make demo` runs exactly the quick start's `swarm up` (which test_guide
+  runs), `make test` runs pytest;
+* `pip install .`: tests/test_packaging.py runs it in a checkout (`SOURCE_INSTALL`).
 
 The ```python blocks run against a flight folder whose bus.jsonl is written by the ground
 station's own recorder; the ```toml blocks must use only keys of the mission schema.
@@ -26,7 +29,6 @@ import struct
 import subprocess
 import sys
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs import cli
 from gcs.recording import BusRecorder
+from tests import guide, test_packaging
+from tests.guide import COMMANDS, DOCS, PAGES, ROOT, Command, blocks, executable, python_block
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -45,57 +49,13 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.mission import reference
 
-ROOT = Path(__file__).resolve().parents[1]
-DOCS = ROOT / "docs"
-PAGES = sorted(DOCS.glob("*.md"))
-FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 LANGUAGES = {"sh", "python", "toml", "text"}
 #: The guide's placeholders and what the test puts in their place (FOLDER: per command).
 PLACEHOLDERS = {"DEVICE": "/dev/ttyUSB0", "HOST": "10.0.0.1"}
 #: Subcommands cheap enough to run for real (sim: only short runs).
 RUN = {"scenarios", "check", "keys", "sim", "plot"}
 SIM_MAX_DURATION = 5.0
-
-
-@dataclass(frozen=True)
-class Command:
-    page: str
-    language: str
-    text: str
-
-    @property
-    def id(self) -> str:
-        return f"{self.page}: {self.text[:70]}"
-
-
-def blocks(page: Path) -> list[tuple[str, str]]:
-    """(language, body) of every fenced block of a page."""
-    return [(m.group(1), m.group(2)) for m in FENCE.finditer(page.read_text(encoding="utf-8"))]
-
-
-def shell_commands(body: str) -> list[str]:
-    """The commands of a sh block: continuation lines joined, comments and blanks dropped."""
-    joined = re.sub(r"\\\n\s*", " ", body)
-    out = []
-    for line in joined.splitlines():
-        words = shlex.split(line, comments=True)
-        if words:
-            out.append(shlex.join(words))
-    return out
-
-
-def all_commands() -> list[Command]:
-    out = []
-    for page in PAGES:
-        for language, body in blocks(page):
-            if language == "sh":
-                out += [Command(page.name, "sh", c) for c in shell_commands(body)]
-            elif language in ("python", "toml"):
-                out.append(Command(page.name, language, body))
-    return out
-
-
-COMMANDS = all_commands()
+WALKED = guide.walked()
 
 
 def substitute(text: str, folder: Path) -> str:
@@ -220,6 +180,7 @@ def _should_run(argv: list[str]) -> bool:
 
 
 def _swarm(
+    command: Command,
     argv: list[str],
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
@@ -228,6 +189,7 @@ def _swarm(
     _parse(argv)
     _help(argv)
     if not _should_run(argv):
+        _walked(command)
         return
     if argv[0] == "check" and not (ROOT / "gcs" / "check_command.py").exists():
         pytest.skip("swarm check is not there yet")
@@ -243,17 +205,17 @@ def _swarm(
         assert figure.stat().st_size > 0
 
 
+def _walked(command: Command) -> None:
+    """A command not run here is run by the guide's walkthrough."""
+    if (command.page, command.text) not in WALKED:
+        pytest.fail(f"{command.id}: neither run here nor by tests/e2e/test_guide.py (tests.guide)")
+
+
 def _mavlogdump(argv: list[str]) -> None:
-    script = Path(sys.executable).with_name("mavlogdump.py")
+    script = Path(executable(argv)[1])
     if not script.exists():
         pytest.skip("mavlogdump.py is not installed next to this Python")
-    done = subprocess.run(
-        [sys.executable, str(script), *argv[1:]],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = subprocess.run(executable(argv), check=False, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "GLOBAL_POSITION_INT" in done.stdout or "lat" in done.stdout
 
@@ -270,10 +232,7 @@ def test_command(
         _toml(command.text)
         return
     if command.language == "python":
-        folder = request.getfixturevalue("flight_folder")
-        code = substitute(command.text, folder)
-        exec(compile(code, f"{command.page} python block", "exec"), {"__name__": "docs"})
-        assert capsys.readouterr().out.strip()
+        assert python_block(command, request.getfixturevalue("flight_folder")).strip()
         return
     words = shlex.split(command.text)
     words[0] = Path(words[0]).name
@@ -285,7 +244,7 @@ def test_command(
         folder = tmp_path / "flight"
     argv = shlex.split(substitute(shlex.join(words), folder))
     if argv[0] == "swarm":
-        _swarm(argv[1:], tmp_path, monkeypatch, capsys)
+        _swarm(command, argv[1:], tmp_path, monkeypatch, capsys)
     elif argv[0] == "mavlogdump.py":
         _mavlogdump(argv)
     elif argv[:3] == ["python", "-m", "vehicle_link.mission.reference"]:
@@ -299,12 +258,36 @@ def test_command(
         )
         assert done.returncode == 0 and done.stdout == reference.markdown()
     elif argv[0] == "make":
-        targets = re.findall(r"^([\w-]+):", (ROOT / "Makefile").read_text(), re.MULTILINE)
-        assert set(argv[1:]) <= set(targets), argv
-    elif argv == ["pip", "install", "."]:
-        assert "pip" in (ROOT / "tests" / "test_packaging.py").read_text(encoding="utf-8")
+        _make(argv[1:])
+    elif argv[:2] == ["pip", "install"]:
+        # run by test_packaging.test_pip_install_in_a_checkout_gives_a_working_swarm
+        assert list(test_packaging.SOURCE_INSTALL[: len(argv) - 1]) == argv[1:], argv
     else:
         pytest.fail(f"{command.page}: `{command.text}` is not exercised by any test")
+
+
+def makefile_recipes() -> dict[str, list[str]]:
+    """Each Makefile target's recipe lines (continuations joined, `$(BIN)/` dropped)."""
+    text = re.sub(r"\\\n\s*", " ", (ROOT / "Makefile").read_text(encoding="utf-8"))
+    recipes: dict[str, list[str]] = {}
+    for match in re.finditer(r"^([\w-]+):[^\n]*\n((?:\t[^\n]*\n?)*)", text, re.MULTILINE):
+        lines = [line.strip().replace("$(BIN)/", "") for line in match[2].splitlines()]
+        recipes[match[1]] = [line for line in lines if line]
+    return recipes
+
+
+def _make(targets: list[str]) -> None:
+    """`make demo` runs the quick start's `swarm up` exactly (test_guide runs that command),
+    `make test` runs pytest; both are also run as they are by people and CI."""
+    recipes = makefile_recipes()
+    for target in targets:
+        assert target in recipes, f"make {target}: no such target"
+    if "demo" in targets:
+        (up,) = guide.Pick(guide.QS, "swarm up").commands()
+        assert recipes["demo"] == [up.text], recipes["demo"]
+        assert ("quick-start.md", up.text) in WALKED
+    if "test" in targets:
+        assert recipes["test"][0].startswith("python -m pytest"), recipes["test"]
 
 
 def _toml(text: str) -> None:

@@ -9,6 +9,11 @@ linked into one folder that a `.pth` file adds to the new environment. A runtime
 package the wheel does not declare (a test or dev tool, `tests/`, `bench/`) fails there.
 The commands run from the temporary folder, so the source tree is not importable; `swarm
 up`'s children (`sys.executable -m gcs.cli`) run from the installed package too.
+
+The guide's `pip install .` runs as written in a checkout (a copy of the tree) into another
+fresh environment, with --no-deps (the dependencies come as above). Its build is isolated,
+as `python -m build`'s: the build backend the project asks for is newer than this
+environment's (PEP 639 licence metadata).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import tarfile
+import tomllib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -42,6 +48,10 @@ DEV_ONLY = {"pytest", "hypothesis", "pytest-timeout", "mavproxy", "mavsdk", "bui
 #: What is not copied from the tree into the build folder (environments, caches, outputs).
 TREE_JUNK = (".git", ".venv", "runs", "build", "dist", "*.egg-info", ".*_cache", ".hypothesis",
              "__pycache__", "*.py[cod]")  # fmt: skip
+
+
+#: The guide's `pip install .` (tests/test_docs.py checks it starts with the guide's words).
+SOURCE_INSTALL = ("install", ".", "--no-deps")
 
 
 @dataclass(frozen=True)
@@ -158,8 +168,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Built:
     if importlib.util.find_spec("build") is None:
         pytest.skip("`build` (in the test extra) makes the wheel and the sdist")
     base = tmp_path_factory.mktemp("packaging")
-    tree = base / "tree"  # a copy, so that the build leaves nothing in the source tree
-    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(*TREE_JUNK), symlinks=True)
+    tree = _copy_tree(base / "tree")
     build = [sys.executable, "-m", "build"]
     _check([*build, "--outdir", str(base / "dist"), str(tree)], timeout=240)
     _check([*build, "--wheel", "--outdir", str(base / "tree-dist"), str(tree)], timeout=240)
@@ -169,28 +178,49 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Built:
     return Built(sdist, wheel, tree_wheel)
 
 
+def _copy_tree(into: Path) -> Path:
+    """A copy of the source tree without TREE_JUNK, so that a build leaves nothing in it."""
+    shutil.copytree(ROOT, into, ignore=shutil.ignore_patterns(*TREE_JUNK), symlinks=True)
+    return into
+
+
+def _fresh_venv(base: Path, install: list[str], reqs: list[Requirement], cwd: Path) -> Venv:
+    """A new virtual environment in base, the project installed by `pip INSTALL...` run in
+    cwd, and the distributions reqs need linked in."""
+    root = base / "venv"
+    _check([sys.executable, "-m", "venv", "--without-pip", str(root)], timeout=60)
+    python = root / "bin" / "python"
+    # the project first, while only the new environment is on the path: nothing to replace
+    _check([sys.executable, "-m", "pip", "--python", str(python), *install,
+            "--disable-pip-version-check", "--quiet"], timeout=240, cwd=cwd)  # fmt: skip
+    site = Path(_check([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()"
+                        "['purelib'])"], timeout=30).strip())  # fmt: skip
+    deps = base / "deps"
+    _link_distributions(_dependency_closure(reqs), deps)
+    (site / "zz_swarm_test_dependencies.pth").write_text(f"{deps}\n")
+    work = base / "work"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    env["VIRTUAL_ENV"] = str(root)
+    env["PATH"] = f"{root / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    return Venv(root, python, root / "bin" / "swarm", site, work, env)
+
+
 @pytest.fixture(scope="module")
 def venv(built: Built, tmp_path_factory: pytest.TempPathFactory) -> Venv:
     """A fresh virtual environment with the wheel installed and the declared dependencies."""
     base = tmp_path_factory.mktemp("installed")
-    root = base / "venv"
-    _check([sys.executable, "-m", "venv", "--without-pip", str(root)], timeout=60)
-    python = root / "bin" / "python"
-    # the wheel first, while only the new environment is on the path: nothing to replace
-    _check([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
-            "--no-index", "--disable-pip-version-check", "--quiet", str(built.wheel)],
-           timeout=120)  # fmt: skip
-    site = Path(_check([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()"
-                        "['purelib'])"], timeout=30).strip())  # fmt: skip
-    deps = base / "deps"
-    _link_distributions(_dependency_closure(_runtime_requirements(built.wheel)), deps)
-    (site / "zz_swarm_test_dependencies.pth").write_text(f"{deps}\n")
-    cwd = base / "work"
-    cwd.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-    env["VIRTUAL_ENV"] = str(root)
-    env["PATH"] = f"{root / 'bin'}{os.pathsep}{env.get('PATH', '')}"
-    return Venv(root, python, root / "bin" / "swarm", site, cwd, env)
+    install = ["install", "--no-deps", "--no-index", str(built.wheel)]
+    return _fresh_venv(base, install, _runtime_requirements(built.wheel), cwd=base)
+
+
+@pytest.fixture(scope="module")
+def source_venv(tmp_path_factory: pytest.TempPathFactory) -> Venv:
+    """The guide's `pip install .` in a checkout, into a fresh virtual environment."""
+    base = tmp_path_factory.mktemp("pip-install-dot")
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    reqs = [Requirement(r) for r in project["dependencies"]]
+    return _fresh_venv(base, list(SOURCE_INSTALL), reqs, cwd=_copy_tree(base / "checkout"))
 
 
 def test_sdist_holds_what_a_build_needs(built: Built) -> None:
@@ -298,3 +328,14 @@ def test_installed_swarm_up_flies(venv: Venv) -> None:
     }  # fmt: skip
     assert len(list((folder / "tlogs").glob("vehicle-*.tlog"))) == 4
     assert (folder / "figure.png").stat().st_size > 10_000
+
+
+def test_pip_install_in_a_checkout_gives_a_working_swarm(source_venv: Venv) -> None:
+    """`pip install .` installs the package (not a link to the checkout) and its `swarm`."""
+    where = source_venv.run(source_venv.python, "-c", "import gcs; print(gcs.__file__)",
+                            timeout=60)  # fmt: skip
+    assert where.returncode == 0, where.stderr
+    assert Path(where.stdout.strip()).is_relative_to(source_venv.site), where.stdout
+    listed = source_venv.run(source_venv.swarm, "scenarios", timeout=60)
+    assert listed.returncode == 0, listed.stderr
+    assert all(f"paper-{i}" in listed.stdout for i in range(1, 5)), listed.stdout
