@@ -5,14 +5,16 @@ Run: `.venv/bin/python -m bench.agent_fleet [--count 50] [--rate HZ] [--window S
 `swarm emulate --count N` (ArduPilot layout, one TCP server per vehicle) and `swarm agent
 --all` (every agent in one process, each with its own MAVLink link) run as separate
 processes on a N-vehicle scenario this benchmark writes to a temporary folder (paper-1 with
-the vehicles on a 5 m grid). This process plays the ground station: one Zenoh peer session
-connected to the agents' endpoint, publishing the formation command at 10 Hz. Once every
-agent reports `flying` it counts, over WINDOW s, each agent's state publications: an agent
-publishes one per control step, and every step while flying sends one velocity setpoint,
-so the count is the agent's setpoint rate. (Formation commands wake the loop too, but the
-loop period restarts on each, so at 20 or 50 Hz the loop locks onto the 10 Hz commands and
-they add next to nothing.) Prints the machine, min / median / mean rate against the
-configured one, and the CPU use (% of one core, all threads, from /proc) of both processes.
+the vehicles on a 5 m grid). The agents' process is pinned to CPU 0 and the emulator to
+CPU 1 (when there is one), so the agents have exactly one core. This process plays the
+ground station: one Zenoh peer session connected to the agents' endpoint, publishing the
+formation command at 10 Hz. Once every agent reports `flying` it measures over WINDOW s:
+the SET_POSITION_TARGET_LOCAL_NED setpoints each agent wrote to its link (read back from
+its tlog, which records every frame as it is sent), and its state publications on the bus
+(one per control step). The loop steps on deadlines at the configured rate and also once
+per formation command, so a 20 Hz loop with 10 Hz commands makes up to 30 steps per
+second. Prints the machine, the cores, min / median / mean rates against the configured
+one, and the CPU use (% of one core, all threads, from /proc) of both processes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import os
 import re
 import tempfile
 import time
@@ -27,6 +30,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from pymavlink import mavutil
 
 from bench.common import Children, CpuWindow, machine_line
 from tests.netutil import free_port_block, zenoh_endpoint
@@ -89,8 +93,9 @@ async def _publish(bus: Bus, members: tuple[int, ...]) -> None:
 
 async def measure(
     endpoint: str, count: int, window: float, kids: Children, pids: list[int]
-) -> tuple[dict[int, float], dict[int, float]]:
-    """Per-agent setpoint rate (Hz) over the window, and CPU % of each pid."""
+) -> tuple[dict[int, float], dict[int, float], tuple[float, float]]:
+    """Per-agent state publications per second over the window, the CPU % of each pid, and
+    the window (Unix s, the tlogs' clock)."""
     flying: set[int] = set()
     counts: Counter[int] = Counter()
     measuring = False
@@ -117,13 +122,31 @@ async def measure(
                 await asyncio.sleep(0.5)  # polling the children, not synchronising
             cpu = CpuWindow(pids)
             cpu.start()
-            start, measuring = time.monotonic(), True
+            start, measuring, opened = time.monotonic(), True, time.time()
             await asyncio.sleep(window)
-            measuring, elapsed = False, time.monotonic() - start
+            measuring, elapsed, closed = False, time.monotonic() - start, time.time()
             load = cpu.percent()
         finally:
             publisher.cancel()
-    return {vid: counts[vid] / elapsed for vid in range(1, count + 1)}, load
+    return {vid: counts[vid] / elapsed for vid in range(1, count + 1)}, load, (opened, closed)
+
+
+def setpoint_rate(tlog: Path, window: tuple[float, float]) -> float:
+    """Setpoints per second an agent wrote to its link within the window (Unix s)."""
+    log = mavutil.mavlink_connection(str(tlog))
+    sent = 0
+    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        sent += window[0] <= msg._timestamp <= window[1]
+    log.close()
+    return sent / (window[1] - window[0])
+
+
+def _cores() -> tuple[set[int] | None, set[int] | None]:
+    """CPU sets for the agents and the emulator: one core each when there are two."""
+    available = sorted(os.sched_getaffinity(0))
+    if len(available) < 2:
+        return None, None
+    return {available[0]}, {available[1]}
 
 
 def main() -> None:
@@ -133,26 +156,39 @@ def main() -> None:
     parser.add_argument("--window", type=float, default=20.0, help="measurement, s")
     args = parser.parse_args()
     print(machine_line())
-    with tempfile.TemporaryDirectory(prefix="agent-fleet-") as folder, Children() as kids:
-        scenario = str(write_scenario(Path(folder), args.count, args.rate))
-        base = free_port_block(args.count, 10)
-        endpoint = zenoh_endpoint()
-        common = ("--scenario", scenario, "--base-port", str(base))
-        emulator = kids.start("emulator", "gcs.cli", "emulate", "--count", str(args.count), *common)
-        if not emulator.wait_log("emulating", 60.0):
-            raise RuntimeError(f"the emulator did not start:\n{emulator.tail()}")
-        agents = kids.start(
-            "agents", "gcs.cli", "agent", "--all", *common, "--zenoh-listen", endpoint
-        )
-        pids = [agents.proc.pid, emulator.proc.pid]
-        rates, load = asyncio.run(measure(endpoint, args.count, args.window, kids, pids))
-    hz = np.array(list(rates.values()))
+    agent_cores, emulator_cores = _cores()
+    with tempfile.TemporaryDirectory(prefix="agent-fleet-") as folder:
+        tlogs = Path(folder) / "tlogs"
+        with Children() as kids:
+            scenario = str(write_scenario(Path(folder), args.count, args.rate))
+            base = free_port_block(args.count, 10)
+            endpoint = zenoh_endpoint()
+            common = ("--scenario", scenario, "--base-port", str(base))
+            emulator = kids.start(
+                "emulator", "gcs.cli", "emulate", "--count", str(args.count), *common,
+                cores=emulator_cores,
+            )  # fmt: skip
+            if not emulator.wait_log("emulating", 60.0):
+                raise RuntimeError(f"the emulator did not start:\n{emulator.tail()}")
+            agents = kids.start(
+                "agents", "gcs.cli", "agent", "--all", *common, "--zenoh-listen", endpoint,
+                "--tlog-dir", str(tlogs), cores=agent_cores,
+            )  # fmt: skip
+            pinned = sorted(os.sched_getaffinity(agents.proc.pid))
+            pids = [agents.proc.pid, emulator.proc.pid]
+            steps, load, window = asyncio.run(
+                measure(endpoint, args.count, args.window, kids, pids)
+            )
+        sent = [setpoint_rate(tlogs / f"vehicle-{vid}.tlog", window) for vid in sorted(steps)]
     print(
-        f"{args.count} agents in one process, configured {args.rate:g} Hz, formation commands "
-        f"at {COMMAND_HZ:g} Hz, {args.window:g} s after all were flying"
+        f"{args.count} agents in one process on CPU {','.join(map(str, pinned))}, configured "
+        f"{args.rate:g} Hz, formation commands at {COMMAND_HZ:g} Hz, {args.window:g} s after "
+        "all were flying"
     )
-    print(f"{'setpoint Hz per agent':>24} {'min':>6} {'median':>6} {'mean':>6}")
-    print(f"{'':>24} {hz.min():6.1f} {np.median(hz):6.1f} {hz.mean():6.1f}")
+    print(f"{'per agent, Hz':>28} {'min':>6} {'median':>6} {'mean':>6}")
+    for name, values in (("setpoints sent (tlogs)", sent), ("states published", steps.values())):
+        hz = np.array(list(values))
+        print(f"{name:>28} {hz.min():6.1f} {np.median(hz):6.1f} {hz.mean():6.1f}")
     print(f"agent process CPU {load[agents.proc.pid]:.0f} % of one core, "
           f"emulator {load[emulator.proc.pid]:.0f} %")  # fmt: skip
 

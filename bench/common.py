@@ -98,13 +98,16 @@ class Children:
         self._logs = tempfile.TemporaryDirectory(prefix="bench-")
         return self
 
-    def start(self, name: str, module: str, *args: str) -> Child:
+    def start(self, name: str, module: str, *args: str, cores: set[int] | None = None) -> Child:
+        """`python -m module args`, its output in a log; pinned to `cores` when given."""
         assert self._logs is not None, "use `with Children() as kids`"
         log = Path(self._logs.name) / f"{name}.log"
+        pin = None if cores is None else (lambda: os.sched_setaffinity(0, cores))
         with log.open("wb") as out:
             proc = subprocess.Popen(
                 [sys.executable, "-m", module, *args],
                 cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
+                preexec_fn=pin,  # noqa: PLW1509 (it only calls sched_setaffinity)
             )  # fmt: skip
         child = Child(name, proc, log)
         self.started.append(child)

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
-from tests.netutil import free_port, free_port_block
+from tests.netutil import free_port, free_port_block, zenoh_endpoint
 from vehicle_link.agent import AgentConfig
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, M, StatusEvent, bus_clock
@@ -61,6 +61,18 @@ class Serving:
                 await self._serving
         with contextlib.suppress(Exception):
             await self.emulator.close()
+
+
+@asynccontextmanager
+async def ground_and_agent_buses() -> AsyncIterator[tuple[Bus, Bus]]:
+    """Two Zenoh peer sessions on loopback: the test's ground station, listening, and the
+    agents' session, connected to it."""
+    endpoint = zenoh_endpoint()
+    async with (
+        Bus(BusConfig(listen=(endpoint,))) as gcs,
+        Bus(BusConfig(connect=(endpoint,))) as agents,
+    ):
+        yield gcs, agents
 
 
 @asynccontextmanager

@@ -17,16 +17,15 @@ from tests.agent.support import (
     Centre,
     agent_config,
     forward,
+    ground_and_agent_buses,
     packed,
     publish_formation,
     relayed,
     until_status,
     watch,
 )
-from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import Agent
 from vehicle_link.bus.schema import StatusEvent, VehicleState
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mavlink_io import Message
 from vehicle_link.mission.loader import load_scenario
@@ -71,13 +70,11 @@ def _positions_dropped(agent: Agent) -> Counter[str]:
 
 
 async def _fly_through_bad_fixes(flavour: str) -> None:
-    endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     bad = BadFixes(goal=20)  # 1 s of positions at 20 Hz
     async with (
         relayed(flavour, SCENARIO, bad) as (fleet, _relay, url),
-        Bus(BusConfig(listen=(endpoint,))) as gcs,
-        Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+        ground_and_agent_buses() as (gcs, agent_bus),
         asyncio.TaskGroup() as tasks,
     ):
         states = watch(gcs, MISSION, 1, "state", VehicleState)

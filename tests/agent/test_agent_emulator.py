@@ -8,12 +8,11 @@ import asyncio
 import numpy as np
 import pytest
 
-from tests.agent.support import emulated
-from tests.netutil import zenoh_endpoint
+from tests.agent.support import emulated, ground_and_agent_buses
 from vehicle_link.agent import Agent, AgentConfig
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, StatusEvent, VehicleState, bus_clock, encode
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mavlink_io import LinkConfig
@@ -64,7 +63,6 @@ async def _publish_commands(bus: Bus, running: asyncio.Event, t0: float) -> None
 
 
 async def _fly_to_formation_then_hold(flavour: str) -> None:
-    endpoint = zenoh_endpoint()
     failsafe = FailsafeParams(t_cmd=1.0, t_lost=30.0)
     stop, publishing = asyncio.Event(), asyncio.Event()
     states: asyncio.Queue[VehicleState] = asyncio.Queue()
@@ -79,8 +77,7 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
             failsafe=failsafe,
         )
         async with (
-            Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
-            Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+            ground_and_agent_buses() as (gcs_bus, agent_bus),
             asyncio.TaskGroup() as tasks,
         ):
             gcs_bus.subscribe(

@@ -14,14 +14,13 @@ from tests.agent.support import (
     Centre,
     agent_config,
     emulated,
+    ground_and_agent_buses,
     publish_formation,
     until_status,
     watch,
 )
-from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import Agent
 from vehicle_link.bus.schema import StatusEvent, VehicleState, bus_clock
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
@@ -41,14 +40,12 @@ async def _until_flying_above(states: asyncio.Queue[VehicleState], height: float
 
 
 async def _lose_the_command(flavour: str, action: str, mode: str) -> None:
-    endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     clock = asyncio.get_running_loop().time
     failsafe = FailsafeParams(t_cmd=T_CMD, t_lost=T_LOST, lost_action=action)
     async with (
         emulated(flavour, 1, SCENARIO) as (emulator, urls),
-        Bus(BusConfig(listen=(endpoint,))) as gcs,
-        Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+        ground_and_agent_buses() as (gcs, agent_bus),
         asyncio.TaskGroup() as tasks,
     ):
         states = watch(gcs, MISSION, 1, "state", VehicleState)

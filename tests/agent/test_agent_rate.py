@@ -13,14 +13,13 @@ from tests.agent.support import (
     Centre,
     agent_config,
     emulated,
+    ground_and_agent_buses,
     publish_formation,
     until_status,
     watch,
 )
-from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import SETPOINT, Agent
 from vehicle_link.bus.schema import StatusEvent
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(60)
@@ -38,11 +37,9 @@ async def _setpoint_rate(flavour: str, rate: float, commanded: bool) -> tuple[fl
     clock = asyncio.get_running_loop().time
     arrivals: list[tuple[float, int]] = []  # (s, late setpoints so far)
     counted = asyncio.Event()
-    endpoint = zenoh_endpoint()
     async with (
         emulated(flavour, 1, SCENARIO) as (emulator, urls),
-        Bus(BusConfig(listen=(endpoint,))) as gcs,
-        Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+        ground_and_agent_buses() as (gcs, agent_bus),
         asyncio.TaskGroup() as tasks,
     ):
         events = watch(gcs, MISSION, 1, "status", StatusEvent)

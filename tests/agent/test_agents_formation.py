@@ -8,12 +8,11 @@ import asyncio
 import numpy as np
 import pytest
 
-from tests.agent.support import emulated
-from tests.netutil import zenoh_endpoint
+from tests.agent.support import emulated, ground_and_agent_buses
 from vehicle_link.agent import Agent, AgentConfig
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, VehicleState, bus_clock
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.control import ControlParams
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mavlink_io import LinkConfig
@@ -50,7 +49,6 @@ async def _publish(bus: Bus) -> None:
 async def _tetrahedron(flavour: str) -> float:
     control = ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance)
     latest: dict[int, VehicleState] = {}
-    endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     async with emulated(flavour, 4, SCENARIO) as (_, urls):
         configs = [
@@ -64,8 +62,7 @@ async def _tetrahedron(flavour: str) -> float:
             for i, url in enumerate(urls)
         ]
         async with (
-            Bus(BusConfig(listen=(endpoint,))) as gcs,
-            Bus(BusConfig(connect=(endpoint,))) as agents_bus,
+            ground_and_agent_buses() as (gcs, agents_bus),
             asyncio.TaskGroup() as tasks,
         ):
             settled = asyncio.Event()

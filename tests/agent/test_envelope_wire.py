@@ -31,12 +31,10 @@ from hypothesis import HealthCheck, Phase, given, note, settings
 from hypothesis import strategies as st
 
 from sim_vehicle import setpoints as sp
-from tests.agent.support import emulated
-from tests.netutil import zenoh_endpoint
+from tests.agent.support import emulated, ground_and_agent_buses
 from vehicle_link.agent import Agent, AgentConfig
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, VehicleState, bus_clock
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.laws.avoidance import AvoidanceParams
@@ -239,7 +237,6 @@ def _check(env: Envelope, got: Received) -> list[str]:
 
 
 async def _fly(flight: Flight) -> tuple[Envelope, list[Received]]:
-    endpoint = zenoh_endpoint()
     received: list[Received] = []
     stop = asyncio.Event()
     async with emulated(flight.flavour, 1, SCENARIO) as (emulator, urls):
@@ -264,8 +261,7 @@ async def _fly(flight: Flight) -> tuple[Envelope, list[Received]]:
         )
         states: asyncio.Queue[VehicleState] = asyncio.Queue()
         async with (
-            Bus(BusConfig(listen=(endpoint,))) as gcs,
-            Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+            ground_and_agent_buses() as (gcs, agent_bus),
             asyncio.TaskGroup() as tasks,
         ):
             gcs.subscribe(

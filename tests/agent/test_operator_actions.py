@@ -12,12 +12,18 @@ import itertools
 import numpy as np
 import pytest
 
-from tests.agent.support import R_A, Centre, agent_config, publish_formation, serving, watch
-from tests.netutil import zenoh_endpoint
+from tests.agent.support import (
+    R_A,
+    Centre,
+    agent_config,
+    ground_and_agent_buses,
+    publish_formation,
+    serving,
+    watch,
+)
 from vehicle_link.agent import Agent, MissionFeed
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
@@ -29,7 +35,6 @@ IDS = (1, 2)
 
 
 async def _actions(flavour: str) -> None:
-    endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     seq = itertools.count(1)
     async with serving(flavour, 2, SCENARIO) as (fleet, urls):
@@ -39,8 +44,7 @@ async def _actions(flavour: str) -> None:
             for vid, url in zip(IDS, urls, strict=True)
         ]  # fmt: skip
         async with (
-            Bus(BusConfig(listen=(endpoint,))) as gcs,
-            Bus(BusConfig(connect=(endpoint,))) as agents_bus,
+            ground_and_agent_buses() as (gcs, agents_bus),
             asyncio.TaskGroup() as tasks,
         ):
             states = watch(gcs, MISSION, "*", "state", VehicleState)

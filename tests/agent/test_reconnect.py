@@ -20,14 +20,14 @@ from tests.agent.support import (
     Relay,
     Serving,
     agent_config,
+    ground_and_agent_buses,
     publish_formation,
     serving,
     watch,
 )
-from tests.netutil import free_port, zenoh_endpoint
+from tests.netutil import free_port
 from vehicle_link.agent import Agent
 from vehicle_link.bus.schema import StatusEvent, VehicleState
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
@@ -62,13 +62,11 @@ async def _lose_and_recover(
 ) -> VehicleState:
     """Fly to the sphere, cut the link, restore it: the status events that follow carry
     `back` (in order) and the vehicle is on the sphere again; returns its state then."""
-    endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     clock = asyncio.get_running_loop().time
     failsafe = FailsafeParams(t_cmd=1.0, t_lost=60.0)
     async with (
-        Bus(BusConfig(listen=(endpoint,))) as gcs,
-        Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+        ground_and_agent_buses() as (gcs, agent_bus),
         asyncio.TaskGroup() as tasks,
     ):
         states = watch(gcs, MISSION, 1, "state", VehicleState)

@@ -12,12 +12,10 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from tests.agent.support import emulated
-from tests.netutil import zenoh_endpoint
+from tests.agent.support import emulated, ground_and_agent_buses
 from vehicle_link.agent import Agent, AgentConfig
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import VehicleState
-from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.control import ControlParams
 from vehicle_link.mavlink_io import LinkConfig, Tlog, mavlink
 from vehicle_link.mission.loader import load_scenario
@@ -40,7 +38,6 @@ def _read_tlog(path: Path) -> list[tuple[str, int, float]]:
 async def _fly(tlog: Path, states_wanted: int) -> None:
     """One agent on one emulated vehicle until it has published `states_wanted` states (each
     control step streams a setpoint first); no formation command, so it holds on the ground."""
-    endpoint = zenoh_endpoint()
     states: asyncio.Queue[VehicleState] = asyncio.Queue()
     stop = asyncio.Event()
     async with emulated("ardupilot", 1, SCENARIO) as (_, urls):
@@ -52,8 +49,7 @@ async def _fly(tlog: Path, states_wanted: int) -> None:
             control=ControlParams(envelope=SCENARIO.envelope, avoidance=SCENARIO.avoidance),
         )
         async with (
-            Bus(BusConfig(listen=(endpoint,))) as watcher,
-            Bus(BusConfig(connect=(endpoint,))) as agent_bus,
+            ground_and_agent_buses() as (watcher, agent_bus),
         ):
             watcher.subscribe(
                 keys.vehicle(MISSION, 1, "state"), VehicleState, lambda _k, s: states.put_nowait(s)
