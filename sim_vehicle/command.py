@@ -10,8 +10,7 @@ from pathlib import Path
 
 from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
-from vehicle_link.keys import fleet_keys
-from vehicle_link.mavlink_io import read_key_file
+from vehicle_link.command import add_keys_arguments, signing_keys
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 
 
@@ -40,14 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="answer SET_MESSAGE_INTERVAL with UNSUPPORTED, like old firmware (clients fall "
         "back to REQUEST_DATA_STREAM)",
     )
-    signing = p.add_mutually_exclusive_group()
-    signing.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, hex or text)")
-    signing.add_argument(
-        "--keys",
-        type=Path,
-        metavar="DIR",
-        help="keys folder of `swarm keys init` (needs --scenario): each vehicle signs with, "
-        "and accepts only, its own key",
+    add_keys_arguments(
+        p,
+        "keys folder of `swarm keys init` (needs --scenario): each vehicle signs with, and "
+        "accepts only, its own key",
     )
     p.add_argument("--record", help="write targets' ground truth and camera reports (.npz)")
     p.add_argument(
@@ -66,22 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     scenario = load_scenario(args.scenario) if args.scenario else None
-    key = None
-    if args.signing_key:
-        try:
-            key = read_key_file(Path(args.signing_key), "--signing-key")
-        except ValueError as exc:
-            raise ScenarioError(str(exc)) from None
     count = args.count or (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
-    signing_keys: tuple[bytes, ...] = ()
-    if args.keys:
-        if scenario is None:
-            raise ScenarioError("--keys: needs --scenario, the mission the keys were made for")
-        vehicle_ids = range(args.first + 1, args.first + count + 1)
-        try:
-            signing_keys = tuple(fleet_keys(args.keys, scenario.name, vehicle_ids).values())
-        except ValueError as exc:
-            raise ScenarioError(f"--{exc}") from None
+    keys = signing_keys(args, scenario, range(args.first + 1, args.first + count + 1))
+    own_keys = tuple(k for k in keys.values() if k is not None) if args.keys else ()
     try:
         return EmulatorConfig(
             count=count,
@@ -90,8 +72,8 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             base_port=args.base_port,
             bind=args.bind,
             speedup=args.speedup,
-            signing_key=key,
-            signing_keys=signing_keys,
+            signing_key=None if args.keys else next(iter(keys.values())),
+            signing_keys=own_keys,
             scenario=scenario,
             vehicle=VehicleOptions(
                 ready_delay=args.ready_delay,

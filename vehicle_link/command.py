@@ -13,6 +13,7 @@ import contextlib
 import logging
 import signal
 import sys
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -51,26 +52,29 @@ def add_layout_arguments(p: argparse.ArgumentParser, when: str) -> None:
     p.add_argument("--count", type=int, help=f"{when}: number of vehicles (default: the rest)")
 
 
-def add_keys_arguments(p: argparse.ArgumentParser) -> None:
+def add_keys_arguments(
+    p: argparse.ArgumentParser,
+    keys_help: str = "keys folder of `swarm keys init`: each vehicle's signing key, and the bus "
+    "over TLS (tls/ endpoints) with the vehicle's certificate",
+) -> None:
     """--signing-key FILE (one key for every link) or --keys DIR (each vehicle's own)."""
     signing = p.add_mutually_exclusive_group()
-    signing.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes)")
     signing.add_argument(
-        "--keys",
-        type=Path,
-        metavar="DIR",
-        help="keys folder of `swarm keys init`: each vehicle's signing key, and the bus over "
-        "TLS (tls/ endpoints) with the vehicle's certificate",
+        "--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes, hex or text)"
     )
+    signing.add_argument("--keys", type=Path, metavar="DIR", help=keys_help)
 
 
 def signing_keys(
-    args: argparse.Namespace, scenario: Scenario, vehicle_ids: list[int]
+    args: argparse.Namespace, scenario: Scenario | None, vehicle_ids: Sequence[int]
 ) -> dict[int, bytes | None]:
     """Each vehicle's MAVLink signing key (None: unsigned) from add_keys_arguments' options
-    (ScenarioError naming the option and the file, never a key)."""
+    (ScenarioError naming the option and the file, never a key). --keys needs the scenario:
+    the mission its keys were made for."""
     try:
         if args.keys is not None:
+            if scenario is None:
+                raise ValueError("keys: needs --scenario, the mission the keys were made for")
             return dict(fleet_keys(args.keys, scenario.name, vehicle_ids))
         key = None if args.signing_key is None else read_key_file(args.signing_key, "signing-key")
     except ValueError as exc:
