@@ -228,6 +228,10 @@ class Emulator:
         if msgs and i < len(self.endpoints):
             self.endpoints[i].broadcast(self.encoders[i].pack_all(msgs))
 
+    def failsafe(self, i: int, mode: str, text: str) -> None:
+        """Vehicle i's autopilot takes over in `mode` and says `text` (fault injection)."""
+        self._send(i, self.vehicles[i].failsafe(mode, text, self.fleet.t))
+
     def start_targets(self) -> None:
         """Let waiting targets start moving at the next physics step."""
         self._targets_go = True

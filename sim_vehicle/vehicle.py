@@ -40,11 +40,14 @@ CMD_ARM_DISARM = 400
 CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 FORCE_MAGIC = 21196
+#: Height above home (m) below which an ArduCopter take-off has not left the ground yet
+#: (its land detector still says landed while the motors spool up and the climb begins).
+LIFTOFF_HEIGHT = 0.3
 #: Default interval (s) of a stream switched on with "default rate" (interval 0).
 DEFAULT_INTERVAL = 0.25
 #: PX4 OFFBOARD needs setpoints faster than 2 Hz: every gap shorter than this (s).
 OFFBOARD_MAX_GAP = 0.5
-SEVERITY_WARNING, SEVERITY_INFO = 4, 6
+SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_INFO = 2, 4, 6
 #: Speed parameters are floored at this (m/s).
 MIN_SPEED = 0.1
 
@@ -497,6 +500,11 @@ class Vehicle:
         decoded = sp.decode(msg, f.home[i], f.p[i], float(f.heading[i]), self.origin)
         if self.on_setpoint is not None:
             self.on_setpoint(t, decoded)
+        if self.ardupilot and self.taking_off and f.height(i) < LIFTOFF_HEIGHT:
+            # ArduCopter: a setpoint cancels the take-off, and velocity control leaves a
+            # vehicle that has not lifted off on the ground (it disarms after DISARM_DELAY)
+            self.taking_off = False
+            f.hold(i)
         if self.ardupilot and (
             self.behaviour != Behaviour.GUIDED or self.landed_state() == LANDED_ON_GROUND
         ):  # ArduCopter: only in GUIDED, and not while landed (take off first)
@@ -571,6 +579,16 @@ class Vehicle:
         self._pending = out
         self._disarm()
         self._text("Landed, disarmed", SEVERITY_INFO)
+        return out
+
+    def failsafe(self, mode: str, text: str, t: float) -> list[Message]:
+        """The autopilot's own failsafe (battery, EKF, radio): switch to `mode` (a mode name
+        of the flavour), fly it, and announce `text` in a STATUSTEXT (severity critical)."""
+        out: list[Message] = []
+        self._pending = out
+        self.mode = self.flavour.mode_number(mode)
+        self._enter(self.behaviour, t)
+        self._text(text, SEVERITY_CRITICAL)
         return out
 
     def on_deadline(self, t: float) -> list[Message]:

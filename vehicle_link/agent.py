@@ -25,7 +25,7 @@ import contextlib
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -33,7 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_link.actions import Step, remember, respond, screen
-from vehicle_link.autopilot import Autopilot, result_name
+from vehicle_link.autopilot import AIRBORNE_HEIGHT, Autopilot, result_name
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     MAX_COORD,
@@ -71,8 +71,6 @@ log = logging.getLogger(__name__)
 LAUNCH_ATTEMPTS = 5
 #: Seconds between attempts to open a MAVLink connection that refuses.
 RECONNECT_DELAY = 1.0
-#: Height above home (m) over which an armed vehicle counts as in the air.
-AIRBORNE_HEIGHT = 0.5
 #: Status while flying to the start position, before the formation takes the vehicle in.
 STAGING = "staging"
 #: How the agent launches: on the first formation command, or on an arm-takeoff request.
@@ -93,6 +91,12 @@ STREAMS = {33: 20.0, 1: 2.0, 245: 2.0}  # GLOBAL_POSITION_INT, SYS_STATUS, EXTEN
 SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 #: Seconds between two looks at the drop counters (logged when they changed).
 DROP_LOG_PERIOD = 10.0
+#: Autopilot messages (STATUSTEXT) kept for the reasons of refusals; the same text is
+#: relayed on the bus at most every TEXT_REPEAT s.
+TEXTS_KEPT = 8
+TEXT_REPEAT = 10.0
+#: Autopilot messages a refusal quotes, the newest.
+TEXTS_QUOTED = 3
 
 
 def mission_position(lat: float, lon: float, alt: float, origin: Origin) -> Array:
@@ -140,8 +144,9 @@ class DropLog:
 class AgentConfig:
     """vehicle_id: the agent's bus identity; mission: bus mission name; rate: control loop
     floor rate (Hz); takeoff_altitude: first climb (m above home) before joining; launch:
-    one of LAUNCH_MODES; connect_timeout: s allowed for the first heartbeat, the position
-    estimate, arming."""
+    one of LAUNCH_MODES; connect_timeout: s allowed for the first heartbeat and the position
+    estimate; arm_timeout: s a launch retries arming while the autopilot is not ready (a
+    cold ArduCopter's EKF takes GPS some 40 s after boot)."""
 
     vehicle_id: int
     mission: str
@@ -154,9 +159,10 @@ class AgentConfig:
     takeoff_altitude: float = 3.0
     connect_timeout: float = 30.0
     launch: str = "auto"
+    arm_timeout: float = 120.0
 
     def __post_init__(self) -> None:
-        require_positive(self, "rate", "takeoff_altitude", "connect_timeout")
+        require_positive(self, "rate", "takeoff_altitude", "connect_timeout", "arm_timeout")
         if self.launch not in LAUNCH_MODES:
             raise ValueError(f"launch: one of {', '.join(LAUNCH_MODES)}, got {self.launch!r}")
         keys.check_mission(self.mission)
@@ -237,6 +243,10 @@ class Agent:
         self.phase = Phase.GROUND
         self._held = False  # an operator's hold, until start
         self._launched: float | None = None  # bus clock time of the last launch
+        #: monotonic s since the vehicle is in setpoint flight at the agent's word (None:
+        #: not, or not yet again); heartbeats after it tell a disarm or another mode
+        self._obeyed_since: float | None = None
+        self._texts: deque[tuple[float, str]] = deque(maxlen=TEXTS_KEPT)  # STATUSTEXT
         self._auto_launch = config.launch == "auto"  # the first command launches
         self._lost = asyncio.Event()  # this link session's heartbeat is lost
         self._commanding = asyncio.Lock()  # one launch or operator action at a time
@@ -339,6 +349,26 @@ class Agent:
         key = keys.vehicle(self.config.mission, self.config.vehicle_id, "observation")
         self.bus.publish(key, observation)
 
+    def _on_text(self, msg: Message) -> None:
+        """STATUSTEXT (pre-arm failures, EKF, failsafes): kept for refusals' reasons and
+        relayed as a status event "autopilot SEVERITY: text" (a repeat at most every
+        TEXT_REPEAT s)."""
+        text = str(msg.text).rstrip("\x00").strip()
+        if not text:
+            return
+        severity = mavlink.enums["MAV_SEVERITY"].get(msg.severity)
+        name = severity.name.removeprefix("MAV_SEVERITY_") if severity else str(msg.severity)
+        now = time.monotonic()
+        repeat = any(t > now - TEXT_REPEAT and said == text for t, said in self._texts)
+        self._texts.append((now, text))
+        if not repeat:
+            self._event(self.status, f"autopilot {name}: {text}")
+
+    def _said_since(self, since: float) -> str:
+        """The autopilot's messages since `since` (monotonic s), as "; autopilot said: ..."."""
+        texts = [text for t, text in self._texts if t >= since][-TEXTS_QUOTED:]
+        return f"; autopilot said: {' | '.join(texts)}" if texts else ""
+
     def _publish_state(self, autopilot: Autopilot, link: MavlinkLink) -> None:
         if self.own is None or link.heartbeat is None:
             return
@@ -356,7 +386,7 @@ class Agent:
             v=self.own.v,
             autopilot=autopilot.name,
             mode=autopilot.mode_name(link.heartbeat),
-            armed=bool(link.heartbeat.base_mode & 128),
+            armed=autopilot.armed(),
             status=self.status,
             battery=remaining,
         )
@@ -378,6 +408,7 @@ class Agent:
                 continue
             link.subscribe("GLOBAL_POSITION_INT", self._on_position)
             link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)
+            link.subscribe("STATUSTEXT", self._on_text)
             return link
         return None
 
@@ -446,13 +477,13 @@ class Agent:
             self._event("link-lost", f"vehicle back, but {exc}")
             self._lost.set()
             return None
-        armed = bool(heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = autopilot.armed(heartbeat)
         airborne = armed and position.relative_alt * 1e-3 > AIRBORNE_HEIGHT
         plan = after_reconnect(self.phase, armed, airborne)
         state = f"{autopilot.name} {autopilot.mode_name(heartbeat)}, " + (
             "in the air" if airborne else f"on the ground {'armed' if armed else 'disarmed'}"
         )
-        self._streaming_since = None
+        self._streaming_since, self._obeyed_since = None, None
         self._prestreamed.clear()
         self.phase = PHASE_OF[plan]
         self._link, self._autopilot = link, autopilot  # the control loop streams from here
@@ -463,10 +494,13 @@ class Agent:
             await self._launch(autopilot, link, "vehicle back on the ground")
         elif plan is Resume.RESUME:
             self._event("flying", f"vehicle back, {state}: resuming")
+            result = MAV_RESULT_ACCEPTED
             if not autopilot.in_offboard(heartbeat):
                 await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
                 result = await autopilot.enter_offboard()
                 self._event(self.status, f"back into setpoint flight: {result_name(result)}")
+            if result == MAV_RESULT_ACCEPTED:
+                self._obeyed_since = time.monotonic()
         else:
             self._event("landing", f"vehicle back, {state}: the autopilot goes on landing")
         return plan
@@ -474,13 +508,15 @@ class Agent:
     async def _launch(self, autopilot: Autopilot, link: MavlinkLink, why: str) -> int:
         """Arm, then the autopilot's own way into setpoint flight, while setpoints stream.
         Returns the first refusing MAV_RESULT (back on the ground) or MAV_RESULT_ACCEPTED."""
-        self.phase, self._auto_launch = Phase.LAUNCHING, False
+        self.phase, self._auto_launch, self._obeyed_since = Phase.LAUNCHING, False, None
+        started = time.monotonic()
         self._set_status("taking-off", f"{why}: arming")
-        result = await autopilot.arm_when_ready(self.config.connect_timeout)
+        result = await autopilot.arm_when_ready(self.config.arm_timeout)
         stage = "arming"
         if result == MAV_RESULT_ACCEPTED:
             stage = "launch"
-            await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+            if autopilot.idle_stream:
+                await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
             for _ in range(LAUNCH_ATTEMPTS):
                 result = await autopilot.launch(self.config.takeoff_altitude)
                 if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
@@ -488,9 +524,11 @@ class Agent:
                 await link.wait_message("HEARTBEAT", 2.0)  # not yet: try again a beat later
         if result != MAV_RESULT_ACCEPTED:
             self.phase = Phase.GROUND
-            self._event("ready", f"{why}: {stage} refused, {result_name(result)}")
+            reason = f"{result_name(result)}{self._said_since(started)}"
+            self._event("ready", f"{why}: {stage} refused, {reason}")
             return result
         self.phase, self._launched = Phase.FLYING, self.clock()
+        self._obeyed_since = time.monotonic()
         self._event(self.status, f"{why}: launched, {result_name(result)}")
         return result
 
@@ -577,7 +615,7 @@ class Agent:
         p_now = np.add(self.own.p, np.multiply(self.own.v, lag))
         own = OwnState(self.own.id, now, (p_now[0], p_now[1], p_now[2]), self.own.v)
         v, a = self._hold_velocity(own), None
-        if self.phase is Phase.FLYING:
+        if self.phase is Phase.FLYING and self._follows(autopilot, link):
             action = self.decision.action
             staging = (
                 action is Action.FORMATION
@@ -598,6 +636,9 @@ class Agent:
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]
+        elif not autopilot.idle_stream:
+            self._publish_state(autopilot, link)
+            return  # nothing it would follow now, or a setpoint that cancels its take-off
         autopilot.send_velocity(v, a)
         self.setpoints_sent += 1
         if self._streaming_since is None:
@@ -605,6 +646,25 @@ class Agent:
         if time.monotonic() - self._streaming_since >= autopilot.prestream:
             self._prestreamed.set()
         self._publish_state(autopilot, link)
+
+    def _follows(self, autopilot: Autopilot, link: MavlinkLink) -> bool:
+        """Flying: whether the vehicle still flies the agent's setpoints, judged on the
+        heartbeats since it entered setpoint flight at the agent's word (while it is being
+        taken over again: yes). A disarm the agent did not ask for puts the agent on the
+        ground ("landed"); another mode (a pilot, the autopilot's failsafe) is "override"
+        until the vehicle is back in the setpoint mode."""
+        since, beat, heard = self._obeyed_since, link.heartbeat, link.last_heartbeat
+        if since is None or beat is None or heard is None or heard <= since:
+            return True
+        mode = autopilot.mode_name(beat)
+        if not autopilot.armed(beat):
+            self.phase, self._obeyed_since = Phase.GROUND, None
+            self._set_status("landed", f"{mode}, disarmed by the autopilot in flight")
+            return False
+        if not autopilot.in_offboard(beat):
+            self._set_status("override", f"{mode}: the autopilot flies the vehicle, not the agent")
+            return False
+        return True
 
     async def _loop(self, stop: asyncio.Event, feed: MissionFeed) -> None:
         """Step on deadlines `rate` Hz apart, each one period after the one before, and at

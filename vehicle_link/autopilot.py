@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -18,6 +19,16 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, RESULT_TIMEOUT, MavlinkLink, Message
+
+#: A take-off that did not climb: the vehicle stayed below CLIMBED of its take-off altitude
+#: for TAKEOFF_TIMEOUT s after the autopilot accepted it, or was disarmed meanwhile.
+RESULT_NO_CLIMB = -2
+#: Fraction of the take-off altitude above home at which a take-off counts as done.
+CLIMBED = 0.9
+#: Seconds a take-off gets to climb (ArduCopter spools up ~2 s, then climbs at 1-2.5 m/s).
+TAKEOFF_TIMEOUT = 30.0
+#: Height above home (m) over which an armed vehicle counts as in the air.
+AIRBORNE_HEIGHT = 0.5
 
 # type_mask bits of SET_POSITION_TARGET_*: ignore position, yaw and yaw rate (and
 # acceleration unless it is sent): 0b110111000111 / 0b110000000111.
@@ -42,6 +53,8 @@ def result_name(result: int) -> str:
     """A MAV_RESULT by name, as reported in status events and logs."""
     if result == RESULT_TIMEOUT:
         return "no COMMAND_ACK"
+    if result == RESULT_NO_CLIMB:
+        return "the vehicle did not climb"
     entry = mavlink.enums["MAV_RESULT"].get(result)
     return str(entry.name) if entry is not None else f"MAV_RESULT {result}"
 
@@ -58,6 +71,10 @@ class Autopilot(ABC):
     registry: ClassVar[dict[str, type[Autopilot]]] = {}
     #: Seconds setpoints must have been streaming before `launch` (PX4 wants about 1 s).
     prestream: ClassVar[float] = 0.0
+    #: Whether hold setpoints stream while the autopilot does not follow them (on the
+    #: ground, taking off, in a mode of its own): PX4 needs them to enter OFFBOARD; on
+    #: ArduCopter one cancels a NAV_TAKEOFF and leaves a landed vehicle on the ground.
+    idle_stream: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -109,19 +126,31 @@ class Autopilot(ABC):
     @abstractmethod
     async def launch(self, altitude: float) -> int:
         """From armed on the ground to flying on setpoints; the first failing MAV_RESULT or
-        MAV_RESULT_ACCEPTED. Setpoints must already be streaming (PX4 needs them)."""
+        MAV_RESULT_ACCEPTED. Setpoints must already be streaming if `idle_stream`
+        (PX4 needs them), and must not stream before it returns otherwise."""
+
+    async def prepare_arming(self) -> int:
+        """What the autopilot needs before it arms for a launch; the MAV_RESULT."""
+        return int(MAV_RESULT_ACCEPTED)
 
     async def arm_when_ready(self, timeout: float) -> int:
-        """Arm, retrying while the autopilot refuses because its estimate is not ready
-        (retries are paced by its SYS_STATUS); the last MAV_RESULT."""
+        """`prepare_arming`, then arm, retrying both while the autopilot refuses because its
+        estimate is not ready (retries are paced by its SYS_STATUS); the last MAV_RESULT."""
         deadline = asyncio.get_running_loop().time() + timeout
         while True:
-            result = await self.arm()
+            result = await self.prepare_arming()
+            if result == MAV_RESULT_ACCEPTED:
+                result = await self.arm()
             if result == MAV_RESULT_ACCEPTED or asyncio.get_running_loop().time() > deadline:
                 return result
             await self.link.wait_message("SYS_STATUS", 2.0)
 
     # --- common MAVLink ---------------------------------------------------------------------
+    def armed(self, heartbeat: Message | None = None) -> bool:
+        """Whether a HEARTBEAT (default: the latest) says the vehicle is armed."""
+        beat = self.link.heartbeat if heartbeat is None else heartbeat
+        return beat is not None and bool(beat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
     async def arm(self, arm: bool = True) -> int:
         return await self.link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
 
@@ -205,6 +234,7 @@ class ArduPilot(Autopilot):
 
     name = "ardupilot"
     mav_autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    idle_stream = False
     MODES: ClassVar[dict[int, str]] = {
         0: "STABILIZE",
         2: "ALT_HOLD",
@@ -230,16 +260,41 @@ class ArduPilot(Autopilot):
     async def hold(self) -> int:
         return await self._set_custom_mode(self.LOITER)
 
+    async def prepare_arming(self) -> int:
+        """GUIDED before arming: ArduCopter does not arm in LAND or RTL (where a landing
+        leaves it), and GUIDED is the mode the take-off needs."""
+        return await self.enter_offboard()
+
     async def takeoff(self, altitude: float) -> int:
         return await self.link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
 
     async def launch(self, altitude: float) -> int:
-        """GUIDED, then NAV_TAKEOFF: ArduCopter does not climb off the ground on velocity
-        setpoints alone."""
+        """GUIDED, NAV_TAKEOFF, then wait for the climb: ArduCopter does not climb off the
+        ground on velocity setpoints, and a setpoint during the take-off cancels it."""
         result = await self.enter_offboard()
         if result != MAV_RESULT_ACCEPTED:
             return result
-        return await self.takeoff(altitude)
+        result = await self.takeoff(altitude)
+        if result != MAV_RESULT_ACCEPTED:
+            return result
+        return await self._climbed(CLIMBED * altitude, TAKEOFF_TIMEOUT)
+
+    async def _climbed(self, height: float, timeout: float) -> int:
+        """Until the vehicle reports `height` m above home (GLOBAL_POSITION_INT relative_alt);
+        RESULT_NO_CLIMB if it is disarmed first, or still on the ground (below AIRBORNE_HEIGHT m)
+        after `timeout` s (a slow climb in the air is left to the setpoints)."""
+        deadline = asyncio.get_running_loop().time() + timeout
+        since, position = time.monotonic(), None
+        while (left := deadline - asyncio.get_running_loop().time()) > 0:
+            fresh = await self.link.wait_message("GLOBAL_POSITION_INT", min(left, 1.0))
+            position = fresh or position
+            heard = self.link.last_heartbeat
+            if heard is not None and heard > since and not self.armed():
+                return RESULT_NO_CLIMB  # disarmed (heartbeats before the take-off are stale)
+            if position is not None and position.relative_alt * 1e-3 >= height:
+                return int(MAV_RESULT_ACCEPTED)
+        lifted = position is not None and position.relative_alt * 1e-3 > AIRBORNE_HEIGHT
+        return int(MAV_RESULT_ACCEPTED) if lifted else RESULT_NO_CLIMB
 
 
 class PX4(Autopilot):

@@ -29,6 +29,8 @@ from vehicle_link.mavlink_io import LinkConfig, read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
 
+log = logging.getLogger(__name__)
+
 #: The SITL layouts `swarm emulate` reproduces: vehicle i's connection string.
 LAYOUTS = {
     "ardupilot": ("tcp:127.0.0.1:{port}", 5760, 10),
@@ -212,24 +214,56 @@ def agents_of(args: argparse.Namespace, scenario: Scenario) -> list[tuple[AgentC
     ]
 
 
-async def _main(agents: list[tuple[AgentConfig, BusConfig]]) -> None:
-    """Fly each (agent, its bus settings) until SIGINT or SIGTERM. Agents with equal bus
-    settings share one session: all of them without --keys; with it each agent has its own
-    identity, hence its own session. Every agent reads the bus through one MissionFeed (one
-    mission: each message decoded once), on the first session."""
+async def _main(agents: list[tuple[AgentConfig, BusConfig]]) -> list[Exception]:
+    """`fly_agents` until SIGINT or SIGTERM."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    return await fly_agents(agents, stop)
+
+
+async def fly_agents(
+    agents: list[tuple[AgentConfig, BusConfig]], stop: asyncio.Event
+) -> list[Exception]:
+    """Fly each (agent, its bus settings) until stop. Agents with equal bus settings share
+    one session: all of them without --keys; with it each agent has its own identity, hence
+    its own session. Every agent reads the bus through one MissionFeed (one mission: each
+    message decoded once), on the first session. The agents that failed, as errors naming
+    their vehicle (the others fly on)."""
     async with contextlib.AsyncExitStack() as stack:
         sessions: dict[BusConfig, Bus] = {}
         for _, bus_config in agents:
             if bus_config not in sessions:
                 sessions[bus_config] = await stack.enter_async_context(Bus(bus_config))
         feed = MissionFeed(next(iter(sessions.values())), agents[0][0].mission)
+        failures: list[Exception] = []
         async with asyncio.TaskGroup() as tasks:
             for config, bus_config in agents:
-                tasks.create_task(Agent(config, sessions[bus_config], feed=feed).run(stop))
+                agent = Agent(config, sessions[bus_config], feed=feed)
+                tasks.create_task(_fly(agent, stop, failures))
+    return failures
+
+
+async def _fly(agent: Agent, stop: asyncio.Event, failures: list[Exception]) -> None:
+    """One agent of the process until stop; its failure (a vehicle that never answered, a
+    link that cannot open) is reported and kept, and the process's other agents fly on."""
+    vid = agent.config.vehicle_id
+    try:
+        await agent.run(stop)
+    except* (OSError, TimeoutError, RuntimeError) as group:
+        for exc in _leaves(group):
+            failures.append(RuntimeError(f"vehicle {vid}: {exc}"))
+            log.error("vehicle %d: agent failed: %s; the other agents fly on", vid, exc)
+
+
+def _leaves(group: BaseExceptionGroup[Exception]) -> list[Exception]:
+    """The exceptions of a (nested) exception group."""
+    return [
+        leaf
+        for exc in group.exceptions
+        for leaf in (_leaves(exc) if isinstance(exc, BaseExceptionGroup) else [exc])
+    ]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -241,8 +275,8 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     failures: list[BaseException] = []
     try:
-        asyncio.run(_main(agents))
-    except* (OSError, TimeoutError, RuntimeError) as group:
+        failures.extend(asyncio.run(_main(agents)))
+    except* (OSError, TimeoutError, RuntimeError) as group:  # the bus sessions
         failures.extend(group.exceptions)
     for failure in failures:
         print(f"swarm agent: error: {failure}", file=sys.stderr)

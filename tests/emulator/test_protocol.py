@@ -256,6 +256,25 @@ def test_ardupilot_ignores_setpoints_while_landed() -> None:
     assert b.height(0) == 0.0 and b.em.vehicles[0].setpoints_ignored == 1
 
 
+def test_ardupilot_setpoint_before_liftoff_cancels_the_takeoff_and_disarms() -> None:
+    """As ArduCopter: a velocity setpoint right after NAV_TAKEOFF's ACK (before the vehicle
+    has left the ground) cancels the take-off; velocity control keeps a landed vehicle on
+    the ground, and it disarms after DISARM_DELAY. Sent after lift-off, it is flown."""
+    b = Bench(count=2)
+    b.run(1.0)
+    for i in (0, 1):
+        assert b.command(i, 176, 1, 4) == ACCEPTED and b.command(i, 400, 1) == ACCEPTED
+        assert b.command(i, 22, 0, 0, 0, 0, 0, 0, 3) == ACCEPTED
+    b.local(0, VEL_MASK, vel=(0.0, 0.0, -1.0))  # climb at once: vehicle 0 stays landed
+    b.run_until(lambda: b.height(1) > 1.0, 5.0)
+    b.local(1, VEL_MASK, vel=(1.0, 0.0, 0.0))  # in the air: flown
+    b.run(2.0)
+    assert b.height(0) < 0.05 and b.em.vehicles[0].armed
+    assert b.height(1) > 1.0 and b.fleet.v[1, 1] > 0.5  # north 1 m/s (ENU y)
+    b.run(b.em.vehicles[0].auto_disarm_delay())
+    assert not b.em.vehicles[0].armed and b.em.vehicles[1].armed
+
+
 def test_command_int_takeoff_and_set_mode_message() -> None:
     b = Bench(count=1)
     b.run(1.0)

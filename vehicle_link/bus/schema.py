@@ -48,6 +48,7 @@ STATUSES: Final = (
     "holding",
     "landing",
     "landed",
+    "override",  # a pilot or the autopilot's own failsafe flies the vehicle in another mode
     "link-lost",
     "stopped",
 )
