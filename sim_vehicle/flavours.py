@@ -165,6 +165,7 @@ ARDUPILOT = Flavour(
         "LAND_SPEED": Param(50.0),  # cm/s, final descent
         "RTL_ALT": Param(1500.0),  # cm above home
         "FS_GCS_ENABLE": Param(0, _INT),  # failsafe action on GCS loss (0 disabled)
+        "SYSID_MYGCS": Param(255, _INT),  # the GCS it watches (newer firmware: MAV_GCS_SYSID)
         "FS_OPTIONS": Param(0, _INT),
         "DISARM_DELAY": Param(10, _INT),  # s armed on the ground before auto-disarm (0 off)
         "BATT_CAPACITY": Param(5000, _INT),  # mAh

@@ -31,7 +31,7 @@ from vehicle_link.autopilot import (
     UnsupportedAutopilotError,
     result_name,
 )
-from vehicle_link.mavlink_io import RESULT_TIMEOUT, Message
+from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, Message
 
 
 class Status(StrEnum):
@@ -59,11 +59,13 @@ class Check:
 @dataclass(frozen=True)
 class Needs:
     """What the agent needs of a vehicle: message name -> Hz (the streams it asks for),
-    its control rate (Hz) and its command timeout t_cmd (s)."""
+    its control rate (Hz), its command timeout t_cmd (s) and the MAVLink system id of its
+    links (the ground station an ArduPilot GCS failsafe must watch)."""
 
     rates: Mapping[str, float]
     control_rate: float
     t_cmd: float
+    sysid: int = LinkConfig.source_system
 
 
 @dataclass
@@ -135,10 +137,15 @@ OFFBOARD_LOSS_MAX = 1.0
 #: A clock offset warns from this many ms; it fails from half the agent's t_cmd.
 CLOCK_WARN_MS = 100.0
 
-FAILSAFE_PARAMS: dict[str, tuple[str, ...]] = {
-    ArduPilot.name: ("GUID_TIMEOUT", "FS_GCS_ENABLE"),
-    PX4.name: ("COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
+#: The failsafe parameters read back, one row each, under every name the firmware may give
+#: it (the newer first): ArduPilot's newer firmware (e.g. 4.8.0-dev) names SYSID_MYGCS
+#: MAV_GCS_SYSID (and SYSID_THISMAV MAV_SYSID).
+FAILSAFE_PARAMS: dict[str, tuple[tuple[str, ...], ...]] = {
+    ArduPilot.name: (("GUID_TIMEOUT",), ("FS_GCS_ENABLE",), ("MAV_GCS_SYSID", "SYSID_MYGCS")),
+    PX4.name: (("COM_OF_LOSS_T",), ("COM_OBL_RC_ACT",)),
 }
+#: The names of ArduPilot's GCS system id (MAV_GCS_SYSID, SYSID_MYGCS).
+GCS_SYSID_PARAMS = FAILSAFE_PARAMS[ArduPilot.name][2]
 #: The estimator report each autopilot sends (asked for with MAV_CMD_REQUEST_MESSAGE).
 ESTIMATOR_MESSAGE: dict[str, tuple[str, int]] = {
     ArduPilot.name: ("EKF_STATUS_REPORT", mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
@@ -165,8 +172,14 @@ OFFBOARD_LOSS_ACTIONS = {
     6: "terminate",
     7: "disarm",
 }
-#: COM_OBL_RC_ACT values that leave the vehicle to a pilot or drop it.
-RISKY_OFFBOARD_LOSS = {2, 6, 7}
+#: The only COM_OBL_RC_ACT values that keep each vehicle where it is (land, hold); the
+#: others hand it to a pilot, drop it or return it.
+SAFE_OFFBOARD_LOSS = {4, 5}
+#: COM_OBL_RC_ACT values that need RC (the manual modes): without it PX4 returns instead.
+RC_OFFBOARD_LOSS = {0, 1, 2}
+OFFBOARD_LOSS_RETURN = 3
+#: What PX4's return does to a formation.
+PX4_RETURN = "every vehicle climbs to RTL_RETURN_ALT (30 m by default) and flies to its own home"
 
 _CAP_SET_POSITION_TARGET_LOCAL_NED = mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 _CAP_MAVLINK2 = mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -182,7 +195,10 @@ _ESTIMATE_NEEDED = {
     32: "absolute vertical position",
 }
 _EKF_BAD = {128: "constant position mode", 1024: "uninitialised", 32768: "GPS glitching"}
-_ESTIMATOR_BAD = {128: "constant position mode", 1024: "GPS glitch", 2048: "accelerometer error"}
+#: ESTIMATOR_STATUS (common.xml ESTIMATOR_STATUS_FLAGS): only these two mean trouble. PX4
+#: also sets ESTIMATOR_CONST_POS_MODE (128) at rest with a good absolute position (1023,
+#: every flag up to PRED_POS_HORIZ_ABS); without a position the needed flags are missing.
+_ESTIMATOR_BAD = {1024: "GPS glitch", 2048: "accelerometer error"}
 #: SYS_STATUS sensors that say whether the position estimate is ready.
 _HEALTH_BITS = {
     mavlink.MAV_SYS_STATUS_AHRS: "AHRS",
@@ -387,10 +403,20 @@ def judge_param(name: str, value: float, needs: Needs) -> tuple[Status, str]:
             return Status.WARN, f"0 ({what}): losing the agent's link triggers nothing"
         return (Status.PASS if action in FS_GCS_ACTIONS else Status.WARN), f"{action} ({what})"
     if name == "COM_OBL_RC_ACT":
-        what = OFFBOARD_LOSS_ACTIONS.get(action, "unknown action")
-        if action in RISKY_OFFBOARD_LOSS or action not in OFFBOARD_LOSS_ACTIONS:
-            return Status.WARN, f"{action} ({what}) on offboard loss"
-        return Status.PASS, f"{action} ({what}) on offboard loss"
+        shown = f"{action} ({OFFBOARD_LOSS_ACTIONS.get(action, 'unknown action')}) on offboard loss"
+        if action in RC_OFFBOARD_LOSS:
+            shown += f"; without RC PX4 returns instead: {PX4_RETURN}"
+        elif action == OFFBOARD_LOSS_RETURN:
+            shown += f": {PX4_RETURN}"
+        return (Status.PASS if action in SAFE_OFFBOARD_LOSS else Status.WARN), shown
+    if name in GCS_SYSID_PARAMS:
+        if action != needs.sysid:
+            return Status.WARN, (
+                f"{value:g}, not the agent's system id {needs.sysid}: the GCS failsafe "
+                "(FS_GCS_ENABLE) watches another ground station's heartbeats, so losing the "
+                "agent triggers nothing"
+            )
+        return Status.PASS, f"{action} (the agent's system id)"
     return Status.PASS, f"{value:g}"
 
 
@@ -402,11 +428,13 @@ def check_params(p: VehicleProbe, needs: Needs) -> list[Check]:
         return []
     bytewise = params_bytewise(profile, p.version)
     rows = []
-    for name in FAILSAFE_PARAMS.get(profile.name, ()):
-        read = p.params.get(name)
-        if read is None:
-            rows.append(Check(p.vehicle_id, name, Status.WARN, "not read back (no PARAM_VALUE)"))
+    for names in FAILSAFE_PARAMS.get(profile.name, ()):
+        found = [(name, read) for name in names if (read := p.params.get(name)) is not None]
+        if not found:
+            shown = " / ".join(names)
+            rows.append(Check(p.vehicle_id, shown, Status.WARN, "not read back (no PARAM_VALUE)"))
             continue
+        name, read = found[0]
         value = param_value(read[0], read[1], bytewise)
         status, detail = judge_param(name, value, needs)
         rows.append(Check(p.vehicle_id, name, status, detail, value))

@@ -256,7 +256,7 @@ async def _telemetry(
             if msg_id in MEASURED:
                 probe.stream_results[MEASURED[msg_id]] = result
         await asyncio.sleep(SETTLE)
-    names = list(FAILSAFE_PARAMS.get(autopilot.name, ()))
+    names = [name for row in FAILSAFE_PARAMS.get(autopilot.name, ()) for name in row]
     measuring = asyncio.create_task(_measure(link, list(needs.rates), WINDOW))
     values = await asyncio.gather(*(_read_param(link, name, tries) for name in names))
     probe.rates, probe.window = await measuring, WINDOW

@@ -12,6 +12,7 @@ import struct
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink import mavutil
@@ -76,12 +77,48 @@ def _probe(autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, **fields: objec
         ("COM_OF_LOSS_T", 1.0, Status.PASS),
         ("COM_OF_LOSS_T", 2.5, Status.WARN),
         ("COM_OBL_RC_ACT", 4, Status.PASS),
+        ("COM_OBL_RC_ACT", 5, Status.PASS),
         ("COM_OBL_RC_ACT", 6, Status.WARN),  # terminate
         ("COM_OBL_RC_ACT", 2, Status.WARN),  # manual: needs a pilot
+        ("COM_OBL_RC_ACT", 0, Status.WARN),  # PX4's default: position mode, without RC RTL
+        ("COM_OBL_RC_ACT", 3, Status.WARN),  # RTL
+        ("MAV_GCS_SYSID", 250, Status.PASS),  # the agent's system id
+        ("MAV_GCS_SYSID", 255, Status.WARN),  # ArduPilot's default
+        ("SYSID_MYGCS", 250, Status.PASS),
+        ("SYSID_MYGCS", 255, Status.WARN),
     ],
 )
 def test_failsafe_parameter_verdicts(name: str, value: float, status: Status) -> None:
     assert judge_param(name, value, NEEDS)[0] is status
+
+
+def test_an_offboard_loss_that_returns_says_so() -> None:
+    """PX4's default COM_OBL_RC_ACT 0 (position mode) needs RC: without it PX4 returns,
+    every vehicle climbing to RTL_RETURN_ALT on its way to its own home."""
+    for value in (0, 3):
+        status, detail = judge_param("COM_OBL_RC_ACT", value, NEEDS)
+        assert status is Status.WARN
+        assert "climbs to RTL_RETURN_ALT (30 m by default)" in detail and "own home" in detail
+    assert "without RC PX4 returns instead" in judge_param("COM_OBL_RC_ACT", 0, NEEDS)[1]
+
+
+def test_the_gcs_system_id_is_read_under_either_name() -> None:
+    """MAV_GCS_SYSID (newer ArduPilot) or SYSID_MYGCS (older), whichever the vehicle
+    answers for; it must be the agent's system id (250), or the GCS failsafe watches
+    another ground station."""
+    int32 = mavlink.MAV_PARAM_TYPE_INT32
+
+    def row(params: dict[str, tuple[float, int] | None]) -> Check:
+        checks = vehicle_checks(_probe(params=params), NEEDS)
+        return next(c for c in checks if "SYSID" in c.name)
+
+    newer = row({"MAV_GCS_SYSID": (250.0, int32), "SYSID_MYGCS": None})
+    assert (newer.name, newer.status, newer.value) == ("MAV_GCS_SYSID", Status.PASS, 250.0)
+    older = row({"MAV_GCS_SYSID": None, "SYSID_MYGCS": (255.0, int32)})
+    assert (older.name, older.status) == ("SYSID_MYGCS", Status.WARN)
+    assert "agent's system id 250" in older.detail and "another ground station" in older.detail
+    neither = row({"MAV_GCS_SYSID": None, "SYSID_MYGCS": None})
+    assert (neither.name, neither.status) == ("MAV_GCS_SYSID / SYSID_MYGCS", Status.WARN)
 
 
 def test_integer_parameters_are_decoded_as_the_autopilot_encodes_them() -> None:
@@ -141,8 +178,26 @@ def test_gps_and_estimate_from_what_the_autopilot_reports() -> None:
     assert unreported.status is Status.WARN and unreported.detail.startswith("not reported")
 
 
+def test_px4_at_rest_has_a_good_estimate() -> None:
+    """PX4 at rest reports ESTIMATOR_STATUS flags 1023: every good flag and
+    ESTIMATOR_CONST_POS_MODE (128). Only GPS glitch (1024), accelerometer error (2048) or a
+    missing needed flag fail."""
+
+    def estimate(flags: int) -> Check:
+        status = mavlink.MAVLink_estimator_status_message(0, flags, 0, 0, 0, 0, 0, 0, 0, 0)
+        return doctor.check_estimate(_probe(mavlink.MAV_AUTOPILOT_PX4, estimator=status))
+
+    at_rest = estimate(1023)
+    assert at_rest.status is Status.PASS and at_rest.value == 1023.0
+    assert "GPS glitch" in estimate(1023 | 1024).detail
+    assert estimate(1023 | 2048).detail == "ESTIMATOR_STATUS: accelerometer error"
+    no_position = estimate(1 | 2 | 4 | 32 | 128)  # constant position mode, no aiding
+    assert no_position.status is Status.FAIL
+    assert no_position.detail == "ESTIMATOR_STATUS: no absolute horizontal position"
+
+
 def test_signing_verdicts() -> None:
-    def signing(**fields: object) -> Check | None:
+    def signing(**fields: Any) -> Check | None:
         return doctor.check_signing(_probe(**fields))
 
     assert signing().status is Status.PASS  # type: ignore[union-attr]
@@ -229,9 +284,11 @@ def test_emulated_vehicles_pass_and_an_absent_one_fails(flavour: str) -> None:
         ):
             assert got[name].status is Status.PASS, got[name]
         assert got["autopilot"].detail.startswith(flavour)
-        params = doctor.FAILSAFE_PARAMS[flavour]
-        assert all(got[p].status is not Status.FAIL for p in params)
-        assert got[params[0]].status is Status.PASS  # the stock defaults
+        params = [
+            next(got[n] for n in names if n in got) for names in doctor.FAILSAFE_PARAMS[flavour]
+        ]
+        assert all(p.status is not Status.FAIL for p in params)
+        assert params[0].status is Status.PASS  # the stock defaults
     absent = rows(checks, 3)
     assert list(absent) == ["heartbeat"] and absent["heartbeat"].status is Status.FAIL
     assert doctor.exit_status(checks) == 1
@@ -253,17 +310,24 @@ def _set_param(url: str, name: str, value: float) -> float:
         conn.close()
 
 
-async def _risky_guid_timeout() -> list[Check]:
+async def _set_by_a_ground_station() -> tuple[list[Check], list[Check]]:
+    """The doctor on the stock parameters, then after a ground station set a risky
+    GUID_TIMEOUT and the agent's system id as the GCS to watch."""
     async with serving("ardupilot") as (_, urls):
+        stock = await diagnose(_targets(urls), NEEDS, None, MISSION, 5.0)
         assert await asyncio.to_thread(_set_param, urls[0], "GUID_TIMEOUT", 30.0) == 30.0
-        return await diagnose(_targets(urls), NEEDS, None, MISSION, 5.0)
+        assert await asyncio.to_thread(_set_param, urls[0], "SYSID_MYGCS", 250.0) == 250.0
+        return stock, await diagnose(_targets(urls), NEEDS, None, MISSION, 5.0)
 
 
-def test_a_risky_guid_timeout_set_by_a_ground_station_warns() -> None:
-    checks = asyncio.run(_risky_guid_timeout())
+def test_parameters_set_by_a_ground_station_are_read_back() -> None:
+    stock, checks = asyncio.run(_set_by_a_ground_station())
+    gcs = rows(stock, 1)["SYSID_MYGCS"]  # the emulated 4.6 firmware's name, default 255
+    assert gcs.status is Status.WARN and gcs.value == 255.0
     row = rows(checks, 1)["GUID_TIMEOUT"]
     assert row.status is Status.WARN and row.value == 30.0
     assert "30 s" in row.detail
+    assert rows(checks, 1)["SYSID_MYGCS"].status is Status.PASS
     assert doctor.exit_status(checks) == 0  # a warning, not a failure
 
 
