@@ -20,7 +20,9 @@ from gcs import command as gcs_command
 from gcs import plot as plot_command
 from gcs import replay as replay_command
 from gcs.progress import LazyProgress
+from sim_vehicle import camera_command, sitl_command
 from sim_vehicle import command as emulate_command
+from sim_vehicle.sitl import VEHICLES
 from vehicle_link import command as agent_command
 from vehicle_link import doctor_command
 from vehicle_link.bus import router as router_command
@@ -82,7 +84,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
-    from gcs.up import ChildFailedError, UpOptions, up
+    from gcs.up import UpOptions, up
+    from vehicle_link.processes import ChildFailedError
 
     try:
         options = UpOptions(
@@ -93,6 +96,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
             flavour=args.flavour,
             join_timeout=args.join_timeout,
             keys=args.keys,
+            vehicles=args.vehicles,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None
@@ -156,6 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
     emulate_command.add_arguments(p_emu)
     p_emu.set_defaults(func=emulate_command.run)
 
+    p_camera = sub.add_parser("camera", help="simulated tracking cameras on real autopilots (SITL)")
+    camera_command.add_arguments(p_camera)
+    p_camera.set_defaults(func=camera_command.run)
+
+    p_sitl = sub.add_parser("sitl", help="run a mission's vehicles as real SITL autopilots")
+    sitl_command.add_arguments(p_sitl)
+    p_sitl.set_defaults(func=sitl_command.run)
+
     p_up = sub.add_parser(
         "up", help="fly a scenario end to end: emulator, agents and ground station on loopback"
     )
@@ -163,9 +175,23 @@ def build_parser() -> argparse.ArgumentParser:
     p_up.add_argument("--out", default="runs", help="parent of the flight folder (default runs)")
     p_up.add_argument("--seed", type=int, default=0, help="emulator random seed (default 0)")
     p_up.add_argument("--duration", type=float, help="s flown in formation (default: scenario's)")
-    p_up.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
     p_up.add_argument(
-        "--join-timeout", type=float, default=90.0, help="s allowed to take off and join"
+        "--vehicles",
+        choices=VEHICLES,
+        default="emulator",
+        help="what the agents fly: the emulator (default), or real SITL autopilots started "
+        "by `swarm sitl` with `swarm camera` as their tracking cameras",
+    )
+    p_up.add_argument(
+        "--flavour",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="the emulator's autopilot flavour (default ardupilot)",
+    )
+    p_up.add_argument(
+        "--join-timeout",
+        type=float,
+        help="s allowed to take off and join (default 90; 240 on SITL, whose EKF needs GPS first)",
     )
     p_up.add_argument(
         "--keys",

@@ -17,7 +17,8 @@ All positions are in the mission frame (local ENU: x east, y north, z up), metre
 (d) Thomson energy ratio as E/E_min - 1 (log scale, clipped at 1e-6); below it the minimum
     inter-drone distance and, with obstacles, the minimum drone-to-box clearance (< 0: inside).
 The settle time (a flown run's end-to-end one), when there is one, is a vertical line in
-(c) and (d).
+(c) and (d). What a flight's log lacks (NaN: the target, the formation centre, a vehicle's
+states) is left out of every panel, and a panel with nothing to show says n/a.
 """
 
 from __future__ import annotations
@@ -51,20 +52,28 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
 
 def _settle(m: Mapping[str, Any]) -> tuple[float | None, str]:
     """The settle time to show and how it was measured: a flown run's end-to-end one
-    (around the estimate, gcs.flight), else the headless one."""
-    if "settle_time_end_to_end" in m:
-        return m["settle_time_end_to_end"], " (end to end)"
+    (around the estimate, gcs.flight) where it has one, else the headless one."""
+    key = "settle_time_end_to_end"
+    if key in m and key not in m.get("unavailable", {}):
+        return m[key], " (end to end)"
     return m.get("settle_time"), ""
 
 
-def _title(traj: Trajectory, m: Mapping[str, Any]) -> str:
+def _settle_text(m: Mapping[str, Any]) -> str:
     settle, how = _settle(m)
+    if settle is not None:
+        return f"settle time{how} {settle:.1f} s"
+    unknown = {"settle_time", "settle_time_end_to_end"} & set(m.get("unavailable", {}))
+    return f"settle time{how} {'unknown' if unknown else 'not settled'}"
+
+
+def _title(traj: Trajectory, m: Mapping[str, Any]) -> str:
     return (
         f"{traj.scenario}: N = {traj.p.shape[1]}, "
         f"orbit error mean {_fmt(m.get('orbit_radius_error_mean'), '.3f', ' m')}, "
         f"E/E_min {_fmt(m.get('thomson_energy_ratio'), '.4f')}, "
         f"min separation {_fmt(m.get('min_separation'), '.2f', ' m')}, "
-        f"settle time{how} {'not settled' if settle is None else f'{settle:.1f} s'}"
+        f"{_settle_text(m)}"
     )
 
 
@@ -78,7 +87,12 @@ def _marker(member: bool) -> dict[str, Any]:
     return {"marker": "o", "s": 30} if member else {"marker": "*", "s": 150}
 
 
-def _top_view(ax: Axes, traj: Trajectory, colours: list[Any]) -> None:
+def _known(x: Array) -> bool:
+    """Whether a series has any sample that is a number (a flight's log may lack it)."""
+    return bool(np.isfinite(x).any())
+
+
+def _top_view(ax: Axes, traj: Trajectory, colours: list[Any], target: str) -> None:
     ab = obstacle_ellipse(traj.obstacle_half_extents, traj.margin)
     for k, (c, h) in enumerate(zip(traj.obstacle_centres, traj.obstacle_half_extents, strict=True)):
         box = Rectangle((c[0] - h[0], c[1] - h[1]), 2 * h[0], 2 * h[1], **GREY)
@@ -86,15 +100,19 @@ def _top_view(ax: Axes, traj: Trajectory, colours: list[Any]) -> None:
         ring = Ellipse((c[0], c[1]), 2 * ab[k, 0], 2 * ab[k, 1], fill=False, ls="--", ec="0.3")
         ax.add_patch(ring).set_label("avoidance ellipse (+ margin)" if k == 0 else None)
     pt, n = traj.p_t, traj.p.shape[1]
-    orbit = Circle((pt[-1, 0], pt[-1, 1]), traj.r_d, fill=False, ls=":", ec="r", lw=1.8, zorder=4)
-    ax.add_patch(orbit).set_label(f"desired orbit, r_d = {traj.r_d:g} m")
-    ax.plot(pt[:, 0], pt[:, 1], "r-", lw=1.5, label="target (ground truth)")
-    ax.plot(*pt[0, :2], "ro", ms=10, mfc="none", label="target start")
-    ax.plot(*pt[-1, :2], "rs", ms=6, label="target end")
-    ax.plot(traj.p_c[:, 0], traj.p_c[:, 1], "--", color="0.2", lw=0.9, label="formation centre")
+    if _known(pt):
+        ring = Circle((pt[-1, 0], pt[-1, 1]), traj.r_d, fill=False, ls=":", ec="r", lw=1.8)
+        ax.add_patch(ring).set(label=f"desired orbit, r_d = {traj.r_d:g} m", zorder=4)
+        ax.plot(pt[:, 0], pt[:, 1], "r-", lw=1.5, label=f"target ({target})")
+        ax.plot(*pt[0, :2], "ro", ms=10, mfc="none", label="target start")
+        ax.plot(*pt[-1, :2], "rs", ms=6, label="target end")
+    if _known(traj.p_c):
+        ax.plot(*traj.p_c[:, :2].T, "--", color="0.2", lw=0.9, label="formation centre")
     for i, member in enumerate(traj.sphere):
         name = f"drone {i}" if n <= 8 else ("drones" if i == 0 else None)
         xy = traj.p[:, i, :2]
+        if not _known(xy):
+            continue
         ax.plot(xy[:, 0], xy[:, 1], color=colours[i], lw=0.8, label=name if member else "leader")
         ax.scatter(*xy[-1], color=colours[i], ec="w", lw=0.5, zorder=3, **_marker(member))
     ax.set(xlabel="x east (m)", ylabel="y north (m)", title="(a) top view")
@@ -118,13 +136,15 @@ def _view_3d(ax: Any, traj: Trajectory, colours: list[Any]) -> None:
     members = p[-1, traj.sphere]
     for a, b in combinations(members if len(members) <= 12 else [], 2):
         ax.plot(*np.stack([a, b]).T, color="0.3", lw=0.7)
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
-    unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
-    ball = centre[:, None, None] + r * unit
-    ax.plot_wireframe(*ball, color="0.55", lw=0.4, alpha=0.6)
-    ax.scatter(*centre, color="k", marker="+", s=60)
-    pts = np.concatenate([p.reshape(-1, 3), ball.reshape(3, -1).T])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pts = p.reshape(-1, 3)
+    if _known(centre):
+        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 25), np.linspace(0, np.pi, 13))
+        unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
+        ball = centre[:, None, None] + r * unit
+        ax.plot_wireframe(*ball, color="0.55", lw=0.4, alpha=0.6)
+        ax.scatter(*centre, color="k", marker="+", s=60)
+        pts = np.concatenate([pts, ball.reshape(3, -1).T])
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
     pad = 0.05 * float(np.max(hi - lo)) + 1e-3
     ax.set(xlim=(lo[0] - pad, hi[0] + pad), ylim=(lo[1] - pad, hi[1] + pad))
     ax.set_zlim(lo[2] - pad, hi[2] + pad)
@@ -153,7 +173,8 @@ def _side_view(ax: Axes, traj: Trajectory, colours: list[Any]) -> None:
 
 
 def _distances(traj: Trajectory) -> tuple[Array | None, Array | None]:
-    """Minimum inter-drone distance (T,) and minimum obstacle clearance (T,), None if n/a."""
+    """Minimum inter-drone distance (T,) and minimum obstacle clearance (T,), None if n/a
+    (or unknown throughout: a vehicle without states)."""
     t_len, n = traj.p.shape[:2]
     sep = clear = None
     if n >= 2:
@@ -162,7 +183,8 @@ def _distances(traj: Trajectory) -> tuple[Array | None, Array | None]:
     if traj.obstacle_centres.shape[0] > 0:
         obs = Obstacles(traj.obstacle_centres, traj.obstacle_half_extents)
         clear = box_signed_distance(traj.p.reshape(-1, 3), obs).reshape(t_len, -1).min(axis=1)
-    return sep, clear
+    known = [x if x is not None and _known(x) else None for x in (sep, clear)]
+    return known[0], known[1]
 
 
 def _finish(axes: list[Axes], settle: float | None) -> None:
@@ -184,23 +206,26 @@ def render_run_figure(traj: Trajectory, metrics: Mapping[str, Any], out_path: Pa
     fig.suptitle(_title(traj, metrics), fontsize=12)
     grid = fig.add_gridspec(2, 3, width_ratios=(1.3, 1.05, 1.0))
     colours = _colours(traj.sphere)
-    _top_view(fig.add_subplot(grid[:, 0]), traj, colours)
+    target = "estimate" if metrics.get("target_source") == "estimate" else "ground truth"
+    _top_view(fig.add_subplot(grid[:, 0]), traj, colours, target)
     _view_3d(fig.add_subplot(grid[0, 1], projection="3d"), traj, colours)
     _side_view(fig.add_subplot(grid[1, 1]), traj, colours)
 
     t, traces = traj.t, error_traces(traj)
     ax_err = fig.add_subplot(grid[0, 2])
-    ax_err.semilogy(t, np.maximum(traces.orbit, LOG_FLOOR), "k-", lw=1, label="orbit |r_t - r_d|")
-    if traces.sphere.shape[1] > 0:
+    ax_err.set_yscale("log")
+    if _known(traces.orbit):
+        ax_err.plot(t, np.maximum(traces.orbit, LOG_FLOOR), "k-", lw=1, label="orbit |r_t - r_d|")
+    if traces.sphere.shape[1] > 0 and _known(traces.sphere):
         worst = np.maximum(traces.sphere.max(axis=1), LOG_FLOOR)
-        ax_err.semilogy(t, worst, "b-", lw=1, label="sphere, max over members")
+        ax_err.plot(t, worst, "b-", lw=1, label="sphere, max over members")
     ax_err.set(xlabel="time (s)", ylabel="error (m)", title="(c) orbit and sphere radius errors")
 
     sep, clear = _distances(traj)
     lower = grid[1, 2].subgridspec(2 if clear is None else 3, 1)
     ax_ratio = fig.add_subplot(lower[0], sharex=ax_err)
     ax_ratio.set_yscale("log")
-    if traces.ratio is not None:
+    if traces.ratio is not None and _known(traces.ratio):
         ax_ratio.plot(t, np.maximum(traces.ratio - 1, LOG_FLOOR), "m-", lw=1, label="E/E_min - 1")
     ax_ratio.set(ylabel="E/E_min - 1", title="(d) Thomson energy ratio, distances")
 

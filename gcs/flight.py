@@ -22,7 +22,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.metrics import ErrorTraces, compute_metrics, error_traces, settle_index
+from gcs.metrics import (
+    ErrorTraces,
+    compute_metrics,
+    error_traces,
+    settle_index,
+    traces_known,
+)
 from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
 from gcs.trajectories import Trajectory
 from vehicle_link.bus.schema import (
@@ -51,6 +57,18 @@ END_TO_END_BANDS = 2.0
 #: time: the estimate's noise moves the orbit error from sample to sample faster than any
 #: formation can follow (single samples 0.1 m out, the mean around 0.02 m).
 SETTLE_WINDOW = 1.0
+#: The metrics that need the target's position, a formed formation (its centre) and every
+#: vehicle's states, and those around the estimate (flights with a truth log).
+_ORBIT_KEYS = ("orbit_radius_error_mean", "orbit_radius_error_max", "settle_time", "settled")
+_SPHERE_KEYS = (
+    "sphere_radius_error_max", "sphere_radius_error_max_per_drone", "thomson_energy_ratio",
+    "thomson_energy_ratio_max_settled", "settle_time", "settled",
+)  # fmt: skip
+_OBSTACLE_KEYS = ("min_obstacle_clearance", "min_ellipse_radius")
+_VS_ESTIMATE_KEYS = (
+    "orbit_radius_error_mean_vs_estimate", "orbit_radius_error_max_vs_estimate",
+    "settle_time_end_to_end",
+)  # fmt: skip
 _KINDS: dict[str, type[Any]] = {
     k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
 }
@@ -173,44 +191,76 @@ def run_start(flight: Flight) -> float | None:
     return max(formed, flight.truth.targets_start)
 
 
-def _series(times: Array, values: Array, at: Array) -> Array:
-    """values (K, 3) at times (K,), linearly interpolated at `at` (T,) -> (T, 3)."""
-    return np.column_stack([np.interp(at, times, values[:, i]) for i in range(values.shape[1])])
+def _series(times: Array, values: Array, at: Array, outside: float | None = None) -> Array:
+    """values (K, D) at times (K,), linearly interpolated at `at` (T,) -> (T, D); before
+    the first and after the last sample the end values, or `outside` if given."""
+    return np.column_stack(
+        [np.interp(at, times, values[:, i], outside, outside) for i in range(values.shape[1])]
+    )
+
+
+def _unknown(size: int) -> Array:
+    """A (size, 3) series of a quantity the log does not have."""
+    return np.full((size, 3), np.nan)
+
+
+def target_source(flight: Flight) -> str | None:
+    """Where the target comes from: "truth" (emulated), "estimate", None (neither)."""
+    if flight.truth is not None:
+        return "truth"
+    return "estimate" if flight.usable_estimates() else None
+
+
+def _target_track(flight: Flight, at: Array) -> tuple[Array, Array]:
+    """The target's position and velocity (T, 3) at bus times at (T,), from the truth, else
+    from the usable estimates (z = 0); NaN if the flight has neither."""
+    if flight.truth is not None:
+        return flight.truth.target_at(at)
+    usable = flight.usable_estimates()
+    if not usable:
+        return _unknown(at.size), _unknown(at.size)
+    est_t = np.array([e.t for e in usable])
+    x = np.array([e.x for e in usable])
+    zeros = np.zeros(at.size)
+    p_t = np.column_stack([_series(est_t, x[:, :2], at), zeros])
+    return p_t, np.column_stack([_series(est_t, x[:, 2:], at), zeros])
 
 
 def flight_trajectory(flight: Flight, duration: float | None = None) -> tuple[Trajectory, float]:
-    """The run as a Trajectory sampled every SAMPLE_PERIOD s from the formation start, and
-    that start (bus time). Raises ValueError if the formation never formed."""
+    """The run as a Trajectory sampled every SAMPLE_PERIOD s from its start, and that start
+    (bus time): the run start, or, when the log has none (no formation formed, or the log
+    ends before the run started), the time from which every vehicle heard from had
+    reported. It ends `duration` s later (default: the scenario's) or where the commands or
+    a vehicle's states end. What the log lacks is NaN: the target without truth and
+    estimates, the centre without a formation, the vehicles that sent no state (outside
+    their first and last). Raises ValueError if none did."""
     s = flight.scenario
+    heard = [states for states in flight.states.values() if states]
+    if not heard:
+        raise ValueError("no vehicle state in the log")
+    ends = [states[-1].t for states in heard]
+    if flight.commands:
+        ends.append(flight.commands[-1].t)
+    last = min(ends)
     t0 = run_start(flight)
-    if t0 is None:
-        raise ValueError("the formation never formed (no command with every member)")
-    missing = [i + 1 for i in range(s.n_vehicles) if not flight.states.get(i + 1)]
-    if missing:
-        raise ValueError(f"no state from vehicle(s) {missing}")
-    last = min(
-        flight.commands[-1].t, *(states[-1].t for states in flight.states.values() if states)
-    )
-    end = min(t0 + (duration if duration is not None else s.duration), last)
+    formed = t0 is not None and t0 <= last
+    if t0 is None or not formed:
+        t0 = max(states[0].t for states in heard)
+    end = max(min(t0 + (duration if duration is not None else s.duration), last), t0)
     steps = np.arange(int((end - t0) / SAMPLE_PERIOD + 1e-6) + 1, dtype=float)
     grid: Array = t0 + SAMPLE_PERIOD * steps
-    p = np.empty((grid.size, s.n_vehicles, 3))
-    v = np.empty_like(p)
-    for i in range(s.n_vehicles):
-        states = flight.states[i + 1]
-        times = np.array([x.t for x in states])
-        p[:, i] = _series(times, np.array([x.p for x in states]), grid)
-        v[:, i] = _series(times, np.array([x.v for x in states]), grid)
-    cmd_t = np.array([c.t for c in flight.commands])
-    p_c = _series(cmd_t, np.array([c.centre for c in flight.commands]), grid)
-    if flight.truth is not None:
-        p_t, v_t = flight.truth.target_at(grid)
-    else:
-        usable = flight.usable_estimates()
-        est_t = np.array([e.t for e in usable])
-        x = np.array([e.x for e in usable])
-        p_t = np.column_stack([_series(est_t, x[:, :2], grid), np.full(grid.size, 0.0)])
-        v_t = np.column_stack([_series(est_t, x[:, 2:], grid), np.zeros(grid.size)])
+    p = np.full((grid.size, s.n_vehicles, 3), np.nan)
+    v = np.full_like(p, np.nan)
+    for vid, states in flight.states.items():
+        if states and 1 <= vid <= s.n_vehicles:
+            times = np.array([x.t for x in states])
+            p[:, vid - 1] = _series(times, np.array([x.p for x in states]), grid, np.nan)
+            v[:, vid - 1] = _series(times, np.array([x.v for x in states]), grid, np.nan)
+    p_c = _unknown(grid.size)
+    if formed:
+        cmd_t = np.array([c.t for c in flight.commands])
+        p_c = _series(cmd_t, np.array([c.centre for c in flight.commands]), grid, np.nan)
+    p_t, v_t = _target_track(flight, grid)
     obstacles = s.obstacle_set()
     trajectory = Trajectory(
         t=grid - t0,
@@ -272,6 +322,51 @@ def end_to_end_bands(tol: MetricsConfig) -> MetricsConfig:
     )  # fmt: skip
 
 
+def _why_not_formed(flight: Flight) -> str:
+    if not flight.commands:
+        return "no formation command in the log"
+    if run_start(flight) is None:
+        return "the formation never formed (no command with every sphere member)"
+    return "the log ends before the run started"
+
+
+def _causes(flight: Flight, formed: bool) -> list[tuple[str, tuple[str, ...]]]:
+    """What the flight lacks, each with the metrics it leaves unmeasured."""
+    causes: list[tuple[str, tuple[str, ...]]] = []
+    if target_source(flight) is None:
+        causes.append(("no target position: no truth log and no usable estimate", _ORBIT_KEYS))
+    if not formed:
+        keys = (*_ORBIT_KEYS, *_SPHERE_KEYS, *_VS_ESTIMATE_KEYS, "formation_start_utc")
+        causes.append((_why_not_formed(flight), keys))
+    s = flight.scenario
+    silent = [vid for vid in range(1, s.n_vehicles + 1) if not flight.states.get(vid)]
+    if silent:
+        member = any(s.sphere_members()[vid - 1] for vid in silent)
+        keys = (
+            "min_separation",
+            *(_OBSTACLE_KEYS if s.obstacles else ()),
+            *((*_SPHERE_KEYS, *_VS_ESTIMATE_KEYS) if member else ()),
+        )
+        causes.append((f"no state from vehicle(s) {silent}", keys))
+    if flight.truth is None:
+        causes.append(("no truth log (the run was not emulated)", ("target_rmse",)))
+    causes.append(("no usable target estimate during the run", ("target_rmse", *_VS_ESTIMATE_KEYS)))
+    return causes
+
+
+def _unavailable(
+    metrics: dict[str, Any], causes: list[tuple[str, tuple[str, ...]]]
+) -> dict[str, str]:
+    """metric -> why it is null (or, for a list, has nulls): the first cause that needs it."""
+    out: dict[str, str] = {}
+    for reason, keys in causes:
+        for key in keys:
+            value = metrics.get(key)
+            if key in metrics and (value is None or (isinstance(value, list) and None in value)):
+                out.setdefault(key, reason)
+    return out
+
+
 def flight_metrics(
     flight: Flight, duration: float | None = None
 ) -> tuple[dict[str, Any], Trajectory]:
@@ -279,12 +374,17 @@ def flight_metrics(
     orbit errors around the estimated target (what the formation steers by; the plain ones
     are around the truth when emulated) and the settle time around it: the errors'
     SETTLE_WINDOW running means in the end-to-end bands (`end_to_end_bands`; the estimate
-    moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, and
-    the run start (bus UTC s); and the trajectory behind them."""
+    moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, the
+    run start and the trajectory's t = 0 (bus UTC s); and the trajectory behind them. A
+    metric the flight lacks an input for is null, `unavailable` says why (metric -> reason;
+    a settle time is then unknown, not "not settled")."""
     trajectory, t0 = flight_trajectory(flight, duration)
+    formed = run_start(flight) == t0  # else flight_trajectory fell back to the first states
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
     usable = flight.usable_estimates()
-    if flight.truth is not None and usable:  # the orbit the swarm flew, around what it
+    if flight.truth is not None and not usable:
+        metrics.update(dict.fromkeys(_VS_ESTIMATE_KEYS))
+    elif flight.truth is not None:  # the orbit the swarm flew, around what it
         est_t = np.array([e.t for e in usable])  # believed the target was
         x = np.array([e.x for e in usable])
         at = trajectory.t + t0
@@ -295,16 +395,19 @@ def flight_metrics(
         metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
         metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
         traces = smoothed(error_traces(believed), round(SETTLE_WINDOW / SAMPLE_PERIOD))
-        settled = settle_index(traces, end_to_end_bands(flight.scenario.metrics))
+        known = traces_known(traces)
+        settled = settle_index(traces, end_to_end_bands(flight.scenario.metrics)) if known else None
         metrics["settle_time_end_to_end"] = None if settled is None else float(believed.t[settled])
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,
         target_rmse=target_rmse(flight, t0, t0 + float(trajectory.t[-1])),
-        target_source="truth" if flight.truth is not None else "estimate",
+        target_source=target_source(flight),
         bus_drops=dict(flight.drops),
-        formation_start_utc=t0,
+        formation_start_utc=t0 if formed else None,
+        trajectory_start_utc=t0,
     )
+    metrics["unavailable"] = _unavailable(metrics, _causes(flight, formed))
     return metrics, trajectory
 
 

@@ -8,7 +8,16 @@ Definitions (all distances in metres, times in seconds):
   and ρ <= ratio_tol hold until the end; the "settled part" is the run from then on. An
   unsettled run reports settle_time = null and its settled-part metrics over the last 20 %;
 * min_obstacle_clearance: smallest signed distance of any drone to any box (< 0: inside);
-* setpoint_clips: setpoints that any envelope stage changed.
+* setpoint_clips: setpoints that any envelope stage changed;
+* last_*: the formation over the run's last LAST_WINDOW s (all of it if shorter): sphere
+  error mean and 95th percentile over every member and sample, Thomson ratio mean, the
+  members' centroid offset |mean_n p_n - p_c| mean (how far the drones trail the commanded
+  centre) and the smallest pairwise distance.
+
+A trajectory may lack an input (NaN: a flight without a target position, a formation
+centre or some vehicle's states); every metric that needs it is then null, and so are
+settle_time and settled (whether the run settled is unknown), the settled part being the
+last 20 %.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ from vehicle_link.mission.schema import MetricsConfig
 
 Array = NDArray[np.float64]
 UNSETTLED_TAIL = 0.2
+LAST_WINDOW = 60.0
 
 
 @dataclass(frozen=True)
@@ -44,12 +54,27 @@ class ErrorTraces:
 
 
 def error_traces(traj: Trajectory) -> ErrorTraces:
+    """The traces of a trajectory; NaN at the samples where an input they need is NaN."""
     rel = traj.p_c[:, :2] - traj.p_t[:, :2]
     orbit = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - traj.r_d)
     members = traj.p[:, traj.sphere, :]
     dist = np.linalg.norm(members - traj.p_c[:, None, :], axis=-1)
     ratio = thomson_ratio(members, traj.p_c) if members.shape[1] > 0 else None
+    if ratio is not None:
+        known = np.isfinite(members).all(axis=(1, 2)) & np.isfinite(traj.p_c).all(axis=1)
+        ratio = np.where(known, ratio, np.nan)
     return ErrorTraces(orbit=orbit, sphere=np.abs(dist - traj.r_a), ratio=ratio)
+
+
+def traces_known(traces: ErrorTraces) -> bool:
+    """Whether every sample of every trace is a number (else the settle time is unknown)."""
+    parts = [traces.orbit, traces.sphere, *(() if traces.ratio is None else (traces.ratio,))]
+    return all(bool(np.isfinite(x).all()) for x in parts)
+
+
+def _number(x: float | np.floating[Any]) -> float | None:
+    """x as a float, None if it is not finite (an input was missing)."""
+    return float(x) if np.isfinite(x) else None
 
 
 def settle_index(traces: ErrorTraces, tol: MetricsConfig) -> int | None:
@@ -72,14 +97,14 @@ def pairwise_min_distance(p: Array) -> float | None:
     if n < 2:
         return None
     i, j = np.triu_indices(n, k=1)
-    return float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=-1)))
+    return _number(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=-1)))
 
 
 def _obstacle_metrics(traj: Trajectory) -> dict[str, float | None]:
-    if traj.obstacle_centres.shape[0] == 0:
+    flat = traj.p.reshape(-1, 3)
+    if traj.obstacle_centres.shape[0] == 0 or not np.isfinite(flat).all():
         return {"min_obstacle_clearance": None, "min_ellipse_radius": None}
     obstacles = Obstacles(traj.obstacle_centres, traj.obstacle_half_extents)
-    flat = traj.p.reshape(-1, 3)
     clearance = float(np.min(box_signed_distance(flat, obstacles)))
     ab = obstacle_ellipse(obstacles.half_extents, traj.margin)
     rel = flat[:, None, :2] - obstacles.centres[None, :, :2]
@@ -90,32 +115,53 @@ def _obstacle_metrics(traj: Trajectory) -> dict[str, float | None]:
     return {"min_obstacle_clearance": clearance, "min_ellipse_radius": float(np.min(radius))}
 
 
+def last_window_metrics(traj: Trajectory, traces: ErrorTraces) -> dict[str, float | None]:
+    """The last_* metrics (module docstring); None where an input is missing."""
+    last = traj.t >= traj.t[-1] - LAST_WINDOW
+    sphere = traces.sphere[last]
+    members = traj.p[last][:, traj.sphere]
+    known = sphere.size > 0 and bool(np.isfinite(sphere).all())
+    ratio = None if traces.ratio is None else traces.ratio[last]
+    offset = np.linalg.norm(members.mean(axis=1) - traj.p_c[last], axis=-1) if known else None
+    return {
+        "last_window": float(traj.t[-1] - traj.t[last][0]),
+        "last_sphere_radius_error_mean": _number(np.mean(sphere)) if known else None,
+        "last_sphere_radius_error_p95": _number(np.percentile(sphere, 95)) if known else None,
+        "last_thomson_energy_ratio_mean": None if ratio is None else _number(np.mean(ratio)),
+        "last_centroid_offset_mean": None if offset is None else _number(np.mean(offset)),
+        "last_min_separation": pairwise_min_distance(traj.p[last]),
+    }
+
+
 def compute_metrics(traj: Trajectory, tol: MetricsConfig) -> dict[str, Any]:
     """The metrics.json contract (issue #2) plus supporting values."""
     traces = error_traces(traj)
-    idx = settle_index(traces, tol)
+    known = traces_known(traces)
+    idx = settle_index(traces, tol) if known else None
     start = idx if idx is not None else int(len(traj.t) * (1 - UNSETTLED_TAIL))
     sl = slice(start, None)
-    sphere_settled = traces.sphere[sl]
-    per_drone = np.max(sphere_settled, axis=0).tolist() if sphere_settled.shape[1] > 0 else []
+    per_drone = [_number(x) for x in np.max(traces.sphere[sl], axis=0)]
+    measured = [x for x in per_drone if x is not None]
+    sphere_max = max(measured) if measured and len(measured) == len(per_drone) else None
     clips = traj.clips
     by_stage = {c.name.lower(): int(np.count_nonzero(clips & (1 << c.value))) for c in Clip}
     ratio = traces.ratio
     metrics: dict[str, Any] = {
         "scenario": traj.scenario,
         "n_vehicles": int(traj.p.shape[1]),
-        "orbit_radius_error_mean": float(np.mean(traces.orbit[sl])),
-        "orbit_radius_error_max": float(np.max(traces.orbit[sl])),
-        "sphere_radius_error_max": float(max(per_drone)) if per_drone else None,
+        "orbit_radius_error_mean": _number(np.mean(traces.orbit[sl])),
+        "orbit_radius_error_max": _number(np.max(traces.orbit[sl])),
+        "sphere_radius_error_max": sphere_max,
         "sphere_radius_error_max_per_drone": per_drone,
-        "thomson_energy_ratio": float(ratio[-1]) if ratio is not None else None,
-        "thomson_energy_ratio_max_settled": float(np.max(ratio[sl])) if ratio is not None else None,
+        "thomson_energy_ratio": None if ratio is None else _number(ratio[-1]),
+        "thomson_energy_ratio_max_settled": None if ratio is None else _number(np.max(ratio[sl])),
         "min_separation": pairwise_min_distance(traj.p),
         "setpoint_clips": int(np.count_nonzero(clips)),
         "setpoint_clips_by_stage": by_stage,
         "settle_time": float(traj.t[idx]) if idx is not None else None,
-        "settled": idx is not None,
+        "settled": idx is not None if known else None,
         "duration": float(traj.t[-1]),
     }
     metrics.update(_obstacle_metrics(traj))
+    metrics.update(last_window_metrics(traj, traces))
     return metrics

@@ -2,9 +2,10 @@
 
     FOLDER/scenario.toml        the scenario the run flew (a copy of its file)
     FOLDER/bus.jsonl            every bus message and estimate, in arrival order (below)
-    FOLDER/truth.jsonl          ground truth when emulated (sim_vehicle.truth_log)
+    FOLDER/truth.jsonl          ground truth when emulated, or of `swarm camera` on SITL
     FOLDER/tlogs/vehicle-I.tlog each vehicle's MAVLink traffic (pymavlink / MAVProxy tlog)
     FOLDER/logs/NAME.log        each process's output (`swarm up`)
+    FOLDER/sitl/vehicle-I/      each SITL instance's working folder (`swarm up` on SITL)
     FOLDER/metrics.json, trajectories.npz, figure.png   the run's results
 
 bus.jsonl starts with a header {"log": "bus", "schema": 1, "mission": NAME}; then one line
@@ -41,6 +42,7 @@ TRUTH_LOG = "truth.jsonl"
 SCENARIO_FILE = "scenario.toml"
 TLOG_DIR = "tlogs"
 PROCESS_LOG_DIR = "logs"
+SITL_DIR = "sitl"
 
 
 def start_flight_folder(folder: Path, scenario: str | Path) -> None:

@@ -86,6 +86,10 @@ def replay(folder: Path) -> dict[str, Any]:
     metrics["estimate_replay_identical_fraction"] = (
         sum(gap < IDENTICAL for gap in gaps) / len(gaps) if gaps else None
     )
+    if not gaps:
+        why = "the replay gave no usable estimate" if flight.estimates else "no estimate logged"
+        for key in ("estimate_replay_max_difference", "estimate_replay_identical_fraction"):
+            metrics["unavailable"][key] = why
     recorded = folder / "metrics.json"
     if recorded.exists():
         metrics["relative_difference_to_run"] = compare(

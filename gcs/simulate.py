@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.trajectories import Trajectory
-from sim_vehicle.dynamics import gust_step
+from sim_vehicle.dynamics import DelayLine, gust_step
 from sim_vehicle.dynamics import step as vehicle_step
-from vehicle_link.laws.command import velocity_command
+from vehicle_link.laws.command import Command, velocity_command
 from vehicle_link.laws.envelope import Clip
-from vehicle_link.laws.guidance import centre_step
+from vehicle_link.laws.guidance import centre_step, motion_ahead
 from vehicle_link.mission.schema import Scenario
 
 Progress = Callable[[float], None]
@@ -60,6 +60,8 @@ def simulate(
 
     laws = scenario.law_set()
     guidance = scenario.guidance
+    delay = scenario.vehicle.delay
+    late: DelayLine[Command] = DelayLine(round(delay / control_period))
     sphere = scenario.sphere_members()
     target = scenario.targets[0]
     leader = scenario.formation.leader if scenario.formation.mode == "leader" else None
@@ -83,8 +85,10 @@ def simulate(
         if leader is not None:
             p_c = p[leader].copy()
         centre = centre_step(p_c, p_t, v_t, guidance, control_period)
-        command = velocity_command(p, p_c, centre.v_c, sphere, laws, turn, centre.a_c, v)
+        v_ff, a_ff = motion_ahead(centre.v_c, centre.a_c, scenario.vehicle.tracking_lag)
+        command = velocity_command(p, p_c, v_ff, sphere, laws, turn, a_ff, v)
         turn = command.turn
+        answered = late.push(command)  # what the vehicle flies now: `delay` s old
 
         rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t
         rec_p[k], rec_v[k], rec_cmd[k] = p, v, command.v
@@ -94,7 +98,7 @@ def simulate(
         for _ in range(substeps):
             gust = gust_step(gust, scenario.vehicle, dt, rng)
             p, v = vehicle_step(
-                p, v, command.v, scenario.vehicle, dt, scenario.terrain_height, command.a, gust
+                p, v, answered.v, scenario.vehicle, dt, scenario.terrain_height, answered.a, gust
             )
         if leader is None:
             p_c = centre.p_next

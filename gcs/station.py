@@ -245,6 +245,7 @@ class GroundStation:
         v_c, a_c = np.zeros(3), np.zeros(3)  # staging: the centre waits
         if self.started:
             v_c, a_c = self._guide(now, dt, estimate.usable)
+        gains = s.flown_gains()
         command = FormationCommand(
             t=now,
             seq=self._seq,
@@ -252,10 +253,10 @@ class GroundStation:
             v_c=_vec3(v_c),
             a_c=_vec3(a_c),
             members=self.members(now),
-            r_a=s.laws.r_a,
-            k_s=s.laws.k_s,
-            k_r=s.laws.k_r,
-            saturation=s.laws.saturation,
+            r_a=gains.r_a,
+            k_s=gains.k_s,
+            k_r=gains.k_r,
+            saturation=gains.saturation,
             leader=self.leader,
             obstacles=self._obstacles,
         )

@@ -7,6 +7,14 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
               target waits at its start until SIGUSR1, sent when the formation starts)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
 
+or, with `vehicles` a SITL kind, instead of the emulator:
+
+    sitl      `swarm sitl`, one real ArduCopter or PX4 SIH instance per vehicle on the SITL
+              ports (5760 + 10 i, 14540 + i: run it where they are free, e.g. in a network
+              namespace), working folders in sitl/
+    camera    `swarm camera`, the tracking camera of every vehicle (a MAVLink camera
+              component on the autopilot), targets and ground truth as the emulator's
+
 With `keys` (a `swarm keys init` folder of the scenario) every child gets the folder: the
 gcs listens on a tls/ endpoint as `gcs`, each agent joins with its vehicle's certificate,
 each emulated vehicle and its agent's link sign with that vehicle's key; the supervisor
@@ -28,12 +36,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import ctypes
 import json
 import signal
 import sys
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,7 +54,15 @@ from gcs.flight import (
     run_start,
 )
 from gcs.progress import LazyProgress
-from gcs.recording import PROCESS_LOG_DIR, SCENARIO_FILE, TLOG_DIR, TRUTH_LOG, start_flight_folder
+from gcs.recording import (
+    PROCESS_LOG_DIR,
+    SCENARIO_FILE,
+    SITL_DIR,
+    TLOG_DIR,
+    TRUTH_LOG,
+    start_flight_folder,
+)
+from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_VEHICLE, VEHICLES
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -63,8 +77,9 @@ from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.command import LAYOUTS
 from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
 from vehicle_link.loopback import free_port, free_port_block
-from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.loader import load_scenario, with_vehicle_defaults
 from vehicle_link.mission.schema import Scenario
+from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
 #: Seconds a child gets to exit after SIGINT before it is killed.
 STOP_TIMEOUT = 10.0
@@ -72,34 +87,48 @@ STOP_TIMEOUT = 10.0
 LISTEN_TIMEOUT = 20.0
 #: Seconds between reads of the emulator's truth log while waiting for the targets to start.
 TRUTH_POLL = 0.5
-#: Lines of a crashed child's log shown in the error.
-TAIL_LINES = 15
-_PR_SET_PDEATHSIG = 1
-
-
-class ChildFailedError(RuntimeError):
-    """A child process that exited on its own; str() names it and shows its last lines."""
+#: Default s allowed for every vehicle to take off and join: emulated, SITL (a cold
+#: ArduCopter's EKF takes GPS some 40 s after boot, then arming, take-off and staging).
+JOIN_TIMEOUT = (90.0, 240.0)
 
 
 @dataclass(frozen=True)
 class UpOptions:
     """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
-    take off and join the formation; keys: the fleet's keys folder (None: no security)."""
+    take off and join the formation; keys: the fleet's keys folder (None: no security);
+    vehicles: one of VEHICLES (on SITL, `flavour` is the SITL's autopilot)."""
+
+    @property
+    def join_within(self) -> float:
+        """join_timeout, or JOIN_TIMEOUT for the vehicles."""
+        if self.join_timeout is not None:
+            return self.join_timeout
+        return JOIN_TIMEOUT[self.vehicles != "emulator"]
+
+    @property
+    def autopilot(self) -> str:
+        """The autopilot (layout) the agents connect to."""
+        return SITL_AUTOPILOT.get(self.vehicles, self.flavour)
 
     scenario: str
     out: Path = Path("runs")
     seed: int = 0
     duration: float | None = None
     flavour: str = "ardupilot"
-    join_timeout: float = 90.0
+    join_timeout: float | None = None
     keys: Path | None = None
+    vehicles: str = "emulator"
 
     def __post_init__(self) -> None:
         if self.duration is not None and not self.duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {self.duration}")
         if self.flavour not in LAYOUTS:
             raise ValueError(f"flavour: one of {', '.join(LAYOUTS)}, got {self.flavour!r}")
-        if not self.join_timeout > 0:
+        if self.vehicles not in VEHICLES:
+            raise ValueError(f"vehicles: one of {', '.join(VEHICLES)}, got {self.vehicles!r}")
+        if self.vehicles != "emulator" and self.keys is not None:
+            raise ValueError("keys: signing is for emulated vehicles (SITL links are unsigned)")
+        if self.join_timeout is not None and not self.join_timeout > 0:
             raise ValueError(f"join-timeout: must be > 0 s, got {self.join_timeout}")
         if self.keys is not None:  # every key the children will read, before any starts
             scenario = load_scenario(self.scenario)
@@ -110,25 +139,6 @@ class UpOptions:
                     bus_security(self.keys, identity)
                 except ValueError as exc:
                     raise ValueError(f"keys: {exc}") from None
-
-
-def _die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the supervisor dies."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-@dataclass
-class Child:
-    name: str
-    proc: asyncio.subprocess.Process
-    log: Path
-
-    def tail(self) -> str:
-        with contextlib.suppress(OSError):
-            lines = deque(self.log.read_text(errors="replace").splitlines(), TAIL_LINES)
-            return "\n".join(f"  {line}" for line in lines)
-        return "  (no output)"
 
 
 def child_commands(
@@ -146,19 +156,59 @@ def child_commands(
     if options.keys is not None:
         path = str(options.keys.resolve())
         keys, gcs_keys = ["--keys", path], ["--zenoh-keys", path, "--zenoh-identity", GCS]
+    autopilot = options.autopilot
+    if options.vehicles == "emulator":
+        vehicles = {
+            "emulator": [
+                "emulate",
+                "--scenario",
+                mission,
+                "--count",
+                str(scenario.n_vehicles),
+                "--flavour",
+                autopilot,
+                "--base-port",
+                str(base_port),
+                "--seed",
+                str(options.seed),
+                "--truth-log",
+                str(folder / TRUTH_LOG),
+                "--targets-wait-signal",
+                *keys,
+            ],
+        }
+    else:  # the SITL's own ports (5760 + 10 i, 14540 + i): base_port is the layout's
+        vehicles = {
+            "sitl": [
+                "sitl",
+                "--mission",
+                mission,
+                "--autopilot",
+                autopilot,
+                "--workdir",
+                str(folder / SITL_DIR),
+            ],
+            "camera": [
+                "camera",
+                "--mission",
+                mission,
+                "--autopilot",
+                autopilot,
+                "--seed",
+                str(options.seed),
+                "--truth-log",
+                str(folder / TRUTH_LOG),
+                "--targets-wait-signal",
+            ],
+        }
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",
             "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys,
         ],
-        "emulator": [
-            "emulate", "--scenario", mission, "--count", str(scenario.n_vehicles),
-            "--flavour", options.flavour, "--base-port", str(base_port),
-            "--seed", str(options.seed), "--truth-log", str(folder / TRUTH_LOG),
-            "--targets-wait-signal", *keys,
-        ],
+        **vehicles,
         "agents": [
-            "agent", "--all", "--mission", mission, "--layout", options.flavour,
+            "agent", "--all", "--mission", mission, "--layout", autopilot,
             "--base-port", str(base_port), "--zenoh-connect", endpoint,
             "--tlog-dir", str(folder / TLOG_DIR), *keys,
         ],
@@ -183,7 +233,7 @@ class Supervisor:
             proc = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "gcs.cli", *argv,
                 stdin=asyncio.subprocess.DEVNULL, stdout=out, stderr=asyncio.subprocess.STDOUT,
-                preexec_fn=_die_with_parent,
+                preexec_fn=die_with_parent,
             )  # fmt: skip
         child = Child(name, proc, log)
         self.children.append(child)
@@ -195,10 +245,7 @@ class Supervisor:
     async def _watch(self, child: Child) -> None:
         code = await child.proc.wait()
         if not self.stopping and self.failure is None:
-            self.failure = ChildFailedError(
-                f"{child.name} exited with status {code}; last lines of {child.log}:\n"
-                + child.tail()
-            )
+            self.failure = child.failed(code)
             self.failed.set()
 
     async def stop(self) -> None:
@@ -273,8 +320,9 @@ async def fly(options: UpOptions, folder: Path) -> float:
     """Run the scenario with its children, recording into folder; its duration (s)."""
     scenario = load_scenario(folder / SCENARIO_FILE)
     duration = options.duration if options.duration is not None else scenario.duration
-    stride = LAYOUTS[options.flavour][2]
-    base_port = free_port_block(scenario.n_vehicles, stride)
+    _, sitl_port, stride = LAYOUTS[options.autopilot]
+    emulated = options.vehicles == "emulator"
+    base_port = free_port_block(scenario.n_vehicles, stride) if emulated else sitl_port
     endpoint = f"{'tcp' if options.keys is None else 'tls'}/127.0.0.1:{free_port()}"
     security = None if options.keys is None else bus_security(options.keys, GCS)
     commands = child_commands(scenario, folder, options, base_port, endpoint)
@@ -285,7 +333,9 @@ async def fly(options: UpOptions, folder: Path) -> float:
         await supervisor.start("gcs", commands["gcs"])
         await _wait_listening(endpoint, supervisor)
         async with Bus(BusConfig(mode="client", connect=(endpoint,), security=security)) as bus:
-            emulator = await supervisor.start("emulator", commands["emulator"])
+            vehicles = [name for name in commands if name not in ("gcs", "agents")]
+            started_vehicles = [await supervisor.start(name, commands[name]) for name in vehicles]
+            truth_writer = started_vehicles[-1]  # the emulator, or the SITL's camera
             await supervisor.start("agents", commands["agents"])
             commanded, formed, started, finished = (asyncio.Event() for _ in range(4))
 
@@ -296,7 +346,7 @@ async def fly(options: UpOptions, folder: Path) -> float:
                     if not formed.is_set() and formation_start(flight) is not None:
                         formed.set()
                         with contextlib.suppress(ProcessLookupError):  # the target starts
-                            emulator.proc.send_signal(signal.SIGUSR1)  # with the formation
+                            truth_writer.proc.send_signal(signal.SIGUSR1)  # with the formation
                     t0 = run_start(flight) if started.is_set() else None
                     if t0 is not None:
                         flown = flight.commands[-1].t - t0
@@ -316,10 +366,10 @@ async def fly(options: UpOptions, folder: Path) -> float:
             try:
                 _say(f"flight folder {folder}; waiting for the formation to form")
                 await supervisor.wait_or_fail(
-                    formed, options.join_timeout, "the vehicles did not all join the formation"
+                    formed, options.join_within, "the vehicles did not all join the formation"
                 )
                 await supervisor.wait_or_fail(
-                    started, options.join_timeout, "the emulator did not start the target"
+                    started, options.join_within, f"{truth_writer.name} did not start the target"
                 )
                 _say(f"formation formed, target moving; flying {duration:g} s")
                 await supervisor.wait_or_fail(finished, duration + 30.0, "the run did not end")
@@ -345,6 +395,10 @@ def flight_folder(options: UpOptions) -> Path:
         suffix += 1
         folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{suffix}"
     start_flight_folder(folder, options.scenario)
+    if options.vehicles in SITL_VEHICLE:
+        copy = folder / SCENARIO_FILE
+        text = copy.read_text(encoding="utf-8")
+        copy.write_text(with_vehicle_defaults(text, SITL_VEHICLE[options.vehicles]), "utf-8")
     return folder
 
 
@@ -356,7 +410,10 @@ def up(options: UpOptions) -> tuple[dict[str, Any], Path]:
     duration = asyncio.run(fly(options, folder))
     metrics, trajectory = flight_metrics(read_flight(folder), duration)
     metrics.update(
-        seed=options.seed, flavour=options.flavour, wall_seconds=time.perf_counter() - started
+        seed=options.seed,
+        flavour=options.autopilot,
+        vehicles=options.vehicles,
+        wall_seconds=time.perf_counter() - started,
     )
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     trajectory.save(folder / "trajectories.npz")

@@ -8,6 +8,8 @@ horizontal and vertical acceleration and speed limits, and stays on or above the
 from __future__ import annotations
 
 import math
+from collections import deque
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +17,21 @@ from numpy.typing import NDArray
 from vehicle_link.mission.schema import VehicleModel
 
 Array = NDArray[np.float64]
+T = TypeVar("T")
+
+
+class DelayLine(Generic[T]):
+    """A vehicle's response delay in whole control periods: `push(x)` returns what was
+    pushed `steps` pushes ago (the first item until there is one that old)."""
+
+    def __init__(self, steps: int) -> None:
+        if steps < 0:
+            raise ValueError(f"steps: must be >= 0, got {steps}")
+        self._items: deque[T] = deque(maxlen=steps + 1)
+
+    def push(self, item: T) -> T:
+        self._items.append(item)
+        return self._items[0]
 
 
 def _limit_horizontal(x: Array, limit: float) -> None:

@@ -266,10 +266,10 @@ class Emulator:
             if self.truth is not None:
                 self.truth.event("targets-start", t)
         if self.truth is not None:
-            self.truth.tick(self.fleet, self.world)
+            self.truth.tick(t, self.fleet.p, self.world)
         if self.world.targets or len(self.world.box_centres):
             sigma_vel = self.config.camera.sigma_vel
-            for obs in self.world.observe(self.fleet):
+            for obs in self.world.observe(t, self.fleet.p):
                 msg = camera_tracking_geo_status(obs, self.origin, sigma_vel)
                 self._send(obs.vehicle, [msg])
         for i, (v, ep) in enumerate(zip(self.vehicles, self.endpoints, strict=False)):

@@ -6,7 +6,9 @@ carries a nadir-pointing tracking camera; a target is in view when it lies insid
 half-angle `half_fov` (rad) around straight down and within `max_range` (m) of the vehicle.
 A target in view is detected with probability `p_detect`; the reported ground position has
 Gaussian horizontal noise of σ = sigma0 + sigma_per_m · range per axis (m). Everything is
-computed for the whole fleet at once.
+computed for all vehicles at once, from their (N, 3) ENU positions: the emulator's true
+positions, or the positions real autopilots report (`sim_vehicle.camera_link`); a row that
+is not finite (position unknown) sees nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_vehicle.dynamics import Array
-from sim_vehicle.fleet import BoolArray, Fleet
+from sim_vehicle.fleet import BoolArray
 from vehicle_link.mission.schema import ObstacleConfig, TargetConfig
 
 
@@ -89,7 +91,7 @@ class Record:
 
 
 class World:
-    """Targets and cameras; `observe` runs every camera of the fleet at once."""
+    """Targets and cameras; `observe` runs every vehicle's camera at once."""
 
     def __init__(
         self,
@@ -132,19 +134,20 @@ class World:
         dist: Array = (outside + inside).min(axis=1)
         return dist
 
-    def visible(self, fleet: Fleet, pos: Array) -> tuple[BoolArray, Array]:
-        """(N, M) in-view mask and ranges (m) of the M targets at pos from every vehicle."""
-        rel = pos[None, :, :] - fleet.p[:, None, :]  # (N, M, 3)
+    def visible(self, p: Array, pos: Array) -> tuple[BoolArray, Array]:
+        """(N, M) in-view mask and ranges (m) of the M targets at pos (M, 3) from vehicles at
+        p (N, 3), ENU m; a vehicle whose row is not finite sees nothing."""
+        rel = pos[None, :, :] - p[:, None, :]  # (N, M, 3)
         rng = np.linalg.norm(rel, axis=2)
         down = -rel[:, :, 2]
         horiz = np.hypot(rel[:, :, 0], rel[:, :, 1])
         in_cone = (down > 0) & (horiz <= down * math.tan(self.camera.half_fov))
-        seen: BoolArray = in_cone & (rng <= self.camera.max_range)
+        seen: BoolArray = in_cone & (rng <= self.camera.max_range)  # NaN compares False
         return seen, rng
 
-    def observe(self, fleet: Fleet) -> list[Observation]:
-        """Camera frames due at fleet.t (at most one per camera period)."""
-        t = fleet.t
+    def observe(self, t: float, p: Array) -> list[Observation]:
+        """Camera frames due at time t (s; at most one per camera period) of the vehicles at
+        p (N, 3), ENU m (row i = vehicle i)."""
         if t < self.next_frame:
             return []
         self.next_frame = max(self.next_frame + 1.0 / self.camera.rate, t)
@@ -153,11 +156,11 @@ class World:
         if self.recording:
             self.record.t.append(t)
             self.record.targets.append(pos)
-            self.record.vehicles.append(fleet.p.copy())
-            self.record.clearance.append(self.clearance(fleet.p))
+            self.record.vehicles.append(p.copy())
+            self.record.clearance.append(self.clearance(p))
         out: list[Observation] = []
         if len(pos):
-            seen, rng = self.visible(fleet, pos)
+            seen, rng = self.visible(p, pos)
             seen = seen & (self.rng.random(seen.shape) < cam.p_detect)
             for i, j in zip(*np.nonzero(seen), strict=True):
                 sigma = cam.sigma0 + cam.sigma_per_m * float(rng[i, j])
@@ -172,21 +175,21 @@ class World:
                     )
                 )  # fmt: skip
         if cam.p_false > 0:
-            for i in np.flatnonzero(self.rng.random(fleet.n) < cam.p_false):
-                out.append(self._false(fleet, int(i), t))
+            known = np.isfinite(p).all(axis=1)
+            for i in np.flatnonzero(known & (self.rng.random(len(p)) < cam.p_false)):
+                out.append(self._false(p[i], int(i), t))
         if self.recording:
             self.record.observations.extend(out)
         return out
 
-    def _false(self, fleet: Fleet, i: int, t: float) -> Observation:
-        """A false detection somewhere in vehicle i's footprint."""
-        h = max(float(fleet.p[i, 2]) - self.terrain, 0.1)
+    def _false(self, p: Array, i: int, t: float) -> Observation:
+        """A false detection somewhere in the footprint of vehicle i, at p (3,) ENU m."""
+        h = max(float(p[2]) - self.terrain, 0.1)
         radius = h * math.tan(self.camera.half_fov) * math.sqrt(self.rng.random())
         angle = self.rng.random() * 2 * math.pi
         point = np.array(
-            [fleet.p[i, 0] + radius * math.cos(angle), fleet.p[i, 1] + radius * math.sin(angle),
-             self.terrain],
-        )  # fmt: skip
-        dist = float(np.linalg.norm(point - fleet.p[i]))
+            [p[0] + radius * math.cos(angle), p[1] + radius * math.sin(angle), self.terrain]
+        )
+        dist = float(np.linalg.norm(point - p))
         sigma = self.camera.sigma0 + self.camera.sigma_per_m * dist
         return Observation(t, i, -1, point, point, np.zeros(3), sigma, dist)

@@ -170,7 +170,10 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
     if not 0.0 < args.neighbour_max_age < float("inf"):
         raise ScenarioError(f"--neighbour-max-age: must be > 0 s, got {args.neighbour_max_age}")
     control = ControlParams(
-        envelope=scenario.envelope, avoidance=scenario.avoidance, max_age=args.neighbour_max_age
+        envelope=scenario.envelope,
+        avoidance=scenario.avoidance,
+        max_age=args.neighbour_max_age,
+        lead=scenario.vehicle.tracking_lag,
     )
     failsafe = FailsafeParams(lost_action=args.lost_action)
     if args.all:

@@ -16,10 +16,11 @@ from numpy.typing import NDArray
 
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState
-from vehicle_link.laws.checks import require_positive
+from vehicle_link.laws.checks import require_nonnegative, require_positive
 from vehicle_link.laws.command import Command, LawSet, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
+from vehicle_link.laws.guidance import motion_ahead
 from vehicle_link.laws.staging import station_velocity
 
 Array = NDArray[np.float64]
@@ -30,16 +31,19 @@ class ControlParams:
     """max_age: neighbour states older than this are ignored (s); max_extrapolation: the
     command and neighbour states are extrapolated at most this far ahead (s); station: the
     vehicle's start position (mission frame, m), where it waits until the formation first
-    takes it in (None: it holds where it is)."""
+    takes it in (None: it holds where it is); lead: the vehicle's response delay (s), by
+    which the centre's motion is fed forward (`motion_ahead`)."""
 
     envelope: Envelope
     avoidance: AvoidanceParams
     max_age: float = 1.0
     max_extrapolation: float = 0.5
     station: tuple[float, float, float] | None = None
+    lead: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive(self, "max_age", "max_extrapolation")
+        require_nonnegative(self, "lead")
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,7 @@ def formation_setpoint(
             p_c = np.asarray(leader.p, dtype=float) + v_c * min(t - leader.t, horizon)
     member = own.id in command.members and not is_leader
     a_c = np.asarray(command.a_c, dtype=float)
+    v_c, a_c = motion_ahead(v_c, a_c, params.lead)
     if is_leader:
         p_c = p[0]
     elif not member:

@@ -1,30 +1,47 @@
-"""Flight logs and the metrics of a flight: written, cut, read back, and measured."""
+"""Flight logs and the metrics of a flight: written, cut, read back, and measured; replay,
+plot and metrics of every kind of flight folder (no estimate, no truth, no formation
+command, a vehicle that never reported, a log cut short)."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import typing
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from matplotlib.image import imread
 
+from gcs.figures import DPI, SIZE_IN, render_run_figure
 from gcs.flight import Flight, Truth, flight_metrics, formation_start, read_flight
+from gcs.plot import load_run
 from gcs.recording import BUS_LOG, TRUTH_LOG, BusRecorder, start_flight_folder
-from gcs.replay import compare, replay_estimates
+from gcs.replay import compare, replay, replay_estimates
+from gcs.station import GroundStation, StationConfig
+from sim_vehicle.truth_log import TruthLog
+from sim_vehicle.world import CameraConfig, World
+from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
+    Message,
     Observation,
+    StatusEvent,
     TargetEstimate,
     VehicleState,
     encode,
 )
+from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.flight_log import FlightLogError, JsonlWriter, read_jsonl
 from vehicle_link.mission.loader import load_scenario
 
 SCENARIO = load_scenario("paper-1")
+CUED = load_scenario("paper-4")  # a [tracking] cue: the formation flies before any estimate
 T0 = 1_800_000_000.0  # bus clock of the synthetic flight's start
+#: Unit directions of a regular tetrahedron: the four sphere members' places.
+TETRA = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / math.sqrt(3)
 
 
 def test_a_cut_last_line_is_skipped_and_counted(tmp_path: Path) -> None:
@@ -56,7 +73,6 @@ def _orbit_flight(seconds: float = 40.0, rate: float = 20.0) -> tuple[Flight, li
     four drones on a regular tetrahedron of radius r_a around it; also its bus payloads."""
     s = SCENARIO
     r_d, r_a = s.guidance.r_d, s.laws.r_a
-    tetra = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / math.sqrt(3)
     flight = Flight(scenario=s)
     payloads: list[bytes] = []
     rng = np.random.default_rng(1)
@@ -78,7 +94,7 @@ def _orbit_flight(seconds: float = 40.0, rate: float = 20.0) -> tuple[Flight, li
         )
         messages: list[object] = [command]
         for i in range(4):
-            p = np.add(centre, r_a * tetra[i])
+            p = np.add(centre, r_a * TETRA[i])
             messages.append(
                 VehicleState(
                     id=i + 1,
@@ -184,3 +200,185 @@ def test_replayed_estimates_track_the_observations() -> None:
     assert len(replayed) > 0.9 * len(flight.estimates)
     late = [e for e in replayed if e.t > T0 + 10.0]
     assert max(math.hypot(*e.x[:2]) for e in late) < 0.5  # the target sits at the origin
+
+
+# --- flight folders recorded as `swarm gcs --record` records them ----------------------------
+AGENT_RATE = 20.0  # Hz, the agents' states; the ground station steps at half that
+AGENT_SPEED = 2.0  # m/s, the fake agents' speed towards their places on the sphere
+
+
+class _RecordedBus:
+    """The ground station's bus as its recorder sees it: every publication arrives at
+    `BusRecorder.on_payload` under its key, in its wire form."""
+
+    def __init__(self, recorder: BusRecorder) -> None:
+        self.recorder = recorder
+
+    def publish(self, key: str, message: Message) -> None:
+        self.recorder.on_payload(key, encode(message))
+
+
+def _xyz(x: np.ndarray) -> tuple[float, float, float]:
+    return float(x[0]), float(x[1]), float(x[2])
+
+
+def _record(
+    folder: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    seconds: float,
+    *,
+    station: bool = True,
+    silent: tuple[int, ...] = (),
+    truth: bool = False,
+) -> None:
+    """A flight of CUED on vehicles without cameras, recorded on a synthetic bus clock from
+    T0: the agents' presence, status events and states (staging at the start positions,
+    then flying towards their places around the commanded centre) and, with `station`, a
+    ground station's estimates (none: nothing is observed) and formation commands; the
+    vehicles in `silent` never come up. `truth`: the emulator's truth log beside it."""
+    s = CUED
+    now = T0
+    monkeypatch.setattr("gcs.recording.bus_clock", lambda: now)
+    monkeypatch.setattr("sim_vehicle.truth_log.bus_clock", lambda: now)
+    start_flight_folder(folder, s.name)
+    recorder = BusRecorder(folder, s.name)
+    bus = _RecordedBus(recorder)
+    gcs = None
+    if station:
+        gcs = GroundStation(StationConfig(scenario=s), typing.cast(Bus, bus), clock=lambda: now)
+    world = World(s.targets, s.terrain_height, CameraConfig()) if truth else None
+    log = TruthLog(folder / TRUTH_LOG, rate=10.0, speedup=1.0) if truth else None
+    agents = [vid for vid in range(1, s.n_vehicles + 1) if vid not in silent]
+    p = {vid: np.array(s.start_positions()[vid - 1], dtype=float) for vid in agents}
+    status = dict.fromkeys(agents, "staging")
+    for vid in agents:
+        recorder.on_presence(keys.vehicle_presence(s.name, vid), True)
+        if gcs is not None:
+            gcs._on_presence(keys.vehicle_presence(s.name, vid), True)
+    command: FormationCommand | None = None
+    for k in range(int(seconds * AGENT_RATE)):
+        now = T0 + k / AGENT_RATE
+        for vid in agents:
+            v = np.zeros(3)
+            if command is not None and vid in command.members:
+                if status[vid] == "staging":
+                    status[vid] = "flying"
+                    event = StatusEvent(id=vid, t=now, seq=k, status="flying")
+                    bus.publish(keys.vehicle(s.name, vid, "status"), event)
+                offset = np.add(command.centre, s.laws.r_a * TETRA[vid - 1]) - p[vid]
+                distance = float(np.linalg.norm(offset))
+                if distance > 0:
+                    v = offset / distance * min(AGENT_SPEED, distance * AGENT_RATE)
+                p[vid] = p[vid] + v / AGENT_RATE
+            state = VehicleState(
+                id=vid, t=now, seq=k, p=_xyz(p[vid]), v=_xyz(v), autopilot="px4",
+                mode="OFFBOARD", armed=True, status=status[vid],
+            )  # fmt: skip
+            bus.publish(keys.vehicle(s.name, vid, "state"), state)
+            if gcs is not None:
+                gcs._on_state(keys.vehicle(s.name, vid, "state"), state)
+        if gcs is not None and k % 2 == 0:
+            command = gcs.step()
+        if world is not None and log is not None:
+            vehicles = [p.get(vid, np.full(3, np.nan)) for vid in range(1, s.n_vehicles + 1)]
+            log.tick(now - T0, np.array(vehicles), world)
+    recorder.close()
+    if log is not None:
+        log.close()
+
+
+def _cut(folder: Path, fraction: float) -> None:
+    """The bus log as a recorder killed `fraction` into the run leaves it: cut mid-line."""
+    path = folder / BUS_LOG
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * fraction)])
+
+
+def _measured(folder: Path, tmp_path: Path) -> dict[str, Any]:
+    """The flight's metrics as `swarm replay` gives them (JSON as printed), after drawing
+    its figure as `swarm plot` does."""
+    trajectory, metrics = load_run(folder)
+    out = tmp_path / "figure.png"
+    render_run_figure(trajectory, metrics, out)
+    assert imread(out).shape[:2] == (round(SIZE_IN[1] * DPI), round(SIZE_IN[0] * DPI))
+    replayed = replay(folder)
+    assert json.dumps(replayed, allow_nan=False)  # nulls, never NaN
+    return replayed
+
+
+def test_a_cue_only_flight_without_truth_replays_plots_and_measures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`swarm gcs --record` on vehicles without cameras: commands, states, no estimate,
+    no truth. The target's position is unknown: the orbit and settle metrics are null with
+    the reason; the sphere, the Thomson ratio and the separations are measured."""
+    folder = tmp_path / "flight"
+    _record(folder, monkeypatch, 20.0)
+    flight = read_flight(folder)
+    assert flight.commands and flight.truth is None and not flight.usable_estimates()
+    metrics = _measured(folder, tmp_path)
+    why = metrics["unavailable"]
+    assert metrics["target_source"] is None
+    for key in ("orbit_radius_error_mean", "orbit_radius_error_max", "settle_time", "settled"):
+        assert metrics[key] is None and "no target position" in why[key]
+    assert metrics["target_rmse"] is None and "no truth log" in why["target_rmse"]
+    assert metrics["estimate_replay_max_difference"] is None
+    assert why["estimate_replay_max_difference"] == "no estimate logged"
+    assert metrics["formation_start_utc"] == formation_start(flight)
+    assert 0.0 <= metrics["sphere_radius_error_max"] < 5.0
+    assert metrics["thomson_energy_ratio"] >= 1.0 and metrics["min_separation"] > 0.5
+    assert isinstance(metrics["min_obstacle_clearance"], float)  # the fakes fly through it
+    flown = flight.commands[-1].t - metrics["formation_start_utc"]
+    assert metrics["duration"] == pytest.approx(flown, abs=1e-6)
+
+
+def test_a_cut_emulated_cue_flight_has_no_estimate_to_compare(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Emulated (truth log), no camera, the recorder killed halfway: the orbit is measured
+    around the truth; what needs an estimate is null with the reason."""
+    folder = tmp_path / "flight"
+    _record(folder, monkeypatch, 20.0, truth=True)
+    _cut(folder, 0.5)
+    flight = read_flight(folder)
+    assert flight.drops["log: cut line"] == 1
+    metrics = _measured(folder, tmp_path)
+    why = metrics["unavailable"]
+    assert metrics["target_source"] == "truth"
+    assert metrics["orbit_radius_error_mean"] > 0.0 and metrics["settled"] is not None
+    for key in ("target_rmse", "orbit_radius_error_mean_vs_estimate", "settle_time_end_to_end"):
+        assert metrics[key] is None and why[key] == "no usable target estimate during the run"
+    assert 0.0 < metrics["duration"] < 10.0
+
+
+def test_a_flight_without_ground_station_or_one_vehicle(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No formation command (the ground station never ran) and vehicle 4 never came up:
+    the vehicles' paths are drawn and their separations measured; the formation's metrics
+    and the ones vehicle 4 is needed for are null with the reasons."""
+    folder = tmp_path / "flight"
+    _record(folder, monkeypatch, 5.0, station=False, silent=(4,))
+    metrics = _measured(folder, tmp_path)
+    why = metrics["unavailable"]
+    assert metrics["formation_start_utc"] is None
+    assert why["formation_start_utc"] == "no formation command in the log"
+    assert metrics["trajectory_start_utc"] == T0
+    for key in ("sphere_radius_error_max", "thomson_energy_ratio"):
+        assert metrics[key] is None and why[key] == "no formation command in the log"
+    assert metrics["settled"] is None and "settled" in why
+    for key in ("min_separation", "min_obstacle_clearance"):
+        assert metrics[key] is None and why[key] == "no state from vehicle(s) [4]"
+    assert metrics["duration"] == pytest.approx(5.0 - 1 / AGENT_RATE)
+
+
+def test_a_formation_that_never_formed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Vehicle 4 never came up and the log ends before the staging timeout: commands
+    without members, so no run start; the separations of the three are measured."""
+    folder = tmp_path / "flight"
+    _record(folder, monkeypatch, 5.0, silent=(4,))
+    metrics, _ = flight_metrics(read_flight(folder))
+    assert metrics["formation_start_utc"] is None
+    assert metrics["unavailable"]["sphere_radius_error_max"] == (
+        "the formation never formed (no command with every sphere member)"
+    )

@@ -6,7 +6,7 @@ same frame and are used directly as velocity corrections (m/s) by the command la
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +45,25 @@ class FormationGains:
         require_nonnegative(self, "k_r")
         if self.r_cut is not None:
             require_positive(self, "r_cut")
+
+
+#: Bound of K·(T + 2 d) for the sampled sphere loop (`delay_limited_gains`).
+LOOP_DELAY_LIMIT = 1.0
+
+
+def delay_limited_gains(
+    gains: FormationGains, period: float, delay: float, limit: float = LOOP_DELAY_LIMIT
+) -> FormationGains:
+    """The gains a sampled sphere loop can fly with a vehicle that answers a velocity
+    setpoint `delay` s late: k_s and k_r both scaled by α = min(1, limit / (K (T + 2 d))),
+    K = 2 k_s r_a² the radial stiffness (1/s), T the law period (s), d the vehicle's dead
+    time (s). A sample-and-hold delays the loop by T/2 and the vehicle by d; K·(T/2 + d) ≤
+    1/2 is the bound measured on the sampled loop with d = 0 (K·T ≤ 1 settles as at 50 Hz).
+    Scaling both gains keeps the equilibrium (F_s + F_r = 0 has the same solutions): the
+    formation is the same, it converges more slowly."""
+    K = 2.0 * gains.k_s * gains.r_a**2
+    alpha = min(1.0, limit / (K * (period + 2.0 * delay)))
+    return replace(gains, k_s=gains.k_s * alpha, k_r=gains.k_r * alpha)
 
 
 def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:

@@ -39,6 +39,22 @@ class GuidanceGains:
         require_finite(self, "altitude")
 
 
+def motion_ahead(v_c: Array, a_c: Array, lead: float) -> tuple[Array, Array]:
+    """The centre's velocity (m/s) and acceleration (m/s²) `lead` s ahead, on a constant
+    turn: horizontally v_c and a_c turned by ω·lead, ω = (v_c × a_c)_z / |v_c,h|² (rad/s;
+    the centre orbiting the target turns at |v_c|/r_d), vertically v_z + a_z·lead. The
+    feed-forward for a vehicle that answers its setpoints `lead` s late (its response
+    delay), which otherwise trails a turning centre by about |v_c|·lead."""
+    v, a = np.asarray(v_c, dtype=float), np.asarray(a_c, dtype=float)
+    speed2 = v[0] * v[0] + v[1] * v[1]
+    omega = (v[0] * a[1] - v[1] * a[0]) / speed2 if speed2 > 1e-6 else 0.0
+    c, s = np.cos(omega * lead), np.sin(omega * lead)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    v_ahead, a_ahead = turn @ v, turn @ a
+    v_ahead[2] = v[2] + a[2] * lead
+    return v_ahead, a_ahead
+
+
 def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) -> Array:
     """Lyapunov vector field f_c = (f_xc, f_yc) steering the centre onto the orbit r_d.
 

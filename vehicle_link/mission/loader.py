@@ -7,6 +7,7 @@ are all rejected; nothing is silently defaulted except keys that are absent.
 
 from __future__ import annotations
 
+import re
 import tomllib
 import typing
 from importlib import resources
@@ -67,3 +68,21 @@ def scenario_source(spec: str | Path) -> tuple[str, str]:
 def load_scenario(spec: str | Path) -> Scenario:
     """Load a built-in scenario by name (`paper-1`) or any TOML file by path."""
     return parse_scenario(*scenario_source(spec))
+
+
+def with_vehicle_defaults(text: str, defaults: dict[str, float]) -> str:
+    """A mission file's text with each `[vehicle]` key of `defaults` that it does not set
+    added to its `[vehicle]` table (the table appended if there is none): how a run on a
+    known vehicle (e.g. SITL) states that vehicle's response in its flight folder's copy."""
+    data = tomllib.loads(text)
+    table = data.get("vehicle", {})
+    missing = {k: v for k, v in defaults.items() if k not in table}
+    if not missing:
+        return text
+    lines = [f"{key} = {value!r}" for key, value in missing.items()]
+    header = re.compile(r"^\[vehicle\]\s*(#.*)?$", re.M)
+    found = header.search(text)
+    if found is None:
+        return text.rstrip("\n") + "\n\n[vehicle]\n" + "\n".join(lines) + "\n"
+    at = found.end()
+    return text[:at] + "\n" + "\n".join(lines) + text[at:]

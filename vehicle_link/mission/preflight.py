@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from vehicle_link.laws.avoidance import box_signed_distance, ellipse_radius, obstacle_ellipse
 from vehicle_link.laws.envelope import Envelope
+from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
 from vehicle_link.mission.schema import Scenario, TargetConfig
 
 Array = NDArray[np.float64]
@@ -916,6 +917,33 @@ def check_loop_rate(s: Scenario) -> list[Finding]:
     return []
 
 
+def check_vehicle_response(s: Scenario) -> list[Finding]:
+    """A mission that states its vehicle's response delay d flies gains fitted to it
+    (`Scenario.flown_gains`: K·(T + 2 d) ≤ LOOP_DELAY_LIMIT): say so where they differ from
+    `[laws]`, with the factor, since the formation then converges that much more slowly."""
+    d = s.vehicle.response_delay
+    flown = s.flown_gains()
+    if d is None or flown.k_s == s.laws.k_s:
+        return []
+    alpha = flown.k_s / s.laws.k_s
+    K = 2.0 * s.laws.k_s * s.laws.r_a**2
+    T = 1.0 / s.formation.setpoint_rate
+    values = {"K": K, "T": T, "d": d, "KTd": K * (T + 2.0 * d), "scale": alpha}
+    return [
+        Finding(
+            WARNING,
+            "vehicle.response_delay",
+            f"the sphere loop's K·(T + 2d) = {_num(K)} 1/s · ({_num(T)} + 2·{_num(d)}) s = "
+            f"{_num(values['KTd'])} > {_num(LOOP_DELAY_LIMIT)} for a vehicle that answers "
+            f"{_num(d)} s late: k_s and k_r are flown scaled by {_num(alpha)} "
+            f"(k_s {_num(flown.k_s)}, k_r {_num(flown.k_r)}; the same formation, converging "
+            f"{_num(1 / alpha)} times more slowly)",
+            "vehicle-response",
+            values,
+        )
+    ]
+
+
 def check_spacing(s: Scenario) -> list[Finding]:
     """The sphere has room for its members at envelope.min_separation: the Thomson spacing
     of N members on the sphere r_a (and, with a leader at the centre, r_a itself) against
@@ -1160,6 +1188,7 @@ CHECKS: tuple[Check, ...] = (
     check_starts,
     check_speeds,
     check_loop_rate,
+    check_vehicle_response,
     check_spacing,
     check_leader,
     check_camera,

@@ -50,6 +50,10 @@ NOTES: dict[tuple[str, str], str] = {
     ): "s; the position limits hold for the position this far ahead, separation included",
     ("Envelope", "max_accel"): "m/s^2; bound of the acceleration feed-forward of a setpoint",
     ("VehicleModel", "time_constant"): "s; first-order velocity tracking",
+    ("VehicleModel", "tracking_lag"): "s; how far the vehicle trails a smooth velocity command",
+    ("VehicleModel", "response_delay"): (
+        "s; dead time of the vehicle's velocity response (unset: none, gains as written)"
+    ),
     ("VehicleModel", "max_accel_h"): "horizontal acceleration limit (m/s^2)",
     ("VehicleModel", "max_accel_v"): "vertical acceleration limit (m/s^2)",
     ("VehicleModel", "max_speed_h"): "horizontal speed limit (m/s)",

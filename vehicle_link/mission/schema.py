@@ -15,7 +15,7 @@ from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
 from vehicle_link.laws.command import LawSet
 from vehicle_link.laws.envelope import Envelope
-from vehicle_link.laws.formation import FormationGains
+from vehicle_link.laws.formation import FormationGains, delay_limited_gains
 from vehicle_link.laws.guidance import GuidanceGains
 from vehicle_link.mission.targets import manoeuvre_offset, path_state
 
@@ -24,6 +24,10 @@ Vec3 = tuple[float, float, float]
 
 FORMATION_MODES = ("virtual", "leader")
 LOST_TARGET_BEHAVIOURS = ("hold", "search")
+
+
+#: The largest vehicle response delay a mission may state (s).
+MAX_RESPONSE_DELAY = 5.0
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,14 @@ class VehicleModel:
     constant `time_constant` (s), acceleration limits (m/s^2) and speed limits (m/s).
     Optional disturbances: wind gusts of standard deviation `wind_sigma` (m/s, per axis,
     correlated over `wind_tau` s) that push the vehicle; `position_noise` (m, 1-σ per axis)
-    on the position it reports."""
+    on the position it reports. `response_delay` (s): the vehicle's dead time from a
+    velocity setpoint to the velocity it reports (a real autopilot's input shaping and
+    estimator; 0.5 s measured on ArduCopter SITL): when set, the formation's gains are
+    fitted to it (`delay_limited_gains`) and the simulated vehicle answers that late; None
+    (default): the point mass
+    answers at once and the mission's gains are flown as written. `tracking_lag` (s): how
+    far the vehicle trails a smooth velocity command (a step is shaped, a smooth command
+    with its acceleration much less): the agents feed the centre's motion forward by it."""
 
     time_constant: float = 0.3
     max_accel_h: float = 5.0
@@ -107,6 +118,8 @@ class VehicleModel:
     wind_sigma: float = 0.0
     wind_tau: float = 5.0
     position_noise: float = 0.0
+    response_delay: float | None = None
+    tracking_lag: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive(
@@ -118,7 +131,18 @@ class VehicleModel:
             "max_speed_v",
             "wind_tau",
         )
-        require_nonnegative(self, "wind_sigma", "position_noise")
+        require_nonnegative(self, "wind_sigma", "position_noise", "tracking_lag")
+        if self.response_delay is not None:
+            require_nonnegative(self, "response_delay")
+            if self.response_delay > MAX_RESPONSE_DELAY:
+                raise ValueError(
+                    f"response_delay: at most {MAX_RESPONSE_DELAY:g} s, got {self.response_delay}"
+                )
+
+    @property
+    def delay(self) -> float:
+        """The dead time the laws and the simulated vehicle allow for (s; 0 if not set)."""
+        return 0.0 if self.response_delay is None else self.response_delay
 
 
 @dataclass(frozen=True)
@@ -271,6 +295,14 @@ class Scenario:
             np.array([o.half_extents for o in self.obstacles], dtype=float),
         )
 
+    def flown_gains(self) -> FormationGains:
+        """The formation gains flown: `laws`, fitted to the vehicle's response delay when
+        the mission states it (`delay_limited_gains`)."""
+        if self.vehicle.response_delay is None:
+            return self.laws
+        period = 1.0 / self.formation.setpoint_rate
+        return delay_limited_gains(self.laws, period, self.vehicle.response_delay)
+
     def law_set(self) -> LawSet:
         """The parameters of `vehicle_link.laws.command.velocity_command` for this scenario."""
-        return LawSet(self.laws, self.avoidance, self.obstacle_set(), self.envelope)
+        return LawSet(self.flown_gains(), self.avoidance, self.obstacle_set(), self.envelope)

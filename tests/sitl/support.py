@@ -1,0 +1,130 @@
+"""Test support for real SITL autopilots: the builds from the environment (ARDUPILOT_SITL,
+PX4_SITL_DIR; `pytest.fail` on CI without them, else `pytest.skip`), a network namespace of
+the test's own, `swarm sitl` run inside it until the test is done, and the vehicles it
+prints.
+
+    with sitl_host() as host, swarm_sitl(host, "paper-1", "px4", tmp_path, count=2) as fleet:
+        fleet.vehicles[0].agent_url ...
+        run_in(host, [sys.executable, "-m", "tests.sitl.probe", ...])
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NoReturn
+
+import pytest
+
+from sim_vehicle.sitl import PX4_MAX_INSTANCES, SitlBinaries, find_binaries
+from tests.netns import Host, Network, unavailable
+from tests.procs import Child, processes, swarm
+
+#: Seconds `swarm sitl` gets to start its instances and print the vehicles.
+START_TIMEOUT = 60.0
+#: PX4 locks instance I machine-wide (not per namespace) with this file + I.
+PX4_LOCK = "/tmp/px4_lock-"
+
+
+def _missing(reason: str) -> NoReturn:
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{reason} (required on CI)")
+    pytest.skip(reason)
+
+
+def sitl_binaries(autopilot: str) -> SitlBinaries:
+    """The autopilot's SITL build named by the environment; fails on CI without it, else
+    skips the test."""
+    try:
+        return find_binaries(autopilot)
+    except ValueError as exc:
+        _missing(str(exc))
+
+
+@contextlib.contextmanager
+def sitl_host() -> Iterator[Host]:
+    """A network namespace with only its loopback up, removed (its processes killed) on exit."""
+    reason = unavailable()
+    if reason:
+        _missing(reason)
+    with Network() as net:
+        yield net.host("sitl")
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One line of `swarm sitl`'s table: home is lat, lon (deg), alt (m AMSL)."""
+
+    vehicle_id: int
+    autopilot: str
+    sysid: int
+    agent_url: str
+    camera_url: str
+    home: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Fleet:
+    child: Child
+    vehicles: list[Vehicle]
+
+
+def _vehicle(line: str) -> Vehicle:
+    vid, autopilot, sysid, agent, camera, home = line.split()
+    lat, lon, alt = (float(v) for v in home.split(","))
+    return Vehicle(int(vid), autopilot, int(sysid), agent, camera, (lat, lon, alt))
+
+
+def free_px4_offset(count: int) -> int:
+    """The first PX4 instance number from which `count` instances are not running on this
+    machine (other tests and users share PX4's instance locks)."""
+    for offset in range(PX4_MAX_INSTANCES - count + 1):
+        if all(_px4_free(i) for i in range(offset, offset + count)):
+            return offset
+    pytest.skip(f"no {count} free PX4 SITL instances on this machine")
+
+
+def _px4_free(instance: int) -> bool:
+    try:
+        fd = os.open(f"{PX4_LOCK}{instance}", os.O_RDONLY)
+    except FileNotFoundError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)  # closing releases the probe's own lock
+    return True
+
+
+def run_in(host: Host, argv: list[str]) -> contextlib.AbstractContextManager[list[Child]]:
+    """argv run inside host until the block ends (then Ctrl-C, killed if it hangs)."""
+    return processes(host.exec(argv))
+
+
+@contextlib.contextmanager
+def swarm_sitl(
+    host: Host, mission: str, autopilot: str, workdir: Path, *options: str
+) -> Iterator[Fleet]:
+    """`swarm sitl` inside host with options (e.g. "--count", "2"), once its instances
+    listen; stopped (Ctrl-C) on exit, its exit status checked."""
+    argv = swarm(
+        "sitl", "--mission", mission, "--autopilot", autopilot, "--workdir", str(workdir),
+        *options,
+    )  # fmt: skip
+    with run_in(host, argv) as (child,):
+        child.wait_for_match(r"^\s*vehicle\s+autopilot", START_TIMEOUT)
+        child.wait_for_match(r"^running", START_TIMEOUT)
+        header = child.stdout.index(next(s for s in child.stdout if "autopilot" in s))
+        end = child.stdout.index(next(s for s in child.stdout if s.startswith("running")))
+        yield Fleet(child, [_vehicle(line) for line in child.stdout[header + 1 : end]])
+        assert child.alive(), child.tail()
+        child.stop()
+        child.reap()
+        assert child.returncode == 0, child.tail()
+        assert "stopped" in child.stdout, child.stdout

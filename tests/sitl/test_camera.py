@@ -1,0 +1,164 @@
+"""`swarm camera` on real SITL autopilots (ArduCopter, PX4 SIH): the simulated camera's
+tracking reports reach the agent's link through the autopilot's own MAVLink routing.
+
+Everything runs inside a network namespace of the test's own: `swarm sitl` (one vehicle),
+`swarm camera` on the vehicle's camera port, and a probe on the agent's port that plays the
+agent (system id 250): it arms the vehicle, takes it off to ALTITUDE m above its home and
+prints the CAMERA_TRACKING_GEO_STATUS it hears. The mission's target stands under the
+vehicle's home, so the nadir camera sees it from the hover.
+
+This module is also the probe process: `python -m tests.sitl.test_camera AGENT_URL AUTOPILOT`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.e2e.faults_support import derived_scenario
+from tests.procs import Child, swarm
+from tests.sitl.support import free_px4_offset, run_in, sitl_binaries, sitl_host, swarm_sitl
+from vehicle_link.autopilot import Autopilot
+from vehicle_link.flight_log import read_jsonl
+from vehicle_link.frames import geodetic_to_enu
+from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink
+from vehicle_link.mission.schema import Scenario
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+#: m above home the probe hovers the vehicle at.
+ALTITUDE = 10.0
+#: m the reported hover may be from ALTITUDE above home.
+HOVER_TOL = 3.0
+#: Tracking reports the test collects.
+REPORTS = 20
+#: Seconds the probe gets to arm the vehicle and climb (SITL's estimate converges first).
+FLY_TIMEOUT = 150.0
+
+
+def _mission(folder: Path) -> tuple[Path, Scenario]:
+    """paper-1 with its first vehicle only and the target still at that vehicle's start."""
+
+    def edit(d: dict[str, Any]) -> None:
+        d["vehicles"] = d["vehicles"][:1]
+        d["targets"] = [{"position": d["vehicles"][0]["position"][:2], "velocity": [0.0, 0.0]}]
+
+    return derived_scenario(folder, "camera-sitl", edit)
+
+
+def _reports(probe: Child, count: int, timeout: float) -> list[dict[str, Any]]:
+    """The first `count` tracking reports the probe printed, within timeout s."""
+
+    def reports() -> list[str]:
+        return [line for line in probe.stdout if line.startswith("{")]
+
+    probe.wait_for(lambda _: len(reports()) >= count, timeout)
+    return [json.loads(line) for line in reports()[:count]]
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> None:
+    sitl_binaries(autopilot)
+    path, scenario = _mission(tmp_path)
+    shift = ("--instance-offset", str(free_px4_offset(1) if autopilot == "px4" else 0))
+    truth = tmp_path / "truth.jsonl"
+    camera_argv = swarm(
+        "camera", "--mission", str(path), "--autopilot", autopilot, "--seed", "3",
+        "--truth-log", str(truth), "--targets-wait-signal", *shift,
+    )  # fmt: skip
+    with (
+        sitl_host() as host,
+        swarm_sitl(host, str(path), autopilot, tmp_path / "sitl", *shift) as fleet,
+    ):
+        (vehicle,) = fleet.vehicles
+        probe_argv = [sys.executable, "-m", "tests.sitl.test_camera", vehicle.agent_url, autopilot]
+        with run_in(host, camera_argv) as (camera,), run_in(host, probe_argv) as (probe,):
+            camera.wait_for_match(f"camera 1: linked on {vehicle.camera_url}$", 60, "stderr")
+            probe.wait_for_match("^airborne", FLY_TIMEOUT)
+            reports = _reports(probe, REPORTS, timeout=30)
+            camera.popen.send_signal(signal.SIGUSR1)
+            camera.wait_for_match("targets start at t = ", 10, "stderr")
+            camera.stop()
+            camera.reap()
+            assert camera.returncode == 0, camera.tail()
+            assert any(line.startswith("stopped (") for line in camera.stdout), camera.stdout
+
+    assert {tuple(r["src"]) for r in reports} == {(1, 100)}  # the vehicle's camera component
+    target = np.array([*scenario.targets[0].position, scenario.terrain_height])
+    enu = np.array(
+        [geodetic_to_enu(r["lat"], r["lon"], r["alt"], scenario.origin) for r in reports]
+    )
+    dist = np.array([r["dist"] for r in reports])
+    sigma = np.array([r["h_acc"] for r in reports])
+    # the range from the end of the climb (PX4's altitude above sea level trails the
+    # relative altitude the probe waits on by a metre or so)
+    np.testing.assert_allclose(dist, ALTITUDE, atol=HOVER_TOL)
+    np.testing.assert_allclose(sigma, 0.3 + 0.02 * dist, rtol=1e-5)  # the default camera
+    np.testing.assert_allclose(enu[:, 2], target[2], atol=0.01)
+    err = enu[:, :2] - target[:2]
+    assert np.all(np.abs(err) < 5 * sigma[:, None]), err
+    assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma.mean() / np.sqrt(len(err))), err
+
+    lines, skipped = read_jsonl(truth)
+    assert skipped == 0 and lines[0]["log"] == "truth" and lines[0]["vehicles"] == "reported"
+    frames = [line for line in lines if "targets" in line]
+    assert len(frames) > 10
+    np.testing.assert_allclose(frames[-1]["targets"], [target])
+    np.testing.assert_allclose(frames[-1]["vehicles"][0], [*target[:2], ALTITUDE], atol=HOVER_TOL)
+    starts = [line for line in lines if line.get("event") == "targets-start"]
+    assert len(starts) == 1 and starts[0]["t"] > frames[0]["t"]
+
+
+# --- the probe process -------------------------------------------------------------------
+async def _probe(agent_url: str, autopilot: str) -> int:
+    """Arm, take off to ALTITUDE, print "airborne", then one JSON line per tracking report
+    (lat, lon deg; alt m AMSL; h_acc, dist m; src [sysid, compid]) until SIGINT."""
+    stop = asyncio.Event()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGINT, stop.set)
+    async with MavlinkLink(LinkConfig(agent_url)) as link:  # the agent's system id
+        if await link.wait_autopilot(FLY_TIMEOUT) is None:
+            print("error: no autopilot heartbeat", flush=True)
+            return 1
+        profile = Autopilot.named(autopilot)(link)
+        await profile.request_streams({33: 10.0, 1: 2.0})  # GLOBAL_POSITION_INT, SYS_STATUS
+        result = await profile.arm_when_ready(FLY_TIMEOUT)
+        if result == MAV_RESULT_ACCEPTED:
+            result = await profile.takeoff(ALTITUDE)
+        if result != MAV_RESULT_ACCEPTED:
+            print(f"error: arm or take-off: MAV_RESULT {result}", flush=True)
+            return 1
+        high = await link.wait_message(
+            "GLOBAL_POSITION_INT", FLY_TIMEOUT, lambda m: m.relative_alt >= 950 * ALTITUDE
+        )
+        if high is None:
+            print("error: no climb", flush=True)
+            return 1
+        print("airborne", flush=True)
+
+        def report(msg: Any) -> None:
+            line = {
+                "lat": msg.lat * 1e-7, "lon": msg.lon * 1e-7, "alt": msg.alt,
+                "h_acc": msg.h_acc, "dist": msg.dist,
+                "src": [msg.get_srcSystem(), msg.get_srcComponent()],
+            }  # fmt: skip
+            print(json.dumps(line), flush=True)
+
+        link.subscribe("CAMERA_TRACKING_GEO_STATUS", report)
+        await stop.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description="fly a SITL vehicle up, print its camera reports")
+    p.add_argument("agent", help="the agent's connection string")
+    p.add_argument("autopilot", choices=("ardupilot", "px4"))
+    args = p.parse_args()
+    sys.exit(asyncio.run(_probe(args.agent, args.autopilot)))
