@@ -54,6 +54,10 @@ from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
 STAGING = "staging"  # the agents' status while flying to their start positions
+#: Seconds of a vehicle's states whose mean says whether it holds its start position (a
+#: hovering autopilot's reported position and velocity wander by 0.1 m, 0.3 m/s sample to
+#: sample: PX4 SIH).
+STAGED_WINDOW = 1.0
 MEMBER_STATUSES = ("staging", "flying", "holding")
 #: What the centre is doing: waiting for the vehicles to reach their start positions, for
 #: a target, orbiting the estimate, holding over the last estimate, flying the search
@@ -134,6 +138,7 @@ class GroundStation:
         self.clock = clock
         self.tracker = TargetTracker(config.tracker or tracker_config(config.scenario))
         self.states: dict[int, VehicleState] = {}
+        self._recent: dict[int, deque[VehicleState]] = {}
         self.present: set[int] = set()
         self.centre = np.array(config.scenario.formation.centre_start, dtype=float)
         cue = config.scenario.tracking.cue  # the operator's cue stands in for an estimate
@@ -158,6 +163,11 @@ class GroundStation:
     # --- bus inputs ------------------------------------------------------------------------
     def _on_state(self, _key: str, state: VehicleState) -> None:
         self.states[state.id] = state
+        if not self.started:  # the staging window: this vehicle's states of the last s
+            recent = self._recent.setdefault(state.id, deque())
+            recent.append(state)
+            while recent and recent[0].t < state.t - STAGED_WINDOW:
+                recent.popleft()
 
     def _on_status(self, _key: str, event: StatusEvent) -> None:
         self.events.append(event)
@@ -191,6 +201,15 @@ class GroundStation:
             return ()
         return tuple(sorted(vid for vid in self._flying(now) if vid != self.leader))
 
+    def _held(self, vid: int) -> tuple[np.ndarray, np.ndarray]:
+        """A vehicle's mean position and velocity over its last STAGED_WINDOW s of states:
+        what a hovering vehicle holds, without its estimator's sample noise."""
+        recent = self._recent.get(vid) or deque([self.states[vid]])
+        return (
+            np.mean([r.p for r in recent], axis=0),
+            np.mean([r.v for r in recent], axis=0),
+        )
+
     def _stage(self, now: float) -> None:
         """Start the formation once every vehicle is ready, or at the staging timeout."""
         s = self.config.scenario
@@ -200,9 +219,7 @@ class GroundStation:
             for vid, state in self._flying(now).items()
             if state.status != STAGING
             or not 1 <= vid <= s.n_vehicles
-            or staged(
-                np.array(state.p), np.array(state.v), starts[vid - 1], s.formation.stage_tolerance
-            )[0]
+            or staged(*self._held(vid), starts[vid - 1], s.formation.stage_tolerance)[0]
         }
         if ready and self._first_ready is None:
             self._first_ready = now
@@ -257,6 +274,7 @@ class GroundStation:
             k_s=gains.k_s,
             k_r=gains.k_r,
             saturation=gains.saturation,
+            radial_scale=gains.radial_scale,
             leader=self.leader,
             obstacles=self._obstacles,
         )

@@ -62,7 +62,7 @@ from gcs.recording import (
     TRUTH_LOG,
     start_flight_folder,
 )
-from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_VEHICLE, VEHICLES
+from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_MISSION, VEHICLES
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -77,7 +77,7 @@ from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.command import LAYOUTS
 from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
 from vehicle_link.loopback import free_port, free_port_block
-from vehicle_link.mission.loader import load_scenario, with_vehicle_defaults
+from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
@@ -395,10 +395,10 @@ def flight_folder(options: UpOptions) -> Path:
         suffix += 1
         folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{suffix}"
     start_flight_folder(folder, options.scenario)
-    if options.vehicles in SITL_VEHICLE:
+    if options.vehicles in SITL_MISSION:
         copy = folder / SCENARIO_FILE
         text = copy.read_text(encoding="utf-8")
-        copy.write_text(with_vehicle_defaults(text, SITL_VEHICLE[options.vehicles]), "utf-8")
+        copy.write_text(with_defaults(text, SITL_MISSION[options.vehicles]), "utf-8")
     return folder
 
 

@@ -67,7 +67,13 @@ def centre_at(command: FormationCommand, t: float, horizon: float) -> tuple[Arra
 def _command_laws(command: FormationCommand, params: ControlParams) -> LawSet:
     boxes = np.asarray(command.obstacles, dtype=float).reshape(-1, 6)
     return LawSet(
-        gains=FormationGains(command.r_a, command.k_s, command.k_r, command.saturation),
+        gains=FormationGains(
+            command.r_a,
+            command.k_s,
+            command.k_r,
+            command.saturation,
+            radial_scale=command.radial_scale,
+        ),
         avoidance=params.avoidance,
         obstacles=Obstacles(boxes[:, :3], boxes[:, 3:]) if len(boxes) else Obstacles.none(),
         envelope=params.envelope,

@@ -17,6 +17,7 @@ from vehicle_link.laws.formation import (
     FormationGains,
     coulomb_repulsion,
     delay_limited_gains,
+    scale_radial,
     sphere_attraction,
 )
 from vehicle_link.laws.guidance import motion_ahead
@@ -24,7 +25,7 @@ from vehicle_link.mission.loader import (
     load_scenario,
     parse_scenario,
     scenario_source,
-    with_vehicle_defaults,
+    with_defaults,
 )
 from vehicle_link.mission.preflight import check_vehicle_response
 
@@ -35,22 +36,26 @@ def test_gains_are_scaled_to_the_delay_and_left_alone_without_one() -> None:
     assert delay_limited_gains(PAPER, 0.02, 0.0) == PAPER  # K·T = 40 · 0.02 = 0.8 <= 1
     fitted = delay_limited_gains(PAPER, 0.02, 0.5)
     alpha = LOOP_DELAY_LIMIT / (40.0 * (0.02 + 1.0))
-    assert fitted.k_s == pytest.approx(5.0 * alpha) and fitted.k_r == pytest.approx(5.0 * alpha)
-    assert (fitted.r_a, fitted.saturation) == (PAPER.r_a, PAPER.saturation)
-    K = 2.0 * fitted.k_s * fitted.r_a**2
+    assert fitted.radial_scale == pytest.approx(alpha)
+    assert replace(fitted, radial_scale=1.0) == PAPER  # nothing else changed
+    K = 2.0 * fitted.k_s * fitted.r_a**2 * fitted.radial_scale  # the radial stiffness flown
     assert pytest.approx(LOOP_DELAY_LIMIT) == K * (0.02 + 2 * 0.5)
 
 
-def test_fitted_gains_keep_the_formation() -> None:
-    """F_s + F_r scales by the same factor: its zeros (the formation) are the same."""
+def test_the_radial_part_is_scaled_and_the_tangential_kept() -> None:
+    """F_s + F_r with its radial part scaled: the same zeros (the formation), the radial
+    components α times the paper's, the tangential ones the paper's."""
     rng = np.random.default_rng(3)
-    p, p_c = rng.normal(0.0, 2.0, (5, 3)), np.zeros(3)
-    fitted = delay_limited_gains(PAPER, 0.02, 0.5)
-    force = [
-        sphere_attraction(p, p_c, g.r_a, g.k_s) + coulomb_repulsion(p, g.k_r)
-        for g in (PAPER, fitted)
-    ]
-    np.testing.assert_allclose(force[1], force[0] * (fitted.k_s / PAPER.k_s))
+    p, p_c = rng.normal(0.0, 2.0, (5, 3)), np.array([0.5, -0.2, 0.1])
+    force = sphere_attraction(p, p_c, PAPER.r_a, PAPER.k_s) + coulomb_repulsion(p, PAPER.k_r)
+    scaled = scale_radial(force, p, p_c, 0.1)
+    u = (p - p_c) / np.linalg.norm(p - p_c, axis=1, keepdims=True)
+    radial = np.sum(force * u, axis=1)
+    np.testing.assert_allclose(np.sum(scaled * u, axis=1), 0.1 * radial)
+    tangential = force - radial[:, None] * u
+    np.testing.assert_allclose(scaled - np.sum(scaled * u, axis=1)[:, None] * u, tangential)
+    assert scale_radial(force, p, p_c, 1.0) is force
+    np.testing.assert_array_equal(scale_radial(force[:1], p_c[None], p_c, 0.1), force[:1])
 
 
 def test_the_motion_ahead_and_the_delay_line() -> None:
@@ -72,23 +77,23 @@ def test_a_mission_states_its_vehicle_response() -> None:
     paper = load_scenario("paper-1")
     assert paper.vehicle.response_delay is None and paper.flown_gains() == paper.laws
     assert check_vehicle_response(paper) == []
-    text = with_vehicle_defaults(scenario_source("paper-1")[0], {"response_delay": 0.5})
+    text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"response_delay": 0.5}})
     sitl = parse_scenario(text, "paper-1 on SITL")
     assert sitl.vehicle.response_delay == 0.5
     assert sitl.flown_gains() == delay_limited_gains(paper.laws, 0.02, 0.5)
     (finding,) = check_vehicle_response(sitl)
     assert finding.key == "vehicle.response_delay" and "0.5 s late" in finding.message
-    assert with_vehicle_defaults(text, {"response_delay": 0.9}) == text  # the mission's own
+    assert with_defaults(text, {"vehicle": {"response_delay": 0.9}}) == text  # the mission's own
     with pytest.raises(ValueError, match="response_delay"):
         replace(paper.vehicle, response_delay=-0.1)
 
 
 def test_a_late_vehicle_flies_the_fitted_formation_in_simulation() -> None:
     """paper-1 on a vehicle of 0.5 s dead time: the fitted gains and the lead keep the
-    formation on its sphere and apart (the paper's gains on that late vehicle ring: see the SITL tier),
-    converging more slowly: the last 60 s of 120 s."""
-    late = {"response_delay": 0.5, "tracking_lag": 0.5}  # a pure dead time lags it all
-    text = with_vehicle_defaults(scenario_source("paper-1")[0], late)
+    formation on its sphere and apart (the paper's gains ring on such a vehicle: see the
+    SITL tier), converging more slowly: the last 60 s of 120 s."""
+    late = {"vehicle": {"response_delay": 0.5, "tracking_lag": 0.5}}  # a pure dead time
+    text = with_defaults(scenario_source("paper-1")[0], late)
     scenario = parse_scenario(text, "paper-1 late")
     traj = simulate(scenario, SimOptions(duration=120.0))
     m = compute_metrics(traj, scenario.metrics)

@@ -153,7 +153,7 @@ class Observation:
 class FormationCommand:
     """The ground station's command to every agent: the centre (position, velocity,
     acceleration), the members forming the sphere, the leader (None: virtual centre), the
-    sphere-law gains and the obstacle boxes."""
+    sphere-law gains (radial_scale: `FormationGains.radial_scale`) and the obstacle boxes."""
 
     t: float
     seq: int
@@ -167,6 +167,7 @@ class FormationCommand:
     saturation: float
     leader: int | None = None
     obstacles: tuple[Box, ...] = ()
+    radial_scale: float = 1.0
 
     TYPE: typing.ClassVar[str] = "formation-command"
 
@@ -186,6 +187,8 @@ class FormationCommand:
                 raise ValueError(f"{name}: must be in (0, 1e4], got {getattr(self, name)!r}")
         if not 0.0 <= self.k_r <= 1e4:
             raise ValueError(f"k_r: must be in [0, 1e4], got {self.k_r!r}")
+        if not 0.0 < self.radial_scale <= 1.0:
+            raise ValueError(f"radial_scale: must be in (0, 1], got {self.radial_scale!r}")
         for box in self.obstacles:
             if min(box[3:]) <= 0 or _any_large(box):
                 raise ValueError("obstacles: a box needs half-extents > 0 and sane coordinates")

@@ -24,6 +24,7 @@ from vehicle_link.laws.formation import (
     coulomb_repulsion_cutoff,
     coulomb_repulsion_row,
     saturate,
+    scale_radial,
     sphere_attraction,
 )
 
@@ -56,7 +57,8 @@ class Command:
 def formation_velocity(
     p: Array, p_c: Array, v_c: Array, sphere: NDArray[np.bool_], gains: FormationGains
 ) -> Array:
-    """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others.
+    """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others; the
+    radial part of F_s + F_r scaled by gains.radial_scale (`scale_radial`).
 
     p: (N, 3) positions; p_c, v_c: (3,) centre position and velocity; sphere: (N,) mask of
     the drones that form the sphere (a leader flying the centre command is not one). Every
@@ -68,6 +70,7 @@ def formation_velocity(
         force += coulomb_repulsion(p, gains.k_r)
     else:
         force += coulomb_repulsion_cutoff(p, gains.k_r, gains.r_cut)
+    force = scale_radial(force, p, p_c, gains.radial_scale)
     return _centre_plus_correction(force, v_c, sphere, gains)
 
 
@@ -78,6 +81,7 @@ def formation_velocity_row(
     p = np.asarray(p, dtype=float)
     force = sphere_attraction(p[n : n + 1], p_c, gains.r_a, gains.k_s)
     force += coulomb_repulsion_row(p, n, gains.k_r, gains.r_cut)
+    force = scale_radial(force, p[n : n + 1], p_c, gains.radial_scale)
     return _centre_plus_correction(force, v_c, np.array([member]), gains)
 
 

@@ -31,7 +31,9 @@ class FormationGains:
 
     r_a: sphere radius (m); k_s: sphere gain (1/(m^2 s)); k_r: repulsion gain (m^3/s);
     saturation: norm limit of F_s + F_r (m/s); r_cut: optional neighbour cut-off (m) of
-    the repulsion law (see `coulomb_repulsion_cutoff`), None for the exact sum.
+    the repulsion law (see `coulomb_repulsion_cutoff`), None for the exact sum;
+    radial_scale: α in (0, 1], the factor of the radial part of F_s + F_r (`scale_radial`;
+    1: the paper's law).
     """
 
     r_a: float
@@ -39,12 +41,15 @@ class FormationGains:
     k_r: float
     saturation: float
     r_cut: float | None = None
+    radial_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        require_positive(self, "r_a", "k_s", "saturation")
+        require_positive(self, "r_a", "k_s", "saturation", "radial_scale")
         require_nonnegative(self, "k_r")
         if self.r_cut is not None:
             require_positive(self, "r_cut")
+        if self.radial_scale > 1.0:
+            raise ValueError(f"radial_scale: must be <= 1, got {self.radial_scale!r}")
 
 
 #: Bound of K·(T + 2 d) for the sampled sphere loop (`delay_limited_gains`).
@@ -55,15 +60,28 @@ def delay_limited_gains(
     gains: FormationGains, period: float, delay: float, limit: float = LOOP_DELAY_LIMIT
 ) -> FormationGains:
     """The gains a sampled sphere loop can fly with a vehicle that answers a velocity
-    setpoint `delay` s late: k_s and k_r both scaled by α = min(1, limit / (K (T + 2 d))),
-    K = 2 k_s r_a² the radial stiffness (1/s), T the law period (s), d the vehicle's dead
-    time (s). A sample-and-hold delays the loop by T/2 and the vehicle by d; K·(T/2 + d) ≤
-    1/2 is the bound measured on the sampled loop with d = 0 (K·T ≤ 1 settles as at 50 Hz).
-    Scaling both gains keeps the equilibrium (F_s + F_r = 0 has the same solutions): the
-    formation is the same, it converges more slowly."""
+    setpoint `delay` s late: radial_scale α = min(1, limit / (K (T + 2 d))), K = 2 k_s r_a²
+    the radial stiffness (1/s), T the law period (s), d the vehicle's dead time (s). A
+    sample-and-hold delays the loop by T/2 and the vehicle by d; K·(T/2 + d) ≤ 1/2 is the
+    bound measured on the sampled loop with d = 0 (K·T ≤ 1 settles as at 50 Hz). Only the
+    radial mode is that stiff: the tangential one, the repulsion arranging the drones on
+    the sphere, is slower by orders of magnitude and keeps its gain."""
     K = 2.0 * gains.k_s * gains.r_a**2
     alpha = min(1.0, limit / (K * (period + 2.0 * delay)))
-    return replace(gains, k_s=gains.k_s * alpha, k_r=gains.k_r * alpha)
+    return replace(gains, radial_scale=alpha * gains.radial_scale)
+
+
+def scale_radial(force: Array, p: Array, p_c: Array, alpha: float) -> Array:
+    """F with its component along the radius scaled: F + (α - 1)(F·u_n)u_n, u_n = (p_n -
+    p_c)/|p_n - p_c| (zero for a drone at the centre). With F = F_s + F_r this is α F_s +
+    α F_r,radial + F_r,tangential: the same zeros (the formation), its radial mode α times
+    softer. force, p: (N, 3); p_c: (3,) or (N, 3); returns (N, 3)."""
+    if alpha == 1.0:
+        return force
+    rel = np.asarray(p, dtype=float) - p_c
+    norm = np.linalg.norm(rel, axis=-1, keepdims=True)
+    u = np.divide(rel, norm, out=np.zeros_like(rel), where=norm > 0)
+    return np.asarray(force + (alpha - 1.0) * np.sum(force * u, axis=-1, keepdims=True) * u)
 
 
 def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:

@@ -70,19 +70,20 @@ def load_scenario(spec: str | Path) -> Scenario:
     return parse_scenario(*scenario_source(spec))
 
 
-def with_vehicle_defaults(text: str, defaults: dict[str, float]) -> str:
-    """A mission file's text with each `[vehicle]` key of `defaults` that it does not set
-    added to its `[vehicle]` table (the table appended if there is none): how a run on a
-    known vehicle (e.g. SITL) states that vehicle's response in its flight folder's copy."""
+def with_defaults(text: str, defaults: dict[str, dict[str, float]]) -> str:
+    """A mission file's text with each key of `defaults` ({table: {key: value}}) that the
+    file does not set added under its table's header (the table appended if the file has
+    none): how a run on a known vehicle (e.g. SITL) states that vehicle's response and
+    tolerances in its flight folder's copy, which replay and plot read back."""
     data = tomllib.loads(text)
-    table = data.get("vehicle", {})
-    missing = {k: v for k, v in defaults.items() if k not in table}
-    if not missing:
-        return text
-    lines = [f"{key} = {value!r}" for key, value in missing.items()]
-    header = re.compile(r"^\[vehicle\]\s*(#.*)?$", re.M)
-    found = header.search(text)
-    if found is None:
-        return text.rstrip("\n") + "\n\n[vehicle]\n" + "\n".join(lines) + "\n"
-    at = found.end()
-    return text[:at] + "\n" + "\n".join(lines) + text[at:]
+    for table, values in defaults.items():
+        missing = {k: v for k, v in values.items() if k not in data.get(table, {})}
+        if not missing:
+            continue
+        lines = "\n".join(f"{key} = {value!r}" for key, value in missing.items())
+        found = re.search(rf"^\[{re.escape(table)}\]\s*(#.*)?$", text, re.M)
+        if found is None:
+            text = f"{text.rstrip()}\n\n[{table}]\n{lines}\n"
+        else:
+            text = f"{text[: found.end()]}\n{lines}{text[found.end() :]}"
+    return text

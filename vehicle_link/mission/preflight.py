@@ -920,12 +920,13 @@ def check_loop_rate(s: Scenario) -> list[Finding]:
 def check_vehicle_response(s: Scenario) -> list[Finding]:
     """A mission that states its vehicle's response delay d flies gains fitted to it
     (`Scenario.flown_gains`: K·(T + 2 d) ≤ LOOP_DELAY_LIMIT): say so where they differ from
-    `[laws]`, with the factor, since the formation then converges that much more slowly."""
+    `[laws]`, with the factor, since the formation then reaches its sphere that much more
+    slowly."""
     d = s.vehicle.response_delay
     flown = s.flown_gains()
-    if d is None or flown.k_s == s.laws.k_s:
+    if d is None or flown.radial_scale == s.laws.radial_scale:
         return []
-    alpha = flown.k_s / s.laws.k_s
+    alpha = flown.radial_scale / s.laws.radial_scale
     K = 2.0 * s.laws.k_s * s.laws.r_a**2
     T = 1.0 / s.formation.setpoint_rate
     values = {"K": K, "T": T, "d": d, "KTd": K * (T + 2.0 * d), "scale": alpha}
@@ -935,9 +936,9 @@ def check_vehicle_response(s: Scenario) -> list[Finding]:
             "vehicle.response_delay",
             f"the sphere loop's K·(T + 2d) = {_num(K)} 1/s · ({_num(T)} + 2·{_num(d)}) s = "
             f"{_num(values['KTd'])} > {_num(LOOP_DELAY_LIMIT)} for a vehicle that answers "
-            f"{_num(d)} s late: k_s and k_r are flown scaled by {_num(alpha)} "
-            f"(k_s {_num(flown.k_s)}, k_r {_num(flown.k_r)}; the same formation, converging "
-            f"{_num(1 / alpha)} times more slowly)",
+            f"{_num(d)} s late: the radial part of F_s + F_r is flown scaled by "
+            f"{_num(alpha)} (radial stiffness {_num(K * alpha)} 1/s; the same formation, "
+            f"reaching its sphere {_num(1 / alpha)} times more slowly)",
             "vehicle-response",
             values,
         )
