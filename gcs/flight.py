@@ -282,11 +282,16 @@ def flight_trajectory(flight: Flight, duration: float | None = None) -> tuple[Tr
     return trajectory, t0
 
 
+def run_estimates(flight: Flight, start: float, end: float) -> list[TargetEstimate]:
+    """The usable estimates published in [start, end] (bus s): the run's."""
+    return [e for e in flight.usable_estimates() if start <= e.t <= end]
+
+
 def target_rmse(flight: Flight, start: float, end: float) -> float | None:
     """RMS horizontal error (m) of the published estimates against the truth in [start, end]."""
     if flight.truth is None:
         return None
-    chosen = [e for e in flight.usable_estimates() if start <= e.t <= end]
+    chosen = run_estimates(flight, start, end)
     if not chosen:
         return None
     at = np.array([e.t for e in chosen])
@@ -330,8 +335,9 @@ def _why_not_formed(flight: Flight) -> str:
     return "the log ends before the run started"
 
 
-def _causes(flight: Flight, formed: bool) -> list[tuple[str, tuple[str, ...]]]:
-    """What the flight lacks, each with the metrics it leaves unmeasured."""
+def _causes(flight: Flight, formed: bool, estimated: bool) -> list[tuple[str, tuple[str, ...]]]:
+    """What the flight lacks, each with the metrics it leaves unmeasured (estimated: the
+    run has usable estimates, `run_estimates`)."""
     causes: list[tuple[str, tuple[str, ...]]] = []
     if target_source(flight) is None:
         causes.append(("no target position: no truth log and no usable estimate", _ORBIT_KEYS))
@@ -350,7 +356,10 @@ def _causes(flight: Flight, formed: bool) -> list[tuple[str, tuple[str, ...]]]:
         causes.append((f"no state from vehicle(s) {silent}", keys))
     if flight.truth is None:
         causes.append(("no truth log (the run was not emulated)", ("target_rmse",)))
-    causes.append(("no usable target estimate during the run", ("target_rmse", *_VS_ESTIMATE_KEYS)))
+    if not estimated:
+        causes.append(
+            ("no usable target estimate during the run", ("target_rmse", *_VS_ESTIMATE_KEYS))
+        )
     return causes
 
 
@@ -377,15 +386,17 @@ def flight_metrics(
     moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, the
     run start and the trajectory's t = 0 (bus UTC s); and the trajectory behind them. A
     metric the flight lacks an input for is null, `unavailable` says why (metric -> reason;
-    a settle time is then unknown, not "not settled")."""
+    a settle time is then unknown; null without a reason, it is "not settled")."""
     trajectory, t0 = flight_trajectory(flight, duration)
     formed = run_start(flight) == t0  # else flight_trajectory fell back to the first states
     metrics = compute_metrics(trajectory, flight.scenario.metrics)
-    usable = flight.usable_estimates()
-    if flight.truth is not None and not usable:
+    end = t0 + float(trajectory.t[-1])
+    estimated = bool(run_estimates(flight, t0, end))
+    if flight.truth is not None and not estimated:
         metrics.update(dict.fromkeys(_VS_ESTIMATE_KEYS))
-    elif flight.truth is not None:  # the orbit the swarm flew, around what it
-        est_t = np.array([e.t for e in usable])  # believed the target was
+    elif flight.truth is not None:  # the orbit the swarm flew, around what it believed
+        usable = flight.usable_estimates()  # the target was (interpolated from every one)
+        est_t = np.array([e.t for e in usable])
         x = np.array([e.x for e in usable])
         at = trajectory.t + t0
         believed = replace(
@@ -401,13 +412,13 @@ def flight_metrics(
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,
-        target_rmse=target_rmse(flight, t0, t0 + float(trajectory.t[-1])),
+        target_rmse=target_rmse(flight, t0, end),
         target_source=target_source(flight),
         bus_drops=dict(flight.drops),
         formation_start_utc=t0 if formed else None,
         trajectory_start_utc=t0,
     )
-    metrics["unavailable"] = _unavailable(metrics, _causes(flight, formed))
+    metrics["unavailable"] = _unavailable(metrics, _causes(flight, formed, estimated))
     return metrics, trajectory
 
 

@@ -62,7 +62,7 @@ from gcs.recording import (
     TRUTH_LOG,
     start_flight_folder,
 )
-from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_MISSION, VEHICLES
+from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_MISSION, VEHICLES, free_offset
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -147,9 +147,11 @@ def child_commands(
     options: UpOptions,
     base_port: int,
     endpoint: str,
+    offset: int = 0,
 ) -> dict[str, list[str]]:
     """The `swarm` command line of each child; endpoint: the gcs's bus endpoint (the agents
-    connect to it as Zenoh clients, so the gcs routes between them and the supervisor)."""
+    connect to it as Zenoh clients, so the gcs routes between them and the supervisor);
+    offset: the first SITL instance (its ports: base_port)."""
     mission = str(folder / SCENARIO_FILE)
     keys: list[str] = []
     gcs_keys: list[str] = []
@@ -177,30 +179,15 @@ def child_commands(
                 *keys,
             ],
         }
-    else:  # the SITL's own ports (5760 + 10 i, 14540 + i): base_port is the layout's
+    else:  # the SITL's own ports (5760 + 10 i, 14540 + i) from instance `offset` on
+        common = ["--mission", mission, "--autopilot", autopilot, "--instance-offset", str(offset)]
         vehicles = {
-            "sitl": [
-                "sitl",
-                "--mission",
-                mission,
-                "--autopilot",
-                autopilot,
-                "--workdir",
-                str(folder / SITL_DIR),
-            ],
+            "sitl": ["sitl", *common, "--workdir", str(folder / SITL_DIR)],
             "camera": [
-                "camera",
-                "--mission",
-                mission,
-                "--autopilot",
-                autopilot,
-                "--seed",
-                str(options.seed),
-                "--truth-log",
-                str(folder / TRUTH_LOG),
-                "--targets-wait-signal",
+                "camera", *common, "--seed", str(options.seed),
+                "--truth-log", str(folder / TRUTH_LOG), "--targets-wait-signal",
             ],
-        }
+        }  # fmt: skip
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",
@@ -321,11 +308,14 @@ async def fly(options: UpOptions, folder: Path) -> float:
     scenario = load_scenario(folder / SCENARIO_FILE)
     duration = options.duration if options.duration is not None else scenario.duration
     _, sitl_port, stride = LAYOUTS[options.autopilot]
-    emulated = options.vehicles == "emulator"
-    base_port = free_port_block(scenario.n_vehicles, stride) if emulated else sitl_port
+    if options.vehicles == "emulator":
+        base_port, offset = free_port_block(scenario.n_vehicles, stride), 0
+    else:  # the SITL's own ports, from the first instances free here
+        offset = free_offset(options.autopilot, scenario.n_vehicles)
+        base_port = sitl_port + stride * offset
     endpoint = f"{'tcp' if options.keys is None else 'tls'}/127.0.0.1:{free_port()}"
     security = None if options.keys is None else bus_security(options.keys, GCS)
-    commands = child_commands(scenario, folder, options, base_port, endpoint)
+    commands = child_commands(scenario, folder, options, base_port, endpoint, offset)
     supervisor = Supervisor(folder)
     flight = Flight(scenario=scenario)
     progress = LazyProgress(duration, f"up {scenario.name}", unit="s flown")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import math
 import os
 import signal
@@ -68,6 +69,8 @@ ARDUPILOT_SERIAL1 = 2
 #: what it hears to the other forwarding links, the offboard one (the agent's) among them
 #: (etc/init.d-posix/px4-rc.mavlink).
 PX4_PAYLOAD_PORT = 14280
+#: PX4 locks instance I machine-wide (not per network namespace) with this file + I.
+PX4_LOCK = "/tmp/px4_lock-"
 #: PX4 gives instances from 10 on one shared offboard port (14549): at most 10 per machine.
 PX4_MAX_INSTANCES = 10
 #: PX4 SIH quadrotor x airframe, and the simulator it runs.
@@ -201,6 +204,34 @@ class SitlInstance:
     @property
     def sysid(self) -> int:
         return self.vehicle_id
+
+
+def free_offset(autopilot: str, count: int) -> int:
+    """The first instance number from which `count` instances of the autopilot can start
+    here: PX4 locks each instance I machine-wide (PX4_LOCK + I, across network namespaces
+    too), so the first run of `count` unlocked ones; ArduPilot shares nothing but its ports
+    (free in a namespace of its own): 0. ValueError if PX4 has no `count` free."""
+    if autopilot != "px4":
+        return 0
+    for offset in range(PX4_MAX_INSTANCES - count + 1):
+        if all(_px4_free(i) for i in range(offset, offset + count)):
+            return offset
+    raise ValueError(f"no {count} free PX4 SITL instances here (at most {PX4_MAX_INSTANCES})")
+
+
+def _px4_free(instance: int) -> bool:
+    """Whether no PX4 holds instance `instance`'s lock (probed by taking it for a moment)."""
+    try:
+        fd = os.open(f"{PX4_LOCK}{instance}", os.O_RDONLY)
+    except FileNotFoundError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)  # closing releases the probe's own lock
+    return True
 
 
 def mission_params(autopilot: str, speedup: float) -> dict[str, float]:

@@ -9,7 +9,10 @@ launches. Every status transition and every action's outcome is logged and publi
 StatusEvent. MAVLink messages that cannot be true (a position no vehicle can be at) are
 dropped and counted in `Agent.drops`, with the setpoints a busy process could not send in
 time, as the bus counts its own in `Bus.drops`; both are logged when they change (every
-DROP_LOG_PERIOD s at most) and when the agent stops.
+DROP_LOG_PERIOD s at most) and when the agent stops. The agent watches the rate of its
+position stream (`RateWatch`: another ground station on the vehicle may have replaced it)
+and asks for it again when it is starved; in flight, a control step STALL s or more after
+the one before (the process was stopped or its event loop blocked) is reported as a stall.
 
 A link session lasts from the autopilot's heartbeat until it is lost (no heartbeat for the
 failsafe's heartbeat_timeout). Then the agent reports `link-lost` and waits for the vehicle:
@@ -64,6 +67,7 @@ from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
 from vehicle_link.mission.schema import Origin
+from vehicle_link.stream_watch import RateWatch, Verdict
 
 log = logging.getLogger(__name__)
 
@@ -84,9 +88,13 @@ PHASE_OF = {
     Resume.RESUME: Phase.FLYING,
     Resume.LEAVE: Phase.LANDING,
 }
-#: Telemetry the agent needs, message id -> Hz; GLOBAL_POSITION_INT (33) comes at the
-#: control rate (at least 20 Hz): the sphere law closes its loop on it.
-STREAMS = {33: 20.0, 1: 2.0, 245: 2.0}  # GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE
+#: Telemetry the agent needs, message id -> Hz; GLOBAL_POSITION_INT (POSITION) comes at
+#: the control rate (at least 20 Hz): the sphere law closes its loop on it.
+POSITION = 33
+STREAMS = {POSITION: 20.0, 1: 2.0, 245: 2.0}  # and SYS_STATUS, EXTENDED_SYS_STATE
+#: Seconds between two control steps from which the agent reports a stall: its process or
+#: event loop did not run, no setpoints went out (the autopilot's setpoint timeout may trip).
+STALL = 0.5
 #: The message setpoints go out in (`Autopilot.send_velocity`).
 SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 #: Seconds between two looks at the drop counters (logged when they changed).
@@ -95,6 +103,8 @@ DROP_LOG_PERIOD = 10.0
 #: relayed on the bus at most every TEXT_REPEAT s.
 TEXTS_KEPT = 8
 TEXT_REPEAT = 10.0
+#: Characters of a full STATUSTEXT chunk (its text field).
+TEXT_CHUNK = 50
 #: Autopilot messages a refusal quotes, the newest.
 TEXTS_QUOTED = 3
 
@@ -247,6 +257,7 @@ class Agent:
         #: not, or not yet again); heartbeats after it tell a disarm or another mode
         self._obeyed_since: float | None = None
         self._texts: deque[tuple[float, str]] = deque(maxlen=TEXTS_KEPT)  # STATUSTEXT
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
         self._auto_launch = config.launch == "auto"  # the first command launches
         self._lost = asyncio.Event()  # this link session's heartbeat is lost
         self._commanding = asyncio.Lock()  # one launch or operator action at a time
@@ -352,8 +363,16 @@ class Agent:
     def _on_text(self, msg: Message) -> None:
         """STATUSTEXT (pre-arm failures, EKF, failsafes): kept for refusals' reasons and
         relayed as a status event "autopilot SEVERITY: text" (a repeat at most every
-        TEXT_REPEAT s)."""
-        text = str(msg.text).rstrip("\x00").strip()
+        TEXT_REPEAT s). A text longer than one message comes in chunks of one `id` (MAVLink
+        2), the last one shorter than TEXT_CHUNK characters: relayed once whole."""
+        part = str(msg.text).rstrip("\x00")
+        chunked = getattr(msg, "id", 0) != 0
+        if chunked:
+            self._chunks.setdefault(msg.id, []).append(part)
+            if len(part) >= TEXT_CHUNK:
+                return  # more to come
+            part = "".join(self._chunks.pop(msg.id))
+        text = part.strip()
         if not text:
             return
         severity = mavlink.enums["MAV_SEVERITY"].get(msg.severity)
@@ -427,7 +446,7 @@ class Agent:
         else:
             profile = Autopilot.named(self.config.autopilot)
         autopilot = profile(link)
-        results = await autopilot.request_streams({**STREAMS, 33: max(20.0, self.config.rate)})
+        results = await autopilot.request_streams(self._streams())
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
         position = await link.wait_message(
             "GLOBAL_POSITION_INT", self.config.connect_timeout, lambda m: m is self._fix
@@ -438,6 +457,34 @@ class Agent:
             )
         return autopilot, position
 
+    def _streams(self) -> dict[int, float]:
+        """The telemetry asked of the autopilot (message id -> Hz): STREAMS, the position
+        at the control rate if that is higher."""
+        return {**STREAMS, POSITION: max(STREAMS[POSITION], self.config.rate)}
+
+    async def _watch_streams(self, link: MavlinkLink) -> None:
+        """Window by window while the vehicle is taken over: the position stream asked for
+        again while it is starved (`RateWatch`), which is said once until it is back."""
+        kind, wanted = "GLOBAL_POSITION_INT", self._streams()[POSITION]
+        watch = RateWatch(wanted)
+        while True:
+            await asyncio.sleep(watch.window)
+            autopilot = self._autopilot
+            if autopilot is None:  # not taken over (yet): its streams not asked for
+                watch.restart()
+                continue
+            verdict = watch.measure(time.monotonic(), link.received[kind])
+            if verdict is None:
+                continue
+            rate = f"{kind} at {watch.rate:.1f} Hz, wanted {wanted:g}"
+            if verdict is Verdict.BACK:
+                log.info("vehicle %d: %s again", self.config.vehicle_id, rate)
+                continue
+            if verdict is Verdict.FELL:
+                self._event(self.status, f"{rate}: asked again")
+            await autopilot.request_streams(self._streams())
+            watch.restart(time.monotonic(), link.received[kind])
+
     async def _session(self, link: MavlinkLink, heartbeat: Message, stop: asyncio.Event) -> bool:
         """Fly over a link from a heartbeat until stop (False) or until the heartbeat is lost
         (True): take the vehicle over, act on operator requests meanwhile."""
@@ -446,6 +493,7 @@ class Agent:
             work = [
                 tasks.create_task(self._take_over(link, heartbeat)),
                 tasks.create_task(self._serve_requests()),
+                tasks.create_task(self._watch_streams(link)),
             ]
             ends = [tasks.create_task(self._lost.wait()), tasks.create_task(stop.wait())]
             await asyncio.wait(ends, return_when=asyncio.FIRST_COMPLETED)
@@ -671,12 +719,16 @@ class Agent:
         once when woken (a formation command) in between. The schedule starts again one
         period after a step that was woken early or that came a whole period late: at most
         one step per period plus one per command. The deadlines passed by a late step are
-        counted in `drops` as late setpoints. Looks at the drop counters now and then."""
+        counted in `drops` as late setpoints; a step STALL s or more after the one before
+        is reported (`_stalled`). Looks at the drop counters now and then."""
         clock = asyncio.get_running_loop().time
         period = 1.0 / self.config.rate
-        due = clock()
+        due = began = clock()
         while not stop.is_set():
+            if (gap := clock() - began) >= STALL:
+                await self._stalled(gap)
             self._wake.clear()
+            began = clock()
             await self.step()
             now = clock()
             late = now - due
@@ -691,6 +743,26 @@ class Agent:
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout_at(due):
                     await self._wake.wait()
+
+    async def _stalled(self, gap: float) -> None:
+        """Report a stall of the control loop (gap: s since the last step began) while the
+        vehicle flies on setpoints, with what its autopilot does when they stop. (The one
+        step that waits, for a failsafe landing's command, leaves the agent landing.) Then
+        let the link catch up (what arrived meanwhile is dispatched first): wait for its
+        next position, and for its next heartbeat if the last one is older than
+        heartbeat_timeout (at most that long each), so the failsafe takes neither for lost
+        on the agent's own stall. What the autopilot did (another mode, a disarm) its
+        heartbeats tell `_follows`."""
+        autopilot, link = self._autopilot, self._link
+        if autopilot is None or link is None or self.phase is not Phase.FLYING:
+            return
+        name, timeout, then = autopilot.setpoint_timeout
+        detail = f"no setpoints meanwhile; after {name} ({timeout:g} s by default) it {then}"
+        self._event(self.status, f"agent stalled {gap:.1f} s (late control loop): {detail}")
+        wait = self.config.failsafe.heartbeat_timeout
+        await link.wait_message("GLOBAL_POSITION_INT", wait)
+        if link.heartbeat_age() > wait:
+            await link.wait_message("HEARTBEAT", wait)
 
     async def run(self, stop: asyncio.Event) -> None:
         """Connect, wait on the ground for the launch (the first formation command, or an

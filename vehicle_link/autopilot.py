@@ -75,6 +75,9 @@ class Autopilot(ABC):
     #: ground, taking off, in a mode of its own): PX4 needs them to enter OFFBOARD; on
     #: ArduCopter one cancels a NAV_TAKEOFF and leaves a landed vehicle on the ground.
     idle_stream: ClassVar[bool] = True
+    #: The autopilot's setpoint timeout: its parameter, the parameter's default (s) and
+    #: what the vehicle does when setpoints stop for longer (said when the agent stalled).
+    setpoint_timeout: ClassVar[tuple[str, float, str]]
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -235,6 +238,7 @@ class ArduPilot(Autopilot):
     name = "ardupilot"
     mav_autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     idle_stream = False
+    setpoint_timeout = ("GUID_TIMEOUT", 3.0, "brakes and holds in GUIDED")
     MODES: ClassVar[dict[int, str]] = {
         0: "STABILIZE",
         2: "ALT_HOLD",
@@ -304,6 +308,7 @@ class PX4(Autopilot):
     name = "px4"
     mav_autopilot = mavlink.MAV_AUTOPILOT_PX4
     prestream = 1.0
+    setpoint_timeout = ("COM_OF_LOSS_T", 1.0, "leaves OFFBOARD (COM_OBL_RC_ACT: hold, RTL, land)")
     MAIN: ClassVar[dict[int, str]] = {
         1: "MANUAL",
         2: "ALTCTL",

@@ -129,3 +129,28 @@ def test_an_observation_that_is_not_active_or_not_valid_is_dropped_and_counted(
     agent._on_camera(_camera(**fields))  # type: ignore[arg-type]
     assert bus.published == []
     assert agent.drops == {("CAMERA_TRACKING_GEO_STATUS", reason): 1}
+
+
+def _text(
+    text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL, chunk: tuple[int, int] = (0, 0)
+) -> Message:
+    """STATUSTEXT `text` (at most 50 characters), chunk (id, seq) of a longer one."""
+    return decoded(mavlink.MAVLink_statustext_message(severity, text.encode(), *chunk))
+
+
+def test_autopilot_messages_are_relayed_whole_once() -> None:
+    """A STATUSTEXT is relayed as a status event with its severity; PX4's long texts come
+    in 50-character chunks of one id, relayed once whole; a repeat within TEXT_REPEAT s is
+    kept for refusals' reasons but not relayed again."""
+    agent, bus = _agent()
+    long = "Arming denied: Resolve system health failures first"  # 51 characters
+    agent._on_text(_text("PreArm: Need Position Estimate"))
+    agent._on_text(_text(long[:50], chunk=(7, 0)))
+    agent._on_text(_text(long[50:], chunk=(7, 1)))
+    agent._on_text(_text("PreArm: Need Position Estimate"))
+    details = [m.detail for _k, m in bus.published if m.TYPE == "status"]
+    assert details == [
+        "autopilot CRITICAL: PreArm: Need Position Estimate",
+        f"autopilot CRITICAL: {long}",
+    ]
+    assert agent._said_since(0.0).endswith("PreArm: Need Position Estimate")

@@ -30,9 +30,10 @@ COMMAND_RATE = 10.0  # Hz, `publish_formation`'s
 
 
 async def _setpoint_rate(flavour: str, rate: float, commanded: bool) -> tuple[float, float]:
-    """Setpoints per second the emulator received from one agent streaming at `rate` Hz, on
-    the ground (it launches on request only), with formation commands if `commanded`; and
-    the same with the setpoints counted late added."""
+    """Setpoints per second the emulator received from one agent streaming at `rate` Hz,
+    with formation commands during the window if `commanded`; and the same with the
+    setpoints counted late added. PX4 is measured on the ground (it launches on request
+    only), ArduCopter in the air: it gets no setpoint before its take-off has climbed."""
     stop = asyncio.Event()
     clock = asyncio.get_running_loop().time
     arrivals: list[tuple[float, int]] = []  # (s, late setpoints so far)
@@ -43,7 +44,9 @@ async def _setpoint_rate(flavour: str, rate: float, commanded: bool) -> tuple[fl
         asyncio.TaskGroup() as tasks,
     ):
         events = watch(gcs, MISSION, 1, "status", StatusEvent)
-        config = agent_config(1, urls[0], MISSION, SCENARIO, rate=rate, launch="on-request")
+        ground = flavour == "px4"
+        launch = "on-request" if ground else "auto"
+        config = agent_config(1, urls[0], MISSION, SCENARIO, rate=rate, launch=launch)
         agent = Agent(config, agent_bus)
 
         def arrived(_t: float, _setpoint: object) -> None:
@@ -54,12 +57,14 @@ async def _setpoint_rate(flavour: str, rate: float, commanded: bool) -> tuple[fl
         tasks.create_task(agent.run(stop))
         publishing = (
             tasks.create_task(publish_formation(gcs, MISSION, (1,), Centre((0.0, 0.0, 5.0))))
-            if commanded
+            if commanded or not ground
             else None
         )
         try:
             async with asyncio.timeout(30):
-                await until_status(events, "ready")  # streaming from here on
+                await until_status(events, "ready" if ground else "flying")  # streaming
+                if publishing is not None and not commanded:
+                    publishing.cancel()  # the loop's own rate (it holds after t_cmd)
                 emulator.vehicles[0].on_setpoint = arrived
                 await counted.wait()
         finally:

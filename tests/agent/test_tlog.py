@@ -36,11 +36,12 @@ def _read_tlog(path: Path) -> list[tuple[str, int, float]]:
 
 
 async def _fly(tlog: Path, states_wanted: int) -> None:
-    """One agent on one emulated vehicle until it has published `states_wanted` states (each
-    control step streams a setpoint first); no formation command, so it holds on the ground."""
+    """One agent on one emulated PX4 vehicle until it has published `states_wanted` states
+    (each control step streams a setpoint first: PX4 takes them on the ground); no formation
+    command, so it holds on the ground."""
     states: asyncio.Queue[VehicleState] = asyncio.Queue()
     stop = asyncio.Event()
-    async with emulated("ardupilot", 1, SCENARIO) as (_, urls):
+    async with emulated("px4", 1, SCENARIO) as (_, urls):
         config = AgentConfig(
             vehicle_id=1,
             mission=MISSION,

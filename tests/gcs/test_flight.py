@@ -16,7 +16,14 @@ import pytest
 from matplotlib.image import imread
 
 from gcs.figures import DPI, SIZE_IN, render_run_figure
-from gcs.flight import Flight, Truth, flight_metrics, formation_start, read_flight
+from gcs.flight import (
+    Flight,
+    Truth,
+    flight_metrics,
+    formation_start,
+    read_flight,
+    with_estimates,
+)
 from gcs.plot import load_run
 from gcs.recording import BUS_LOG, TRUTH_LOG, BusRecorder, start_flight_folder
 from gcs.replay import compare, replay, replay_estimates
@@ -230,12 +237,14 @@ def _record(
     station: bool = True,
     silent: tuple[int, ...] = (),
     truth: bool = False,
+    observe_from: float | None = None,
 ) -> None:
-    """A flight of CUED on vehicles without cameras, recorded on a synthetic bus clock from
-    T0: the agents' presence, status events and states (staging at the start positions,
-    then flying towards their places around the commanded centre) and, with `station`, a
-    ground station's estimates (none: nothing is observed) and formation commands; the
-    vehicles in `silent` never come up. `truth`: the emulator's truth log beside it."""
+    """A flight of CUED, recorded on a synthetic bus clock from T0: the agents' presence,
+    status events and states (staging at the start positions, then flying towards their
+    places around the commanded centre) and, with `station`, a ground station's estimates
+    and formation commands; the vehicles in `silent` never come up. The vehicles have no
+    cameras (no estimate), or from `observe_from` s on each one observes the target 0.2 m
+    off at AGENT_RATE / 4 Hz. `truth`: the emulator's truth log beside it."""
     s = CUED
     now = T0
     monkeypatch.setattr("gcs.recording.bus_clock", lambda: now)
@@ -277,6 +286,12 @@ def _record(
             bus.publish(keys.vehicle(s.name, vid, "state"), state)
             if gcs is not None:
                 gcs._on_state(keys.vehicle(s.name, vid, "state"), state)
+            if observe_from is not None and now >= T0 + observe_from and k % 4 == 0:
+                target = np.add(s.targets[0].position, (0.2, 0.0))
+                obs = Observation(observer=vid, t=now, seq=k, p=(target[0], target[1]), h_acc=0.3)
+                bus.publish(keys.vehicle(s.name, vid, "observation"), obs)
+                if gcs is not None:
+                    gcs._on_observation(keys.vehicle(s.name, vid, "observation"), obs)
         if gcs is not None and k % 2 == 0:
             command = gcs.step()
         if world is not None and log is not None:
@@ -382,3 +397,27 @@ def test_a_formation_that_never_formed(tmp_path: Path, monkeypatch: pytest.Monke
     assert metrics["unavailable"]["sphere_radius_error_max"] == (
         "the formation never formed (no command with every sphere member)"
     )
+
+
+def test_an_observed_flight_that_has_not_settled_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Emulated, the target observed from the start: the estimates of the run are usable,
+    the formation is still on its way to the target when the log ends. The end-to-end
+    settle time is null as "not settled", not as unknown for want of an estimate (a real
+    flight's metrics said "no usable target estimate" with 900 confirmed ones in its log).
+    Measured over a window before the first estimate, it is unknown and says why."""
+    folder = tmp_path / "flight"
+    _record(folder, monkeypatch, 20.0, truth=True, observe_from=0.0)
+    flight = read_flight(folder)
+    assert formation_start(flight) == T0 and flight.usable_estimates()
+    metrics = _measured(folder, tmp_path)
+    assert metrics["target_rmse"] == pytest.approx(0.2, abs=0.05)
+    assert metrics["orbit_radius_error_mean_vs_estimate"] > CUED.metrics.orbit_tol
+    assert metrics["settle_time_end_to_end"] is None and metrics["settled"] is False
+    assert metrics["unavailable"] == {}
+    late = [e for e in flight.usable_estimates() if e.t > T0 + 10.0]
+    metrics, _ = flight_metrics(with_estimates(flight, late), duration=5.0)
+    for key in ("target_rmse", "orbit_radius_error_mean_vs_estimate", "settle_time_end_to_end"):
+        assert metrics[key] is None
+        assert metrics["unavailable"][key] == "no usable target estimate during the run"

@@ -11,7 +11,6 @@ prints.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -20,14 +19,12 @@ from typing import NoReturn
 
 import pytest
 
-from sim_vehicle.sitl import PX4_MAX_INSTANCES, SitlBinaries, find_binaries
+from sim_vehicle.sitl import SitlBinaries, find_binaries, free_offset
 from tests.netns import Host, Network, unavailable
 from tests.procs import Child, processes, swarm
 
 #: Seconds `swarm sitl` gets to start its instances and print the vehicles.
 START_TIMEOUT = 60.0
-#: PX4 locks instance I machine-wide (not per namespace) with this file + I.
-PX4_LOCK = "/tmp/px4_lock-"
 
 
 def _missing(reason: str) -> NoReturn:
@@ -81,25 +78,11 @@ def _vehicle(line: str) -> Vehicle:
 
 def free_px4_offset(count: int) -> int:
     """The first PX4 instance number from which `count` instances are not running on this
-    machine (other tests and users share PX4's instance locks)."""
-    for offset in range(PX4_MAX_INSTANCES - count + 1):
-        if all(_px4_free(i) for i in range(offset, offset + count)):
-            return offset
-    pytest.skip(f"no {count} free PX4 SITL instances on this machine")
-
-
-def _px4_free(instance: int) -> bool:
+    machine (other tests and users share PX4's instance locks); skips if there is none."""
     try:
-        fd = os.open(f"{PX4_LOCK}{instance}", os.O_RDONLY)
-    except FileNotFoundError:
-        return True
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return False
-    finally:
-        os.close(fd)  # closing releases the probe's own lock
-    return True
+        return free_offset("px4", count)
+    except ValueError as exc:
+        pytest.skip(str(exc))
 
 
 def run_in(host: Host, argv: list[str]) -> contextlib.AbstractContextManager[list[Child]]:

@@ -31,8 +31,12 @@ DURATION = {"paper-1": 90.0, "paper-2": 60.0}
 #: s `swarm up` may take beyond the flight: boot, arming (ArduCopter's EKF takes GPS some
 #: 20-40 s after boot), take-off, staging, the stop.
 OVERHEAD = 240.0
-#: Bounds over the last window, from the autopilots' reports (m; ratio).
-SPHERE_ERROR_MEAN = 0.15
+#: Bounds over the last window, from the autopilots' reports (m), measured with a margin:
+#: sphere error paper-1 0.09-0.15 m; paper-2, whose target manoeuvres, 0.20 (PX4) to 0.29 m
+#: (ArduCopter; the emulator's point mass: 0.04 m; the radial stiffness fitted to a 0.5 s
+#: response is 1 1/s); orbit error paper-1 0.05-0.07 m, paper-2 0.10-0.17 m.
+SPHERE_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.4}
+ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25}
 TARGET_RMSE = 0.5
 
 
@@ -69,7 +73,8 @@ def test_a_formation_on_real_autopilots(autopilot: str, scenario: str, tmp_path:
     assert metrics["vehicles"] == f"{autopilot}-sitl"
     assert mission.vehicle.response_delay is not None  # the SITL's, fitting the gains
     assert metrics["min_separation"] > mission.envelope.min_separation, metrics
-    assert metrics["last_sphere_radius_error_mean"] <= SPHERE_ERROR_MEAN, metrics
+    assert metrics["last_sphere_radius_error_mean"] <= SPHERE_ERROR_MEAN[scenario], metrics
+    assert metrics["orbit_radius_error_mean"] <= ORBIT_ERROR_MEAN[scenario], metrics
     if scenario == "paper-2":  # a moving target, seen by the cameras and fused
         assert metrics["target_source"] == "truth"
         assert metrics["target_rmse"] is not None and metrics["target_rmse"] < TARGET_RMSE
