@@ -214,20 +214,21 @@ def free_offset(autopilot: str, count: int) -> int:
     if autopilot != "px4":
         return 0
     for offset in range(PX4_MAX_INSTANCES - count + 1):
-        if all(_px4_free(i) for i in range(offset, offset + count)):
+        if all(px4_instance_free(i) for i in range(offset, offset + count)):
             return offset
     raise ValueError(f"no {count} free PX4 SITL instances here (at most {PX4_MAX_INSTANCES})")
 
 
-def _px4_free(instance: int) -> bool:
-    """Whether no PX4 holds instance `instance`'s lock (probed by taking it for a moment)."""
+def px4_instance_free(instance: int) -> bool:
+    """Whether no PX4 holds instance `instance`'s lock: a POSIX record lock (lockf), probed
+    by taking a shared one for a moment (it conflicts with PX4's exclusive one)."""
     try:
         fd = os.open(f"{PX4_LOCK}{instance}", os.O_RDONLY)
     except FileNotFoundError:
         return True
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
+        fcntl.lockf(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:  # EAGAIN or EACCES: held
         return False
     finally:
         os.close(fd)  # closing releases the probe's own lock
@@ -447,7 +448,7 @@ class SitlFleet:
             stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.STDOUT, preexec_fn=die_with_parent,
         )  # fmt: skip
-        child = Child(instance.name, proc, instance.log)
+        child = Child(f"{instance.name} ({instance.autopilot} SITL)", proc, instance.log)
         task = asyncio.get_running_loop().create_task(self._follow(instance, child))
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)

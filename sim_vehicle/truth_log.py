@@ -1,7 +1,7 @@
 """The ground truth of a run as a flight log (JSON Lines, see vehicle_link.flight_log).
 
-A header line {"log": "truth", "rate": Hz, "speedup": x, "vehicles": SOURCE}, then one line
-per frame at `rate` Hz of simulated time:
+A header line {"log": "truth", "rate": Hz, "speedup": x, "vehicle_source": SOURCE}, then
+one line per frame at `rate` Hz of simulated time:
 
     t          simulated time, s since the writer (emulator or camera) started
     utc        bus clock (UTC s) when the frame was taken, to align with the bus log
@@ -43,7 +43,9 @@ class TruthLog:
             raise ValueError(f"truth_rate: must be > 0 Hz, got {rate!r}")
         self.period = 1.0 / rate
         self.writer = JsonlWriter(path)
-        self.writer.write({"log": "truth", "rate": rate, "speedup": speedup, "vehicles": vehicles})
+        self.writer.write(
+            {"log": "truth", "rate": rate, "speedup": speedup, "vehicle_source": vehicles}
+        )
         self._next = 0.0
 
     def tick(self, t: float, p: Array, world: World) -> None:

@@ -6,9 +6,11 @@ runs end to end; each is found on its page by what it starts with and holds (`Pi
 copied here, so the guide stays the source of truth.
 
 `Loopback` puts a command on this machine: the guide's placeholders and its ports are
-replaced, nothing else (see `Loopback.argv`). `Session` runs remapped commands: the ones
-that serve (emulate, router, gcs, agent) as children, until a line says they are ready;
-the others to completion.
+replaced, nothing else (see `Loopback.argv`); `Loopback.as_written` keeps the guide's ports,
+for a session inside a network namespace of its own (SITL: the autopilots' ports are
+fixed). `Session` runs remapped commands (inside its `host`, if it has one): the ones that
+serve (emulate, router, gcs, agent, sitl, camera) as children, until a line says they are
+ready; the others to completion.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gcs import cli
+from tests.netns import Host
 from tests.netutil import free_port, free_port_block
 from tests.procs import Child, Group, swarm
 from vehicle_link.command import LAYOUTS
@@ -146,7 +149,6 @@ SESSIONS: dict[str, tuple[Pick | Block, ...]] = {
         Pick(LOGS, "mavlogdump.py", lacks=("csv",)), Pick(LOGS, "mavlogdump.py", has=("csv",)),
     ),
     "across-machines": (EMULATE, Block(Pick(AM, "swarm router", has=("tcp/",)))),
-    "autopilots-layout": (EMULATE, GCS, Pick(AP, "swarm agent", has=("--layout ardupilot",))),
     "autopilots-links": (
         GCS,
         Pick(AP, "swarm agent", has=("tcp:",)),
@@ -162,6 +164,11 @@ SESSIONS: dict[str, tuple[Pick | Block, ...]] = {
         Pick(SAFETY, "swarm doctor", has=("--keys",)),
         Pick(AM, "swarm up", has=("--keys",)),
     ),
+    # real autopilots, each session inside a network namespace of its own
+    "sitl-ardupilot-up": (Pick(AP, "swarm up", has=("ardupilot-sitl",)),),
+    "sitl-ardupilot": (Block(Pick(AP, "swarm sitl", has=("--autopilot ardupilot",))),),
+    "sitl-px4-up": (Pick(AP, "swarm up", has=("px4-sitl",)),),
+    "sitl-px4": (Block(Pick(AP, "swarm sitl", has=("--autopilot px4",))),),
 }  # fmt: skip
 
 
@@ -208,6 +215,13 @@ class Loopback:
     def endpoint(self) -> str:
         return f"tcp/127.0.0.1:{self.bus}"
 
+    @classmethod
+    def as_written(cls, folder: Path | None = None) -> Loopback:
+        """The guide's own ports, for a network namespace of the session's own, where they
+        are free (SITL autopilots serve on fixed ports): only placeholders are replaced."""
+        ardupilot, px4 = (LAYOUTS[layout][1] for layout in ("ardupilot", "px4"))
+        return cls(bus=BUS_PORT, ardupilot=ardupilot, px4=px4, folder=folder)
+
     def port(self, layout: str, first: int = 0) -> int:
         """The port of the layout's vehicle `first` (0-based)."""
         base = self.ardupilot if layout == "ardupilot" else self.px4
@@ -227,7 +241,7 @@ class Loopback:
         0.0.0.0 bound to 127.0.0.1, the bus port 7447 and the layouts' vehicle ports
         (5760 + 10 i, 14540 + i) replaced by this session's, and `--base-port` appended
         where an emulator, `agent --all` or a doctor uses its layout's default ports (the
-        port of its first vehicle)."""
+        port of its first vehicle) and this session's differ from them."""
         text = command.text
         places = {"FOLDER": self.folder, "DEVICE": self.device, "HOST": "127.0.0.1"}
         for name, value in places.items():
@@ -246,7 +260,10 @@ class Loopback:
         if layout_default and "--base-port" not in words:
             args = cli.build_parser().parse_args(words[1:])
             layout = getattr(args, "flavour", None) or args.layout
-            words += ["--base-port", str(self.port(layout, args.first))]
+            _, default, stride = LAYOUTS[layout]
+            port = self.port(layout, args.first)
+            if port != default + stride * args.first:
+                words += ["--base-port", str(port)]
         return words
 
 
@@ -267,6 +284,8 @@ SERVING = {
     "emulate": ("stdout", r"^emulating"),
     "router": ("stdout", r"^routing"),
     "gcs": ("stderr", r"on the bus, listening on"),
+    "sitl": ("stdout", r"^running"),
+    "camera": ("stdout", r"^cameras running"),
 }
 
 
@@ -292,15 +311,22 @@ def _run(argv: list[str], timeout: float, answer: str | None) -> subprocess.Comp
 
 @dataclass
 class Session:
-    """Guide commands run on one `Loopback`; the serving ones join `group` (stopped by
+    """Guide commands run on one `Loopback`, inside `host` if given (a network namespace:
+    every command of the session runs there); the serving ones join `group` (stopped by
     Ctrl-C when its `processes` block ends)."""
 
     group: Group
     where: Loopback = field(default_factory=Loopback)
+    host: Host | None = None
 
     def words(self, command: Command | list[str]) -> list[str]:
         """The words a command runs as here (a guide command remapped)."""
         return self.where.argv(command) if isinstance(command, Command) else command
+
+    def argv(self, words: list[str]) -> list[str]:
+        """The argv that runs a command's words here (inside the host, if any)."""
+        argv = executable(words)
+        return argv if self.host is None else self.host.exec(argv)
 
     def start(self, command: Command | list[str]) -> Child:
         """Start a serving command (a guide command, or words of the test's own) and wait
@@ -311,7 +337,7 @@ class Session:
     def start_all(self, *commands: Command | list[str]) -> list[Child]:
         """Start serving commands side by side (as in separate terminals), then wait for
         each to serve."""
-        started = [(self.group.start(executable(w)), w) for w in map(self.words, commands)]
+        started = [(self.group.start(self.argv(w)), w) for w in map(self.words, commands)]
         for child, words in started:
             if words[1] == "agent":
                 for vid in agent_ids(words):
@@ -328,7 +354,7 @@ class Session:
         `swarm action` without --yes asks on its terminal: it gets one, and the answer y."""
         words = [*self.words(command), *extra]
         asks = words[:2] == ["swarm", "action"] and "--yes" not in words
-        done = _run(executable(words), timeout, "y" if asks else None)
+        done = _run(self.argv(words), timeout, "y" if asks else None)
         assert done.returncode == 0, (
             f"{shlex.join(words)}: exit {done.returncode}\n{done.stdout[-3000:]}\n"
             f"{done.stderr[-3000:]}"

@@ -95,6 +95,8 @@ STREAMS = {POSITION: 20.0, 1: 2.0, 245: 2.0}  # and SYS_STATUS, EXTENDED_SYS_STA
 #: Seconds between two control steps from which the agent reports a stall: its process or
 #: event loop did not run, no setpoints went out (the autopilot's setpoint timeout may trip).
 STALL = 0.5
+#: Seconds a stalled agent waits for its link's next position before it steps again.
+CATCH_UP = 0.2
 #: The message setpoints go out in (`Autopilot.send_velocity`).
 SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 #: Seconds between two looks at the drop counters (logged when they changed).
@@ -748,10 +750,11 @@ class Agent:
         """Report a stall of the control loop (gap: s since the last step began) while the
         vehicle flies on setpoints, with what its autopilot does when they stop. (The one
         step that waits, for a failsafe landing's command, leaves the agent landing.) Then
-        let the link catch up (what arrived meanwhile is dispatched first): wait for its
-        next position, and for its next heartbeat if the last one is older than
-        heartbeat_timeout (at most that long each), so the failsafe takes neither for lost
-        on the agent's own stall. What the autopilot did (another mode, a disarm) its
+        let the link catch up (its reader was stopped too, its backlog comes at once): the
+        next position, at most CATCH_UP s (longer would stop the setpoints longer), and
+        after a stall as long as the heartbeat timeout the next heartbeat, at most that
+        long, so that the failsafe takes the agent's own stall neither for a lost position
+        nor for a lost link. What the autopilot did meanwhile (another mode, a disarm) its
         heartbeats tell `_follows`."""
         autopilot, link = self._autopilot, self._link
         if autopilot is None or link is None or self.phase is not Phase.FLYING:
@@ -759,8 +762,8 @@ class Agent:
         name, timeout, then = autopilot.setpoint_timeout
         detail = f"no setpoints meanwhile; after {name} ({timeout:g} s by default) it {then}"
         self._event(self.status, f"agent stalled {gap:.1f} s (late control loop): {detail}")
+        await link.wait_message("GLOBAL_POSITION_INT", CATCH_UP)
         wait = self.config.failsafe.heartbeat_timeout
-        await link.wait_message("GLOBAL_POSITION_INT", wait)
         if link.heartbeat_age() > wait:
             await link.wait_message("HEARTBEAT", wait)
 

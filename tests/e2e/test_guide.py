@@ -16,6 +16,13 @@ this one machine), one emulated vehicle behind each link of the autopilots page 
 made by `swarm keys init`, for the signed one), and `--duration 10` on `swarm up paper-2`,
 whose 60 s formation flight is what `make demo` flies in full. The keys session (to do)
 also adds agents for the vehicles its block leaves to other hosts, before its action.
+
+The SITL sessions (autopilots.md's `### SITL`: real ArduCopter and PX4 SIH, from
+ARDUPILOT_SITL and PX4_SITL_DIR) run every command inside a network namespace the test
+creates, where the autopilots' fixed ports are free: there the guide's ports stay as written
+(`Loopback.as_written`). The test adds `--duration 10` to `swarm up --vehicles ...`, the
+flight folder whose `scenario.toml` the by-hand sessions fly (FOLDER: made as `swarm up`
+makes it) and a bus watcher inside the namespace.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import json
 import math
 import re
 import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -33,9 +41,13 @@ import pytest
 from pymavlink import mavutil
 
 from gcs import cli
+from gcs.up import UpOptions, flight_folder
+from sim_vehicle.sitl import SITL_AUTOPILOT, px4_instance_free
+from tests.e2e.bus_watch import Watch
 from tests.guide import (
     COMMANDS,
     LOGS,
+    ROOT,
     SERVING,
     Command,
     Loopback,
@@ -47,6 +59,7 @@ from tests.guide import (
 from tests.netutil import free_port
 from tests.procs import Child, Group, processes
 from tests.pty_relay import PtyRelay
+from tests.sitl.support import sitl_binaries, sitl_host
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -58,6 +71,13 @@ ALL = (1, 2, 3, 4)
 FLY = 90.0
 #: s of formation commands with every vehicle a member before a recording stops.
 RECORDED = 8.0
+#: s on SITL from the agents' start to a formation of every vehicle (a cold ArduCopter's
+#: EKF takes GPS 20-40 s after boot, then arming, take-off and staging), and for a
+#: `swarm up` of 10 s flown to end (measured 112 s on ArduCopter, 72 s on PX4, 2 cores).
+SITL_FLY, SITL_UP = 150.0, 200.0
+#: s a bus watcher gets to open its session.
+READY_WATCH = 30.0
+#: PX4 holds a POSIX lock on this file + I while instance I runs, machine-wide.
 
 
 @pytest.fixture
@@ -178,17 +198,13 @@ def test_quick_start_by_hand_with_doctor_and_actions(workdir: Path, group: Group
     status(agents, ALL, "landing")
 
 
-def test_px4_and_ardupilot_layouts(workdir: Path, group: Group) -> None:
-    """quick-start.md's PX4 block (its agent is also autopilots.md's) with the quick start's
-    ground station and, side by side on their own bus, autopilots.md's `agent --all` on the
-    ArduPilot layout."""
-    sessions = [(Session(group), session_commands(name)) for name in ("px4", "autopilots-layout")]
-    for s, (emulate, gcs, _) in sessions:
-        s.start_all(emulate, gcs)
-    agents = [s.start(agent) for s, (*_, agent) in sessions]
-    for (s, _), child in zip(sessions, agents, strict=True):
-        status(child, ALL, "flying")
-        formation(s.where)
+def test_px4_layout(workdir: Path, group: Group) -> None:
+    """quick-start.md's PX4 block with the quick start's ground station."""
+    emulate, gcs, agent = session_commands("px4")
+    s = Session(group)
+    s.start_all(emulate, gcs)
+    status(s.start(agent), ALL, "flying")
+    formation(s.where)
 
 
 def test_arm_takeoff_launches_agents_that_wait(workdir: Path, group: Group) -> None:
@@ -350,3 +366,67 @@ def test_across_machines_with_keys(workdir: Path, group: Group) -> None:
             assert re.search(r"signing\W+pass", doctor_table(s.run(command)))
         else:
             s.run(command)
+
+
+# --- real autopilots (SITL), inside a network namespace ----------------------------------------
+def sitl_ready(vehicles: str) -> None:
+    """The SITL build of `vehicles` (fails on CI without it, else skips) and, for PX4, its
+    instance numbers free."""
+    sitl_binaries(SITL_AUTOPILOT[vehicles])
+    if SITL_AUTOPILOT[vehicles] == "px4" and not all(map(px4_instance_free, range(len(ALL)))):
+        pytest.skip(f"PX4 SITL instances 0..{len(ALL) - 1} are not all free on this machine")
+
+
+@contextmanager
+def in_namespace(folder: Path | None = None) -> Iterator[Session]:
+    """A session inside a network namespace of its own, on the guide's own ports; its
+    serving commands must each stop cleanly on Ctrl-C before the namespace goes."""
+    with sitl_host() as host:
+        with processes() as group:
+            yield Session(group, Loopback.as_written(folder), host)
+        for child in group:
+            assert child.returncode == 0, f"exit {child.returncode}\n{child.tail()}"
+
+
+def watch(s: Session) -> Watch:
+    """A bus watcher (tests/e2e/bus_watch.py) on the session's bus, inside its host."""
+    assert s.host is not None
+    argv = ["env", f"PYTHONPATH={ROOT}", sys.executable, "-m", "tests.e2e.bus_watch",
+            MISSION, s.where.endpoint]  # fmt: skip
+    watcher = s.group.start(s.host.exec(argv))
+    watcher.wait_for_match("^watching", READY_WATCH)
+    return Watch(watcher)
+
+
+@pytest.mark.parametrize("vehicles", list(SITL_AUTOPILOT))
+def test_sitl_swarm_up(vehicles: str, workdir: Path) -> None:
+    """autopilots.md's `swarm up paper-1 --vehicles ...-sitl` (10 s flown): exit status 0,
+    its metrics in metrics.json, the SITL's working folders in the flight folder."""
+    sitl_ready(vehicles)
+    (up,) = session_commands(f"sitl-{SITL_AUTOPILOT[vehicles]}-up")
+    with in_namespace() as s:
+        flown = json.loads(s.run(up, extra=("--duration", "10"), timeout=SITL_UP).stdout)
+    (folder,) = (workdir / "runs").iterdir()
+    assert folder.name.startswith(f"{MISSION}-")
+    assert json.loads((folder / "metrics.json").read_text()) == flown
+    assert flown["vehicles"] == vehicles and flown["n_vehicles"] == len(ALL), flown
+    assert flown["last_min_separation"] > 0.5, flown  # the envelope's min_separation
+    assert (folder / "sitl" / "vehicle-1").is_dir()
+    assert (folder / "figure.png").stat().st_size > 10_000
+
+
+@pytest.mark.timeout(360)  # the waits' own timeouts first: READY, SITL_FLY
+@pytest.mark.parametrize("vehicles", list(SITL_AUTOPILOT))
+def test_sitl_by_hand(vehicles: str, workdir: Path) -> None:
+    """autopilots.md's four terminals on SITL (autopilots, ground station, agents, cameras)
+    on the mission copy of a flight folder: every agent reports `ready`, then a formation
+    command with every vehicle a member comes."""
+    sitl_ready(vehicles)
+    folder = flight_folder(UpOptions(MISSION, out=workdir / "runs", vehicles=vehicles))
+    sitl, gcs, agent, camera = session_commands(f"sitl-{SITL_AUTOPILOT[vehicles]}")
+    with in_namespace(folder) as s:
+        s.start_all(sitl, gcs)
+        watcher = watch(s)
+        s.start_all(agent, camera)  # each agent: ready
+        watcher.window(ALL, settle=0.0, length=1.0, timeout=SITL_FLY)
+    assert (workdir / "runs" / "sitl" / "vehicle-1" / "sitl.log").stat().st_size > 0

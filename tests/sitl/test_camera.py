@@ -108,7 +108,7 @@ def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> 
     assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma.mean() / np.sqrt(len(err))), err
 
     lines, skipped = read_jsonl(truth)
-    assert skipped == 0 and lines[0]["log"] == "truth" and lines[0]["vehicles"] == "reported"
+    assert skipped == 0 and lines[0]["log"] == "truth" and lines[0]["vehicle_source"] == "reported"
     frames = [line for line in lines if "targets" in line]
     assert len(frames) > 10
     np.testing.assert_allclose(frames[-1]["targets"], [target])

@@ -28,6 +28,7 @@ from sim_vehicle.sitl import (
     SitlOptions,
     mission_params,
     plan,
+    px4_instance_free,
 )
 from tests.netns import Host
 from tests.procs import Child, processes
@@ -166,6 +167,8 @@ def test_swarm_sitl_starts_the_mission_on_real_autopilots(autopilot: str, tmp_pa
         swarm_sitl(host, MISSION, autopilot, tmp_path, *options) as fleet,
     ):
         vehicles = fleet.vehicles
+        if autopilot == "px4":  # the instances are taken now, machine-wide
+            assert not any(px4_instance_free(offset + k) for k in range(COUNT))
         assert [v.vehicle_id for v in vehicles] == [1, 2]
         assert [v.sysid for v in vehicles] == [1, 2]
         assert [v.agent_url for v in vehicles] == [

@@ -107,7 +107,7 @@ def test_cameras_see_from_reported_positions_and_log_the_truth(tmp_path: Path) -
     assert cameras.truth is not None
     cameras.truth.close()
     lines, _ = read_jsonl(log)
-    assert lines[0] == {"log": "truth", "rate": 10.0, "speedup": 1.0, "vehicles": "reported"}
+    assert lines[0] == {"log": "truth", "rate": 10.0, "speedup": 1.0, "vehicle_source": "reported"}
     assert lines[1]["vehicles"][0] is None
     np.testing.assert_allclose(lines[1]["vehicles"][1], [5.0, 5.0, 10.0], atol=0.01)
     assert lines[1]["targets"] == [[5.0, 5.0, 0.0]]
