@@ -3,7 +3,9 @@
 The logged observations go through a fresh `TargetTracker` in their arrival order (with
 their arrival times as the tracker's clock); the estimate is re-evaluated at every time the
 ground station published one, and the metrics are computed from the log exactly as `swarm up`
-computes them live. The output compares both with what the run recorded. Replayed estimates
+computes them live, over the run's own window (the `duration` of its metrics.json, when it
+has one: `swarm up --duration` flies less than the scenario's). The output compares both
+with what the run recorded. Replayed estimates
 equal the live ones except where an observation arrived within a fraction of a millisecond
 of a publication: which of the two came first is not in the log (the ground station and its
 recorder receive each sample on separate callbacks), and there the two differ by one update.
@@ -81,7 +83,12 @@ def replay(folder: Path) -> dict[str, Any]:
     estimates = replay_estimates(flight)
     logged = {e.t: e for e in flight.estimates}
     gaps = [math.dist(e.x[:2], logged[e.t].x[:2]) for e in estimates if e.t in logged]
-    metrics, _ = flight_metrics(with_estimates(flight, estimates))
+    recorded_path = folder / "metrics.json"
+    recorded = (
+        json.loads(recorded_path.read_text(encoding="utf-8")) if recorded_path.exists() else None
+    )
+    window = recorded.get("duration") if recorded is not None else None  # the run's window
+    metrics, _ = flight_metrics(with_estimates(flight, estimates), window)
     metrics["estimate_replay_max_difference"] = max(gaps) if gaps else None
     metrics["estimate_replay_identical_fraction"] = (
         sum(gap < IDENTICAL for gap in gaps) / len(gaps) if gaps else None
@@ -90,11 +97,8 @@ def replay(folder: Path) -> dict[str, Any]:
         why = "the replay gave no usable estimate" if flight.estimates else "no estimate logged"
         for key in ("estimate_replay_max_difference", "estimate_replay_identical_fraction"):
             metrics["unavailable"][key] = why
-    recorded = folder / "metrics.json"
-    if recorded.exists():
-        metrics["relative_difference_to_run"] = compare(
-            json.loads(recorded.read_text(encoding="utf-8")), metrics
-        )
+    if recorded is not None:
+        metrics["relative_difference_to_run"] = compare(recorded, metrics)
     return metrics
 
 
