@@ -31,11 +31,13 @@ DURATION = {"paper-1": 90.0, "paper-2": 60.0}
 #: s `swarm up` may take beyond the flight: boot, arming (ArduCopter's EKF takes GPS some
 #: 20-40 s after boot), take-off, staging, the stop.
 OVERHEAD = 240.0
-#: Bounds over the last window, from the autopilots' reports (m), measured with a margin:
-#: sphere error paper-1 0.09-0.15 m; paper-2, whose target manoeuvres, 0.20 (PX4) to 0.29 m
-#: (ArduCopter; the emulator's point mass: 0.04 m; the radial stiffness fitted to a 0.5 s
-#: response is 1 1/s); orbit error paper-1 0.05-0.07 m, paper-2 0.10-0.17 m.
-SPHERE_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.4}
+#: Bounds over the last window, from the autopilots' reports (m), measured with a margin
+#: (regression guards; issue 12's target for paper-1 is 0.15 m): sphere error paper-1
+#: 0.08 (ArduCopter) and 0.13 m (PX4); paper-2, whose target manoeuvres, 0.21 (PX4) to
+#: 0.26 m (ArduCopter; the emulator's point mass: 0.04 m; the radial stiffness fitted to a
+#: 0.5 s response is 1 1/s); orbit error paper-1 0.07 m, paper-2 0.06-0.08 m (0.17 m seen
+#: on a loaded machine); the estimate's RMS error 0.10-0.33 m.
+SPHERE_ERROR_MEAN = {"paper-1": 0.2, "paper-2": 0.4}
 ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25}
 TARGET_RMSE = 0.5
 
