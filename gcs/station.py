@@ -49,7 +49,7 @@ from vehicle_link.bus.schema import (
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.guidance import CentreStep, centre_step
-from vehicle_link.laws.staging import staged
+from vehicle_link.laws.staging import held_motion, staged
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
@@ -202,13 +202,10 @@ class GroundStation:
         return tuple(sorted(vid for vid in self._flying(now) if vid != self.leader))
 
     def _held(self, vid: int) -> tuple[np.ndarray, np.ndarray]:
-        """A vehicle's mean position and velocity over its last STAGED_WINDOW s of states:
-        what a hovering vehicle holds, without its estimator's sample noise."""
+        """What a vehicle holds over its last STAGED_WINDOW s of states (`held_motion`):
+        its mean position, and its velocity read off the positions."""
         recent = self._recent.get(vid) or deque([self.states[vid]])
-        return (
-            np.mean([r.p for r in recent], axis=0),
-            np.mean([r.v for r in recent], axis=0),
-        )
+        return held_motion(np.array([r.t for r in recent]), np.array([r.p for r in recent]))
 
     def _stage(self, now: float) -> None:
         """Start the formation once every vehicle is ready, or at the staging timeout."""

@@ -65,6 +65,7 @@ from vehicle_link.failsafe import (
 from vehicle_link.frames import Array, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope
+from vehicle_link.laws.staging import station_integral
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
 from vehicle_link.mission.schema import Origin
 from vehicle_link.stream_watch import RateWatch, Verdict
@@ -246,6 +247,7 @@ class Agent:
         self.setpoints_sent = 0
         self._seq = 0
         self._turn = np.zeros((1, 0), dtype=np.int8)
+        self._station: tuple[float, np.ndarray] | None = None  # staging: (t s, integral m·s)
         self._wake = asyncio.Event()
         self._commanded = asyncio.Event()  # a ground station is there: time to launch
         self._prestreamed = asyncio.Event()  # setpoints have streamed `prestream` seconds
@@ -682,10 +684,17 @@ class Agent:
                 return
             if action is Action.FORMATION and self.command is not None:
                 out = formation_setpoint(
-                    own, self.command, self.neighbours, self.config.control, self._turn, staging
+                    own,
+                    self.command,
+                    self.neighbours,
+                    self.config.control,
+                    self._turn,
+                    self._station_integral(own) if staging else None,
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]
+            if not staging:
+                self._station = None
         elif not autopilot.idle_stream:
             self._publish_state(autopilot, link)
             return  # nothing it would follow now, or a setpoint that cancels its take-off
@@ -696,6 +705,19 @@ class Agent:
         if time.monotonic() - self._streaming_since >= autopilot.prestream:
             self._prestreamed.set()
         self._publish_state(autopilot, link)
+
+    def _station_integral(self, own: OwnState) -> np.ndarray:
+        """The staging hold's integral (1, 3) m·s (`station_integral`), summed up to own.t
+        over the ticks since staging began."""
+        station = self.config.control.station
+        assert station is not None
+        if self._station is None:
+            self._station = (own.t, np.zeros((1, 3)))
+        since, integral = self._station
+        dt = min(max(own.t - since, 0.0), 1.0)
+        integral = station_integral(integral, np.array(own.p), np.array(station), dt)
+        self._station = (own.t, integral)
+        return integral
 
     def _follows(self, autopilot: Autopilot, link: MavlinkLink) -> bool:
         """Flying: whether the vehicle still flies the agent's setpoints, judged on the

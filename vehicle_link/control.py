@@ -86,7 +86,7 @@ def formation_setpoint(
     neighbours: Mapping[int, VehicleState],
     params: ControlParams,
     turn_prev: TurnState,
-    staging: bool = False,
+    staging: Array | None = None,
 ) -> Command:
     """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
     (`velocity_command_row`, O(N) in the number of neighbours). Returns a one-row Command
@@ -124,8 +124,9 @@ def formation_setpoint(
         p_c = p[0]
     elif not member:
         v_c, a_c = np.zeros(3), np.zeros(3)
-    if staging and params.station is not None:
-        v_c, a_c, member = station_velocity(p[0], np.array(params.station))[0], np.zeros(3), False
+    if staging is not None and params.station is not None:
+        v_c = station_velocity(p[0], np.array(params.station), staging)[0]
+        a_c, member = np.zeros(3), False
     laws = _command_laws(command, params)
     turn = np.zeros((1, len(laws.obstacles)), dtype=np.int8)
     if turn_prev.shape == turn.shape:

@@ -190,12 +190,14 @@ def test_a_staging_vehicle_flies_to_its_station_then_flies_the_formation() -> No
     leader too); once staging is over it flies the command; without a station it holds."""
     own = OwnState(id=1, t=10.0, p=(5.0, 0.0, 10.0), v=(0.0, 0.0, 0.0))
     params = replace(PARAMS, station=(2.0, 0.0, 10.0))
+    integral = np.array([[0.0, 0.4, 0.0]])  # the hold's integral (m·s) enters the setpoint
     for command in (_command(members=()), _command(members=(), leader=1)):
-        out = formation_setpoint(own, command, {}, params, np.zeros((1, 0), np.int8), True)
-        np.testing.assert_allclose(out.v[0], station_velocity(np.array(own.p), params.station)[0])
-        assert out.v[0, 0] < 0.0  # towards x = 2
+        out = formation_setpoint(own, command, {}, params, np.zeros((1, 0), np.int8), integral)
+        expected = station_velocity(np.array(own.p), params.station, integral)[0]
+        np.testing.assert_allclose(out.v[0], expected)
+        assert out.v[0, 0] < 0.0 and out.v[0, 1] > 0.0  # towards x = 2, and the integral
     member = _command(members=(1,))
-    flying = formation_setpoint(own, member, {}, params, np.zeros((1, 0), np.int8), False)
+    flying = formation_setpoint(own, member, {}, params, np.zeros((1, 0), np.int8), None)
     reference = formation_setpoint(own, member, {}, PARAMS, np.zeros((1, 0), np.int8))
     np.testing.assert_allclose(flying.v, reference.v)
     held = formation_setpoint(

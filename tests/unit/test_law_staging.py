@@ -9,8 +9,13 @@ from tests.strategies import SETTINGS, vec
 from vehicle_link.laws.staging import (
     STAGED_SPEED,
     STATION_GAIN,
+    STATION_INTEGRAL_GAIN,
+    STATION_INTEGRAL_RADIUS,
+    STATION_INTEGRAL_SPEED,
     STATION_SPEED,
+    held_motion,
     staged,
+    station_integral,
     station_velocity,
 )
 
@@ -32,3 +37,46 @@ def test_staged_needs_both_nearness_and_rest():
     p = station + np.array([[0.05, 0, 0], [0.2, 0, 0], [0.05, 0, 0], [0.0, 0, 0]])
     v = np.array([[0.0, 0, 0], [0.0, 0, 0], [2 * STAGED_SPEED, 0, 0], [0.5 * STAGED_SPEED, 0, 0]])
     np.testing.assert_array_equal(staged(p, v, station, 0.1), [True, False, False, True])
+
+
+def _hold(bias: np.ndarray, integral: bool, seconds: float = 30.0, dt: float = 0.05):
+    """A point mass at its station's side whose autopilot flies the commanded velocity
+    minus `bias` (it tracks a biased velocity estimate): where the hold leaves it."""
+    station = np.array([[0.0, 0.0, 10.0]])
+    p, summed = station + np.array([[0.4, 0.0, 0.0]]), np.zeros((1, 3))
+    for _ in range(int(seconds / dt)):
+        v = station_velocity(p, station, summed if integral else None)
+        if integral:
+            summed = station_integral(summed, p, station, dt)
+        p = p + (v - bias) * dt
+    return np.linalg.norm(p - station)
+
+
+def test_the_integral_removes_the_offset_of_a_biased_velocity_loop():
+    """K_p alone holds bias / K_p off the station (0.35 m for 0.35 m/s, PX4 SIH's EKF seen
+    after the climb); with the integral the offset goes."""
+    bias = np.array([[0.35, 0.0, 0.0]])
+    assert abs(_hold(bias, integral=False) - 0.35 / STATION_GAIN) < 1e-3
+    assert _hold(bias, integral=True) < 0.01
+
+
+def test_the_integral_is_bounded_and_only_near_the_station():
+    station = np.zeros((3, 3))
+    p = np.array([[0.1, 0.0, 0.0], [2 * STATION_INTEGRAL_RADIUS, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+    summed = np.ones((3, 3))
+    out = station_integral(summed, p, station, 0.5)
+    np.testing.assert_allclose(out[0], [1.0 - 0.05, 1.0, 1.0])
+    np.testing.assert_array_equal(out[1:], 0.0)  # far away, or no position: reset
+    for _ in range(1000):
+        out = station_integral(out, p, station, 1.0)
+    bound = STATION_INTEGRAL_SPEED / STATION_INTEGRAL_GAIN
+    assert np.linalg.norm(out[0]) <= bound * (1 + 1e-12)
+
+
+def test_held_motion_reads_the_speed_off_the_positions():
+    t = np.linspace(0.0, 1.0, 11)
+    p = np.array([0.0, 0.0, 10.0]) + np.outer(t, [0.3, -0.1, 0.0])
+    mean, v = held_motion(t, p)
+    np.testing.assert_allclose(mean, [0.15, -0.05, 10.0])
+    np.testing.assert_allclose(v, [0.3, -0.1, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(held_motion(t[:1], p[:1])[1], 0.0)

@@ -16,16 +16,53 @@ Array = NDArray[np.float64]
 #: Gain (1/s) and speed limit (m/s) of the flight to the start position.
 STATION_GAIN = 1.0
 STATION_SPEED = 2.0
+#: Integral gain (1/s²) of the start-position hold, the speed (m/s) its term is bounded to
+#: and the distance (m) within which it integrates: it removes the steady offset a vehicle
+#: holds when its autopilot tracks a biased velocity estimate (PX4 SIH's EKF: 0.2-0.35 m/s
+#: off the truth for seconds after the climb, the vehicle stalled 0.3-0.5 m off the start).
+STATION_INTEGRAL_GAIN = 0.25
+STATION_INTEGRAL_SPEED = 0.6
+STATION_INTEGRAL_RADIUS = 0.5
 #: A drone within its tolerance of the start position counts as staged below this speed.
 STAGED_SPEED = 0.2
 
 
-def station_velocity(p: Array, station: Array) -> Array:
-    """v = sat(STATION_GAIN (s - p), STATION_SPEED): towards the start positions s (N, 3)
-    from p (N, 3), slowing down on arrival."""
+def station_velocity(p: Array, station: Array, integral: Array | None = None) -> Array:
+    """v = sat(K_p (s - p) + K_i I, STATION_SPEED): towards the start positions s (N, 3)
+    from p (N, 3), slowing down on arrival; I (N, 3) m·s is `station_integral`'s integral
+    of s - p (none: a proportional flight)."""
     p = np.atleast_2d(np.asarray(p, dtype=float))
-    offset = np.atleast_2d(np.asarray(station, dtype=float)) - p
-    return saturate(STATION_GAIN * offset, STATION_SPEED)
+    v = STATION_GAIN * (np.atleast_2d(np.asarray(station, dtype=float)) - p)
+    if integral is not None:
+        v = v + STATION_INTEGRAL_GAIN * np.atleast_2d(np.asarray(integral, dtype=float))
+    return saturate(v, STATION_SPEED)
+
+
+def station_integral(integral: Array, p: Array, station: Array, dt: float) -> Array:
+    """I + (s - p) dt for the drones within STATION_INTEGRAL_RADIUS m of their start
+    positions s (N, 3), the others' I reset to 0; K_i I bounded to STATION_INTEGRAL_SPEED
+    m/s (no wind-up). I, p, s: (N, 3) m·s, m, m; dt in s."""
+    offset = np.atleast_2d(np.asarray(station, dtype=float)) - np.atleast_2d(
+        np.asarray(p, dtype=float)
+    )
+    near = np.linalg.norm(offset, axis=1, keepdims=True) <= STATION_INTEGRAL_RADIUS
+    summed = np.where(near, np.atleast_2d(np.asarray(integral, dtype=float)) + offset * dt, 0.0)
+    return saturate(summed, STATION_INTEGRAL_SPEED / STATION_INTEGRAL_GAIN)
+
+
+def held_motion(t: Array, p: Array) -> tuple[Array, Array]:
+    """What a vehicle holds over a window of its states at times t (M,) s and positions
+    p (M, 3) m: the mean position, and the velocity of the least-squares line through the
+    positions (m/s; zero for one state). The velocity is read off the positions, not the
+    autopilot's velocity estimate, which can be biased while the position is not."""
+    t = np.asarray(t, dtype=float)
+    p = np.atleast_2d(np.asarray(p, dtype=float))
+    mean = p.mean(axis=0)
+    dt = t - t.mean()
+    spread = float(dt @ dt)
+    if spread <= 0.0:
+        return mean, np.zeros(3)
+    return mean, (dt @ (p - mean)) / spread
 
 
 def staged(p: Array, v: Array, station: Array, tolerance: float) -> NDArray[np.bool_]:
