@@ -272,6 +272,7 @@ class GroundStation:
             k_r=gains.k_r,
             saturation=gains.saturation,
             radial_scale=gains.radial_scale,
+            r_cut=gains.r_cut,
             leader=self.leader,
             obstacles=self._obstacles,
         )

@@ -53,7 +53,8 @@ class Flavour:
 
     modes: custom_mode -> (name, behaviour); initial_mode: custom_mode at boot;
     streams: default message intervals at boot (message id -> s);
-    int_params_bytewise: PX4 sends integer params bit-cast into the float field."""
+    int_params_bytewise: PX4 sends integer params bit-cast into the float field;
+    mission_home_item: the mission list's item 0 is home (ArduPilot)."""
 
     name: str
     autopilot: int
@@ -62,6 +63,7 @@ class Flavour:
     params: dict[str, Param]
     streams: dict[int, float] = field(default_factory=dict)
     int_params_bytewise: bool = False
+    mission_home_item: bool = False
     flight_sw_version: int = 0
 
     def mode_name(self, custom_mode: int) -> str:
@@ -174,6 +176,7 @@ ARDUPILOT = Flavour(
         **{name: Param(0, _INT) for name in SR_PARAMS},
     },
     streams={HEARTBEAT: 1.0},
+    mission_home_item=True,
     flight_sw_version=(4 << 24) | (6 << 16) | (0 << 8) | 255,
 )
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_vehicle.dynamics import Array, gust_step, step
+from sim_vehicle.dynamics import Array, DelayLine, gust_step, step
 from vehicle_link.mission.schema import VehicleModel
 
 IntArray = NDArray[np.int8]
@@ -77,6 +77,8 @@ class Fleet:
         self.watch: BoolArray = np.zeros(n, dtype=bool)
         self.consumed_mah = np.zeros(n)
         self.capacity_mah = np.full(n, 5000.0)
+        # the model's response delay: what every vehicle flies now was commanded that late
+        self._late: DelayLine[tuple[Array, Array]] = DelayLine(round(model.delay / dt))
 
     # -- commands (one vehicle at a time, from the protocol layer) ---------------------------
 
@@ -149,8 +151,11 @@ class Fleet:
         return v_cmd, a_ff
 
     def step(self) -> Events:
-        """Advance every vehicle by dt (simulated s); return what happened."""
-        v_cmd, a_ff = self.velocity_command()
+        """Advance every vehicle by dt (simulated s), each flying the command of
+        `model.delay` s ago (a disarmed one none); return what happened."""
+        v_cmd, a_ff = self._late.push(self.velocity_command())
+        v_cmd = np.where(self.armed[:, None], v_cmd, 0.0)
+        a_ff = np.where(self.armed[:, None], a_ff, 0.0)
         self.gust = gust_step(self.gust, self.model, self.dt, self.rng)
         self.gust[~self.armed] = 0.0  # no wind moves a vehicle resting on the ground
         self.p, self.v = step(

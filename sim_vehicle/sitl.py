@@ -42,17 +42,15 @@ AUTOPILOTS = ("ardupilot", "px4")
 SITL_AUTOPILOT = {"ardupilot-sitl": "ardupilot", "px4-sitl": "px4"}
 VEHICLES = ("emulator", *SITL_AUTOPILOT)
 #: What a mission flown on each SITL (with the parameters set here) states unless it does
-#: itself, measured (docs/autopilots.md): the vehicle's response delay, from a 3 m/s
-#: velocity step (ArduCopter: 10 % at 0.56 s, 90 % at 1.38 s; PX4 SIH: 10 % at 0.22 s,
-#: 90 % at 0.89 s); its tracking lag, from how far the formation trailed a centre orbiting
-#: at 1.5 m/s without a lead (ArduCopter 0.06 m, PX4 0.27 m); the staging tolerance a
-#: hovering vehicle holds (PX4 SIH: 0.13-0.23 m from its station).
-SITL_MISSION = {
+#: itself: the vehicle response profile fitted to that SITL (`vehicle_link.mission.profiles`:
+#: its response delay, which the gains are fitted to, and tracking lag), and the staging
+#: tolerance a hovering vehicle holds (PX4 SIH: 0.13-0.23 m from its station).
+SITL_MISSION: dict[str, dict[str, dict[str, object]]] = {
     f"{autopilot}-sitl": {
-        "vehicle": {"response_delay": delay, "tracking_lag": lag},
+        "vehicle": {"profile": profile},
         "formation": {"stage_tolerance": 0.3},
     }
-    for autopilot, delay, lag in (("ardupilot", 0.5, 0.0), ("px4", 0.2, 0.2))
+    for autopilot, profile in (("ardupilot", "arducopter-sitl"), ("px4", "px4-sih"))
 }
 #: Environment variables naming the builds.
 ARDUPILOT_ENV = "ARDUPILOT_SITL"

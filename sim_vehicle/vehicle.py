@@ -20,6 +20,7 @@ from sim_vehicle import setpoints as sp
 from sim_vehicle.codec import MAV, Counters, Message
 from sim_vehicle.flavours import Behaviour, Flavour
 from sim_vehicle.fleet import CTL_LAND, Fleet
+from sim_vehicle.mission_items import MissionItems
 from sim_vehicle.telemetry import (
     BUILDERS,
     LANDED_IN_AIR,
@@ -28,18 +29,25 @@ from sim_vehicle.telemetry import (
     LANDED_TAKEOFF,
     Geo,
 )
+from vehicle_link.frames import geodetic_to_enu
 from vehicle_link.mission.schema import Origin
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 # MAV_CMD
 CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
-CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED = 176, 178
+CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED, CMD_DO_REPOSITION = 176, 178, 192
 CMD_GET_HOME_POSITION = 410
 CMD_ARM_DISARM = 400
 CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 FORCE_MAGIC = 21196
+#: DO_REPOSITION's param2 bit: switch to the mode that flies it (MAV_DO_REPOSITION_FLAGS).
+REPOSITION_CHANGE_MODE = 1
+#: MISSION_ITEM_INT.current = 2: ArduPilot's "fly here" in GUIDED (MAVProxy's `guided`).
+GUIDED_ITEM = 2
+MISSION_ACCEPTED, MISSION_ERROR = 0, 1
+RELATIVE_ALT_FRAMES = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 #: Height above home (m) below which an ArduCopter take-off has not left the ground yet
 #: (its land detector still says landed while the motors spool up and the climb begins).
 LIFTOFF_HEIGHT = 0.3
@@ -48,6 +56,11 @@ DEFAULT_INTERVAL = 0.25
 #: PX4 OFFBOARD needs setpoints faster than 2 Hz: every gap shorter than this (s).
 OFFBOARD_MAX_GAP = 0.5
 SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_INFO = 2, 4, 6
+#: The mission protocol's messages to a vehicle (`MissionItems`).
+MISSION_PROTOCOL = frozenset(
+    ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
+     "MISSION_ITEM_INT", "MISSION_CLEAR_ALL", "MISSION_ACK")
+)  # fmt: skip
 #: Speed parameters are floored at this (m/s).
 MIN_SPEED = 0.1
 
@@ -98,6 +111,7 @@ class Vehicle:
         #: addressed to this vehicle, followed or not (a recorder of what arrived).
         self.on_setpoint: Callable[[float, sp.Setpoint | sp.Rejected], None] | None = None
         self.statustext: list[str] = []
+        self.mission = MissionItems(self._home if flavour.mission_home_item else None)
         self._apply_params()
         self._commands: dict[int, Callable[[list[float], float, Any], int]] = {
             CMD_ARM_DISARM: self._cmd_arm,
@@ -106,6 +120,7 @@ class Vehicle:
             CMD_RTL: self._cmd_rtl,
             CMD_DO_SET_MODE: self._cmd_set_mode,
             CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
+            CMD_DO_REPOSITION: self._cmd_reposition,
             CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
             CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
             CMD_REQUEST_MESSAGE: self._cmd_request_message,
@@ -136,6 +151,11 @@ class Vehicle:
 
     def ready(self, t: float) -> bool:
         return t >= self.options.ready_delay
+
+    def _home(self) -> tuple[float, float, float]:
+        """Home: lat, lon (deg), alt (m AMSL)."""
+        g, i = self.geo, self.i
+        return float(g.home_lat[i]), float(g.home_lon[i]), float(g.home_alt[i])
 
     def landed_state(self) -> int:
         if self.taking_off:
@@ -241,24 +261,13 @@ class Vehicle:
         elif kind == "PARAM_SET":
             if self._for_me(msg.target_system, msg.target_component):
                 out.extend(self._param_set(msg))
-        elif kind == "MISSION_REQUEST_LIST":
-            if self._for_me(msg.target_system, msg.target_component):
-                out.append(
-                    MAV.mission_count_encode(
-                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
-                    )
-                )
-        elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
-            if self._for_me(msg.target_system, msg.target_component):
-                accepted = kind == "MISSION_CLEAR_ALL" or msg.count == 0
-                out.append(
-                    MAV.mission_ack_encode(
-                        msg.get_srcSystem(),
-                        msg.get_srcComponent(),
-                        0 if accepted else 3,  # MAV_MISSION_ACCEPTED / UNSUPPORTED
-                        msg.mission_type,
-                    )
-                )
+        elif kind in MISSION_PROTOCOL:
+            if not self._for_me(msg.target_system, msg.target_component):
+                pass
+            elif kind == "MISSION_ITEM_INT" and msg.current == GUIDED_ITEM and self.ardupilot:
+                out.append(self._guided_item(msg, t))
+            else:
+                out.extend(self.mission.handle(msg))
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 out.append(MAV.timesync_encode(int(t * 1e9), msg.ts1))
@@ -390,6 +399,60 @@ class Vehicle:
         if p[1] > 0.0 and math.isfinite(p[1]):
             self.fleet.speed_h[self.i] = min(p[1], self.fleet.model.max_speed_h)
         return ACCEPTED
+
+    def _location(self, lat: float, lon: float, alt: float, relative: bool) -> np.ndarray:
+        """A commanded location (deg, deg, m AMSL or above home) in the mission frame."""
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
+            raise ValueError("no such location")
+        if relative:
+            alt += self.origin.alt + float(self.fleet.home[self.i, 2])
+        return np.asarray(geodetic_to_enu(lat, lon, alt, self.origin), dtype=float).reshape(3)
+
+    def _fly_to(self, target: np.ndarray) -> None:
+        f, i = self.fleet, self.i
+        if self.armed and not f.on_ground(i):
+            self.taking_off = False
+            f.set_position(i, target)
+            f.deadline[i] = np.inf
+
+    def _cmd_reposition(self, p: list[float], t: float, msg: Any) -> int:
+        """MAV_CMD_DO_REPOSITION (MAVSDK's goto_location): fly to lat, lon (p[4], p[5] deg)
+        at p[6] m (AMSL; above home in a relative frame). ArduCopter flies it in GUIDED,
+        switching to GUIDED with the change-mode flag (param2) and DENIED without it; PX4
+        switches to AUTO.LOITER with the flag and holds there."""
+        relative = msg.get_type() == "COMMAND_INT" and msg.frame in RELATIVE_ALT_FRAMES
+        target = self._location(p[4], p[5], p[6], relative)
+        change = math.isfinite(p[1]) and int(p[1]) & REPOSITION_CHANGE_MODE
+        if self.ardupilot:
+            guided = self.behaviour == Behaviour.GUIDED
+            if not guided and not change:
+                return DENIED
+            if not guided and (result := self._change_mode(self.flavour.mode_number("GUIDED"), t)):
+                return result
+        elif change:
+            loiter = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
+            if result := self._change_mode(loiter, t):
+                return result
+        if self.behaviour in (Behaviour.GUIDED, Behaviour.HOLD):
+            self._fly_to(target)
+        return ACCEPTED
+
+    def _guided_item(self, msg: Any, t: float) -> Message:
+        """ArduCopter's MISSION_ITEM_INT with current = 2: fly there, in GUIDED only."""
+        result = MISSION_ERROR
+        if self.behaviour == Behaviour.GUIDED:
+            try:
+                target = self._location(
+                    msg.x * 1e-7, msg.y * 1e-7, float(msg.z), msg.frame in RELATIVE_ALT_FRAMES
+                )
+            except ValueError:
+                target = None
+            if target is not None:
+                self._fly_to(target)
+                result = MISSION_ACCEPTED
+        return MAV.mission_ack_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
+        )
 
     def _cmd_set_interval(self, p: list[float], t: float, msg: Any) -> int:
         if not (math.isfinite(p[0]) and math.isfinite(p[1])):

@@ -72,6 +72,7 @@ def _command_laws(command: FormationCommand, params: ControlParams) -> LawSet:
             command.k_s,
             command.k_r,
             command.saturation,
+            r_cut=command.r_cut,
             radial_scale=command.radial_scale,
         ),
         avoidance=params.avoidance,

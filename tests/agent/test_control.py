@@ -66,18 +66,22 @@ def test_centre_is_extrapolated_with_velocity_and_acceleration() -> None:
     np.testing.assert_allclose(p_far, [0.5, 0.0625, 10.0])
 
 
-def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
+@pytest.mark.parametrize("r_cut", [None, 2.5])
+def test_agent_setpoint_equals_the_shared_law_for_its_row(r_cut: float | None) -> None:
     """The networked agent computes exactly what the headless simulator computes, its own
-    and its neighbours' velocities included (the separation stage's pair frames)."""
+    and its neighbours' velocities included (the separation stage's pair frames), with
+    the command's gains, the repulsion's cut-off among them."""
     own = OwnState(id=1, t=10.0, p=(2.0, 0.5, 10.2), v=(0.4, -0.2, 0.0))
     others = {
         2: _state(2, 10.0, (-1.0, 1.5, 9.0), (1.0, 0.0, 0.0)),
         3: _state(3, 10.0, (0.0, -2.0, 11.0), (0.0, 2.0, -0.5)),
         4: _state(4, 10.0, (3.5, 0.5, 10.2), (-4.0, 0.0, 0.0)),  # 1.5 m away, coming at it
     }
-    cmd = formation_setpoint(own, _command(), others, PARAMS, np.zeros((1, 0), np.int8))
+    command = _command(r_cut=r_cut)
+    cmd = formation_setpoint(own, command, others, PARAMS, np.zeros((1, 0), np.int8))
     p = np.array([own.p, *(others[k].p for k in (2, 3, 4))])
-    laws = LawSet(FormationGains(2.0, 5.0, 5.0, 3.0), AvoidanceParams(), Obstacles.none(), ENV)
+    gains = FormationGains(2.0, 5.0, 5.0, 3.0, r_cut=r_cut)
+    laws = LawSet(gains, AvoidanceParams(), Obstacles.none(), ENV)
     ref = velocity_command(
         p,
         np.array([0.0, 0.0, 10.0]),
@@ -91,6 +95,9 @@ def test_agent_setpoint_equals_the_shared_law_for_its_row() -> None:
     assert ref.clipped[0, Clip.SEPARATION]
     np.testing.assert_allclose(cmd.v[0], ref.v[0])
     np.testing.assert_allclose(cmd.a[0], ref.a[0])
+    np.testing.assert_allclose(cmd.v_formation[0], ref.v_formation[0])
+    exact = formation_setpoint(own, _command(), others, PARAMS, np.zeros((1, 0), np.int8))
+    assert (r_cut is None) == np.allclose(exact.v_formation[0], cmd.v_formation[0])
 
 
 @given(

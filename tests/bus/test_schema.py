@@ -50,6 +50,7 @@ COMMAND = FormationCommand(
     saturation=3.0,
     leader=None,
     obstacles=((20.0, 6.0, 10.0, 3.0, 2.0, 10.0),),
+    r_cut=6.0,
 )
 EXAMPLES = [
     STATE,
@@ -139,6 +140,8 @@ def test_command_checks() -> None:
         ({"r_a": 0.0}, "r_a: must be in"),
         ({"obstacles": [[0, 0, 0, 0, 1, 1]]}, "obstacles: a box needs"),
         ({"leader": 70000}, "leader: vehicle ids"),
+        ({"r_cut": 0.0}, "r_cut: must be in"),
+        ({"r_cut": "far"}, "r_cut: expected"),
     ]:
         with pytest.raises(BusDecodeError, match=rf"^{reason}"):
             decode(msgpack.packb({**data, **change}), FormationCommand)

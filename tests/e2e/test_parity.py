@@ -20,7 +20,7 @@ import pytest
 from gcs.metrics import compute_metrics
 from gcs.simulate import SimOptions, simulate
 from tests.procs import swarm
-from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.loader import load_scenario, scenario_source, with_defaults
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 SEED = 3
@@ -69,3 +69,31 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
         assert flown["orbit_radius_error_mean"] <= 0.1, report
         settle = flown["settle_time_end_to_end"]
         assert settle is not None and settle <= 20.0, report
+
+
+def test_the_repulsion_cut_off_is_flown_as_simulated(tmp_path: Path) -> None:
+    """`[laws] r_cut` reaches the agents (the formation command carries it): paper-1 with a
+    cut-off of 2.5 m stops spreading once every pair is that far apart, a Thomson ratio
+    of 1.04 headless against 1.000 with the exact sum; the flight must agree with the
+    headless run, not with the exact sum."""
+    text = with_defaults(scenario_source("paper-1")[0], {"laws": {"r_cut": 2.5}})
+    mission = tmp_path / "paper-1-r-cut.toml"
+    mission.write_text(text, encoding="utf-8")
+    scenario = load_scenario(mission)
+    duration = DURATION["paper-1"]
+    headless = compute_metrics(
+        simulate(scenario, SimOptions(duration=duration, seed=SEED)), scenario.metrics
+    )
+    out = tmp_path / "out"
+    result = subprocess.run(
+        swarm("up", str(mission), "--seed", str(SEED), "--duration", str(duration),
+              "--out", str(out)),
+        check=False, capture_output=True, text=True, timeout=280,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    flown = json.loads(result.stdout)
+    report = {k: (headless[k], flown[k]) for k in ("thomson_energy_ratio", "min_separation")}
+    print(report)
+    assert headless["thomson_energy_ratio"] > 1.02, report  # the cut-off shows
+    assert abs(flown["thomson_energy_ratio"] - headless["thomson_energy_ratio"]) < 0.015, report
+    assert abs(flown["min_separation"] - headless["min_separation"]) < 0.3, report

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -65,7 +66,7 @@ class Console:
                 self.proc.wait(5)
 
 
-@pytest.mark.timeout(90)
+@pytest.mark.timeout(150)
 def test_mavproxy_reports_heartbeat_mode_and_position(tmp_path: Path) -> None:
     config = EmulatorConfig(count=1, base_port=0, vehicle=VehicleOptions(ready_delay=1.0))
     with running(config) as em:
@@ -84,8 +85,30 @@ def test_mavproxy_reports_heartbeat_mode_and_position(tmp_path: Path) -> None:
             assert line is not None and "lat : 4739" in line
             console.send("mode GUIDED")
             assert console.expect("Mode GUIDED", 30)
+            console.send("wp list")  # ArduPilot's mission: home is item 0
+            assert console.expect("Requesting 1 waypoints", 10), console.seen[-5:]
+            console.send("arm throttle")
+            assert console.expect("ARMED", 30)
+            console.send("takeoff 5")
+            assert _until(lambda: em.fleet.p[0, 2] - em.fleet.home[0, 2] > 4.5, 30)
+            geo = em.vehicles[0].geo
+            lat = float(geo.home_lat[0]) + 15.0 / 111_320.0  # 15 m north
+            console.send(f"guided {lat:.7f} {float(geo.home_lon[0]):.7f} 8")
+            assert _until(lambda: abs(em.fleet.p[0, 1] - em.fleet.home[0, 1] - 15.0) < 0.5, 40)
+            assert abs(em.fleet.p[0, 2] - em.fleet.home[0, 2] - 8.0) < 0.5
         finally:
             console.close()
         output = "".join(console.seen)
         assert "fence breach" not in output.lower()
         assert em.vehicles[0].mode_name == "GUIDED"
+
+
+def _until(cond: Callable[[], bool], timeout: float) -> bool:
+    """Whether cond() holds within timeout wall s (polled every 0.1 s: the emulator runs
+    in its own thread, with nothing to wait on)."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
+    return True

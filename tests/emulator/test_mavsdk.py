@@ -10,6 +10,8 @@ from typing import Any, TypeVar
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, Point, Polygon
+from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -23,6 +25,10 @@ T = TypeVar("T")
 pytestmark = pytest.mark.timeout(120)
 #: Simulated seconds per wall second: MAVSDK's 20 Hz offboard stream is 10 Hz simulated.
 SPEEDUP = 2.0
+#: goto_location (DO_REPOSITION): m north of home, m above it.
+GOTO_NORTH, GOTO_HEIGHT = 10.0, 8.0
+#: The geofence polygon's corners (deg off home).
+FENCE_CORNERS = ((5e-4, 5e-4), (5e-4, -5e-4), (-5e-4, -5e-4), (-5e-4, 5e-4))
 
 
 async def first(stream: AsyncIterator[T], cond: Callable[[T], bool], timeout: float = 30) -> T:
@@ -61,6 +67,7 @@ async def fly(url: str, expect_sysid: int, ardupilot: bool) -> dict[str, Any]:
         )
         home = await first(telemetry.subscribe_position(), lambda p: abs(p.latitude_deg) > 1)
         battery = await first(telemetry.subscribe_battery(), lambda b: b.remaining_percent > 0)
+        plans = await _plans(system, home.latitude_deg, home.longitude_deg)
         await action.set_takeoff_altitude(5.0)
         await action.arm()
         await first(telemetry.subscribe_armed(), bool)
@@ -83,10 +90,44 @@ async def fly(url: str, expect_sysid: int, ardupilot: bool) -> dict[str, Any]:
             lambda pv: pv.position.east_m > start.position.east_m + 3.0,
         )
         await offboard.stop()
+        north = home.latitude_deg + GOTO_NORTH / 111_320.0  # deg per m of latitude
+        await action.goto_location(
+            north, home.longitude_deg, home.absolute_altitude_m + GOTO_HEIGHT, 0.0
+        )
+        there = await first(
+            telemetry.subscribe_position(),
+            lambda p: (
+                abs(p.latitude_deg - north) * 111_320.0 < 1.0
+                and abs(p.relative_altitude_m - GOTO_HEIGHT) < 0.5
+            ),
+        )
         await action.land()
         await first(telemetry.subscribe_landed_state(), lambda s: s.name == "ON_GROUND", timeout=60)
         await first(telemetry.subscribe_armed(), lambda a: not a, timeout=30)
-        return {"home": home, "battery": battery, "start": start, "moved": moved}
+        return {"home": home, "battery": battery, "start": start, "moved": moved,
+                "there": there, **plans}  # fmt: skip
+
+
+async def _plans(system: Any, lat: float, lon: float) -> dict[str, Any]:
+    """A mission and a geofence uploaded and downloaded again by MAVSDK (on the ground)."""
+    mission = MissionRawAsync(system)
+    sent = [
+        MissionItem(seq=k, frame=6, command=16, current=int(k == 0), autocontinue=1,
+                    param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                    x=round((lat + 1e-4 * k) * 1e7), y=round(lon * 1e7), z=10.0 + k,
+                    mission_type=0)
+        for k in range(3)
+    ]  # fmt: skip
+    await mission.upload_mission(sent)
+    mission_back = await mission.download_mission()
+    fence = GeofenceAsync(system)
+    corners = [Point(lat + dlat, lon + dlon) for dlat, dlon in FENCE_CORNERS]
+    await fence.upload_geofence(GeofenceData([Polygon(corners, FenceType.INCLUSION)], []))
+    fence_back = await fence.download_geofence()
+    await mission.clear_mission()
+    cleared = await mission.download_mission()
+    return {"sent": sent, "mission": mission_back, "fence": fence_back, "corners": corners,
+            "cleared": cleared}  # fmt: skip
 
 
 def _check(result: dict[str, Any]) -> None:
@@ -94,6 +135,13 @@ def _check(result: dict[str, Any]) -> None:
     assert moved.velocity.east_m_s > 1.5
     assert abs(moved.position.north_m - start.position.north_m) < 0.5
     assert 0 < result["battery"].remaining_percent <= 100
+    sent, back = result["sent"], result["mission"]
+    assert len(back) == len(sent)
+    assert [(b.x, b.y, b.z) for b in back[1:]] == [(s.x, s.y, s.z) for s in sent[1:]]
+    (polygon,) = result["fence"].polygons
+    assert [(round(p.latitude_deg, 7), round(p.longitude_deg, 7)) for p in polygon.points] == [
+        (round(c.latitude_deg, 7), round(c.longitude_deg, 7)) for c in result["corners"]
+    ]
 
 
 def test_mavsdk_px4() -> None:

@@ -210,7 +210,7 @@ def test_param_list_read_and_mission_count() -> None:
     read = b.send(0, b.gcs.param_request_read_encode(1, 1, b"GUID_TIMEOUT", -1))
     assert read[0].param_value == 3.0
     count = b.send(0, b.gcs.mission_request_list_encode(1, 1, 0))
-    assert count[0].get_type() == "MISSION_COUNT" and count[0].count == 0
+    assert count[0].get_type() == "MISSION_COUNT" and count[0].count == 1  # home, item 0
     assert (count[0].target_system, count[0].target_component) == (255, 190)
 
 
@@ -330,3 +330,99 @@ def test_armed_on_the_ground_without_take_off_disarms_itself(flavour: str) -> No
         b.airborne(1, alt=3.0)  # armed, took off within the delay
         b.run(12.0)
         assert b.em.vehicles[1].armed
+
+
+def _reposition(b: Bench, north_m: float, height: float, change_mode: bool) -> int:
+    """COMMAND_INT DO_REPOSITION north_m north of vehicle 0's home, height m above it."""
+    g = b.em.vehicles[0].geo
+    lat = float(g.home_lat[0]) + north_m / 111_320.0
+    replies = b.send(
+        0,
+        b.gcs.command_int_encode(
+            1, 1, 6, 192, 0, 0, -1, float(change_mode), 0, math.nan,
+            round(lat * 1e7), round(float(g.home_lon[0]) * 1e7), height,
+        ),
+    )  # fmt: skip
+    (ack,) = [r for r in replies if r.get_type() == "COMMAND_ACK"]
+    return int(ack.result)
+
+
+def test_ardupilot_reposition_needs_guided_or_the_change_mode_flag() -> None:
+    """ArduCopter: DENIED outside GUIDED without MAV_DO_REPOSITION_FLAGS_CHANGE_MODE; with it
+    the vehicle switches to GUIDED and flies there (a position target: no timeout)."""
+    b = Bench(count=1)
+    b.airborne(0)
+    v = b.em.vehicles[0]
+    assert b.command(0, 176, 1, 5) == ACCEPTED and v.mode_name == "LOITER"
+    assert _reposition(b, 12.0, 8.0, change_mode=False) == 2  # MAV_RESULT_DENIED
+    assert _reposition(b, 12.0, 8.0, change_mode=True) == ACCEPTED and v.mode_name == "GUIDED"
+    b.run(20.0)
+    home = b.fleet.home[0]
+    np.testing.assert_allclose(b.fleet.p[0] - home, [0.0, 12.0, 8.0], atol=0.3)
+    assert _reposition(b, 1e7, 8.0, change_mode=True) == 2  # beyond the pole: no such place
+
+
+def test_px4_reposition_switches_to_hold_and_flies_there() -> None:
+    b = Bench(flavour="px4", count=1)
+    b.run(1.0)
+    v = b.em.vehicles[0]
+    assert b.command(0, 400, 1) == ACCEPTED
+    assert b.command(0, 22, math.nan, 0, 0, math.nan, math.nan, math.nan, math.nan) == ACCEPTED
+    b.run_until(lambda: v.mode_name == "AUTO.LOITER", 30)
+    assert b.command(0, 176, 1, 6) in (ACCEPTED, TEMP_REJECTED)  # OFFBOARD needs a stream
+    assert _reposition(b, -9.0, 6.0, change_mode=True) == ACCEPTED
+    assert v.mode_name == "AUTO.LOITER"
+    b.run(20.0)
+    np.testing.assert_allclose(b.fleet.p[0] - b.fleet.home[0], [0.0, -9.0, 6.0], atol=0.3)
+
+
+def test_ardupilot_guided_mission_item_flies_there_in_guided_only() -> None:
+    """MAVProxy's `guided LAT LON ALT`: MISSION_ITEM_INT with current = 2, ACK'd."""
+    b = Bench(count=1)
+    b.airborne(0)
+    g = b.em.vehicles[0].geo
+    x, y = round(float(g.home_lat[0]) * 1e7) + 900, round(float(g.home_lon[0]) * 1e7)
+    item = b.gcs.mission_item_int_encode(1, 1, 0, 6, 16, 2, 0, 0, 0, 0, 0, x, y, 7.0, 0)
+    (ack,) = b.send(0, item)
+    assert ack.get_type() == "MISSION_ACK" and ack.type == 0
+    b.run(20.0)
+    assert b.fleet.p[0, 1] - b.fleet.home[0, 1] == pytest.approx(10.0, abs=0.3)  # 900e-7 deg
+    assert b.height(0) == pytest.approx(7.0, abs=0.3)
+    assert b.command(0, 176, 1, 5) == ACCEPTED  # LOITER: not GUIDED, refused
+    (ack,) = b.send(0, item)
+    assert ack.type == 1  # MAV_MISSION_ERROR
+
+
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_mission_fence_and_rally_lists_upload_download_and_clear(flavour: str) -> None:
+    """The mission protocol: every item asked for with MISSION_REQUEST_INT, ACCEPTED, read
+    back as sent; ArduPilot's mission keeps home as item 0 (a cleared one downloads as one
+    item); a list type that does not exist is UNSUPPORTED; an item out of turn is asked for
+    again."""
+    b = Bench(flavour=flavour, count=1)
+    b.run(1.0)
+    home_item = flavour == "ardupilot"
+    for kind in (0, 1, 2):
+        (req,) = b.send(0, b.gcs.mission_count_encode(1, 1, 3, kind))
+        assert (req.get_type(), req.seq, req.mission_type) == ("MISSION_REQUEST_INT", 0, kind)
+        for seq in range(3):
+            item = b.gcs.mission_item_int_encode(
+                1, 1, seq, 6, 16, 0, 1, 0, 0, 0, 0, 100 + seq, 200, 5.0 + seq, kind
+            )
+            if seq == 1:  # a repeat of item 0 first: item 1 is asked for again
+                (again,) = b.send(0, b.gcs.mission_item_int_encode(
+                    1, 1, 0, 6, 16, 0, 1, 0, 0, 0, 0, 100, 200, 5.0, kind))  # fmt: skip
+                assert (again.get_type(), again.seq) == ("MISSION_REQUEST_INT", 1)
+            (reply,) = b.send(0, item)
+        assert (reply.get_type(), reply.type, reply.mission_type) == ("MISSION_ACK", 0, kind)
+        (count,) = b.send(0, b.gcs.mission_request_list_encode(1, 1, kind))
+        assert count.count == 3
+        items = [b.send(0, b.gcs.mission_request_int_encode(1, 1, k, kind))[0] for k in range(3)]
+        first = 1 if home_item and kind == 0 else 0
+        assert [(i.x, i.z) for i in items[first:]] == [(100 + k, 5.0 + k) for k in range(first, 3)]
+        (ack,) = b.send(0, b.gcs.mission_clear_all_encode(1, 1, kind))
+        assert ack.type == 0
+        (count,) = b.send(0, b.gcs.mission_request_list_encode(1, 1, kind))
+        assert count.count == (1 if home_item and kind == 0 else 0)
+    (ack,) = b.send(0, b.gcs.mission_count_encode(1, 1, 2, 7))
+    assert (ack.get_type(), ack.type) == ("MISSION_ACK", UNSUPPORTED)

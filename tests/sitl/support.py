@@ -11,20 +11,25 @@ prints.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import pytest
 
-from sim_vehicle.sitl import SitlBinaries, find_binaries, free_offset
+from sim_vehicle.sitl import SITL_AUTOPILOT, SitlBinaries, find_binaries, free_offset
 from tests.netns import Host, Network, unavailable
 from tests.procs import Child, processes, swarm
 
 #: Seconds `swarm sitl` gets to start its instances and print the vehicles.
 START_TIMEOUT = 60.0
+#: Seconds `swarm up` may take beyond its flight: boot, arming (ArduCopter's EKF takes GPS
+#: some 20-40 s after boot), take-off, staging, the stop.
+UP_OVERHEAD = 240.0
 
 
 def _missing(reason: str) -> NoReturn:
@@ -111,3 +116,24 @@ def swarm_sitl(
         child.reap()
         assert child.returncode == 0, child.tail()
         assert "stopped" in child.stdout, child.stdout
+
+
+def fly_up(
+    mission: str | Path, vehicles: str, out: Path, duration: float, flavour: str | None = None
+) -> tuple[Path, dict[str, Any]]:
+    """`swarm up MISSION --vehicles VEHICLES` (the emulator: `--flavour`) in a network
+    namespace of its own (the SITL ports are fixed); its flight folder and metrics."""
+    if vehicles in SITL_AUTOPILOT:
+        sitl_binaries(SITL_AUTOPILOT[vehicles])
+    argv = swarm(
+        "up", str(mission), "--vehicles", vehicles, "--out", str(out),
+        "--duration", str(duration), *(("--flavour", flavour) if flavour else ()),
+    )  # fmt: skip
+    with sitl_host() as host:
+        done = subprocess.run(
+            host.exec(argv), capture_output=True, text=True, check=False,
+            timeout=duration + UP_OVERHEAD,
+        )  # fmt: skip
+    assert done.returncode == 0, f"{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
+    (folder,) = out.iterdir()
+    return folder, json.loads((folder / "metrics.json").read_text())

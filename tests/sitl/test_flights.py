@@ -12,25 +12,15 @@ and measured from the flight folder it leaves, the autopilots' own reports:
 
 from __future__ import annotations
 
-import json
 import re
-import subprocess
-from pathlib import Path
-from typing import Any
 
 import pytest
 
 from gcs.recording import PROCESS_LOG_DIR, SITL_DIR
-from tests.procs import swarm
-from tests.sitl.support import sitl_binaries, sitl_host
+from tests.sitl.conftest import SitlFlight
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
-#: s flown in formation: paper-1's last 60 s window after the formation has gathered.
-DURATION = {"paper-1": 90.0, "paper-2": 60.0}
-#: s `swarm up` may take beyond the flight: boot, arming (ArduCopter's EKF takes GPS some
-#: 20-40 s after boot), take-off, staging, the stop.
-OVERHEAD = 240.0
 #: Bounds over the last window, from the autopilots' reports (m), measured with a margin
 #: (regression guards; issue 12's target for paper-1 is 0.15 m): sphere error paper-1
 #: 0.08 (ArduCopter) and 0.13 m (PX4); paper-2, whose target manoeuvres, 0.21 (PX4) to
@@ -42,27 +32,12 @@ ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25}
 TARGET_RMSE = 0.5
 
 
-def _fly(autopilot: str, scenario: str, out: Path) -> tuple[Path, dict[str, Any]]:
-    """`swarm up` on SITL in a namespace of its own; the flight folder and its metrics."""
-    sitl_binaries(autopilot)
-    argv = swarm(
-        "up", scenario, "--vehicles", f"{autopilot}-sitl", "--out", str(out),
-        "--duration", str(DURATION[scenario]),
-    )  # fmt: skip
-    with sitl_host() as host:
-        done = subprocess.run(
-            host.exec(argv), capture_output=True, text=True, check=False,
-            timeout=DURATION[scenario] + OVERHEAD,
-        )  # fmt: skip
-    assert done.returncode == 0, f"{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
-    (folder,) = out.iterdir()
-    return folder, json.loads((folder / "metrics.json").read_text())
-
-
 @pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_a_formation_on_real_autopilots(autopilot: str, scenario: str, tmp_path: Path) -> None:
-    folder, metrics = _fly(autopilot, scenario, tmp_path)
+def test_a_formation_on_real_autopilots(
+    autopilot: str, scenario: str, sitl_flight: SitlFlight
+) -> None:
+    folder, metrics = sitl_flight(autopilot, scenario)
     mission = load_scenario(folder / "scenario.toml")  # the copy with the SITL's response
     logs = folder / PROCESS_LOG_DIR
     agents = (logs / "agents.log").read_text()

@@ -12,6 +12,7 @@ import pytest
 from gcs.metrics import compute_metrics
 from gcs.simulate import SimOptions, simulate
 from sim_vehicle.dynamics import DelayLine
+from sim_vehicle.fleet import Fleet
 from vehicle_link.laws.formation import (
     LOOP_DELAY_LIMIT,
     FormationGains,
@@ -22,12 +23,15 @@ from vehicle_link.laws.formation import (
 )
 from vehicle_link.laws.guidance import motion_ahead
 from vehicle_link.mission.loader import (
+    ScenarioError,
     load_scenario,
     parse_scenario,
     scenario_source,
     with_defaults,
 )
 from vehicle_link.mission.preflight import check_vehicle_response
+from vehicle_link.mission.profiles import PROFILES
+from vehicle_link.mission.schema import VehicleModel
 
 PAPER = FormationGains(r_a=2.0, k_s=5.0, k_r=5.0, saturation=3.0)
 
@@ -100,3 +104,46 @@ def test_a_late_vehicle_flies_the_fitted_formation_in_simulation() -> None:
     assert m["last_sphere_radius_error_mean"] < 0.05
     assert m["last_thomson_energy_ratio_mean"] < 1.05
     assert m["min_separation"] > scenario.envelope.min_separation
+
+
+def _step_times(model: VehicleModel, step: float = 3.0, dt: float = 0.02) -> tuple[float, float]:
+    """When the emulator's fleet of one, in the air, reaches 10 % and 90 % of a velocity
+    step (s after the setpoint)."""
+    fleet = Fleet(np.array([[0.0, 0.0, 10.0]]), model, dt=dt)
+    fleet.armed[0] = True
+    while fleet.t < 1.0:  # hovering
+        fleet.step()
+    start = fleet.t
+    fleet.set_velocity(0, np.array([step, 0.0, 0.0]))
+    reached: dict[float, float] = {}
+    while len(reached) < 2 and fleet.t < 10.0:
+        fleet.step()
+        for share in (0.1, 0.9):
+            if share not in reached and fleet.v[0, 0] >= share * step:
+                reached[share] = fleet.t - start
+    return reached[0.1], reached[0.9]
+
+
+@pytest.mark.parametrize(
+    ("profile", "measured"),
+    [("arducopter-sitl", (0.56, 1.38)), ("px4-sih", (0.22, 0.89))],
+)
+def test_a_profile_answers_a_step_as_the_autopilot_it_models(
+    profile: str, measured: tuple[float, float]
+) -> None:
+    """`[vehicle] profile`: the emulator's vehicle reaches 10 % and 90 % of a 3 m/s step
+    when its SITL did (docs/autopilots.md), within 0.06 s; the mission's own keys win."""
+    text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"profile": profile}})
+    model = parse_scenario(text, profile).vehicle
+    assert model.profile == profile and model.response_delay == PROFILES[profile]["response_delay"]
+    np.testing.assert_allclose(_step_times(model), measured, atol=0.06)
+    assert _step_times(VehicleModel()) < (0.1, 0.85)  # the point mass: at once
+    own = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"tracking_lag": 0.7}})
+    mine = parse_scenario(with_defaults(own, {"vehicle": {"profile": profile}}), "mine")
+    assert mine.vehicle.tracking_lag == 0.7 and mine.vehicle.profile == profile
+
+
+def test_an_unknown_profile_is_named() -> None:
+    text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"profile": "px5"}})
+    with pytest.raises(ScenarioError, match=r"^mine.toml: vehicle.profile: unknown .*'px5'"):
+        parse_scenario(text, "mine.toml")

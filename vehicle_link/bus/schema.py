@@ -153,7 +153,9 @@ class Observation:
 class FormationCommand:
     """The ground station's command to every agent: the centre (position, velocity,
     acceleration), the members forming the sphere, the leader (None: virtual centre), the
-    sphere-law gains (radial_scale: `FormationGains.radial_scale`) and the obstacle boxes."""
+    sphere-law gains (the mission's `FormationGains` as flown: radial_scale fitted to the
+    vehicle's response, r_cut the repulsion's neighbour cut-off, m, None for the exact sum)
+    and the obstacle boxes. The agents fly these gains, never their own copy's."""
 
     t: float
     seq: int
@@ -168,6 +170,7 @@ class FormationCommand:
     leader: int | None = None
     obstacles: tuple[Box, ...] = ()
     radial_scale: float = 1.0
+    r_cut: float | None = None
 
     TYPE: typing.ClassVar[str] = "formation-command"
 
@@ -189,6 +192,8 @@ class FormationCommand:
             raise ValueError(f"k_r: must be in [0, 1e4], got {self.k_r!r}")
         if not 0.0 < self.radial_scale <= 1.0:
             raise ValueError(f"radial_scale: must be in (0, 1], got {self.radial_scale!r}")
+        if self.r_cut is not None and not 0.0 < self.r_cut <= MAX_COORD:
+            raise ValueError(f"r_cut: must be in (0, {MAX_COORD:g}], got {self.r_cut!r}")
         for box in self.obstacles:
             if min(box[3:]) <= 0 or _any_large(box):
                 raise ValueError("obstacles: a box needs half-extents > 0 and sane coordinates")

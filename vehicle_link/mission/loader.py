@@ -10,9 +10,11 @@ from __future__ import annotations
 import re
 import tomllib
 import typing
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
+from vehicle_link.mission.profiles import with_profile
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.records import RecordError, build_record
 
@@ -30,6 +32,8 @@ def parse_scenario(text: str, source: str) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: TOML syntax error: {exc}") from None
+    if isinstance(data.get("vehicle"), dict):
+        data["vehicle"] = with_profile(data["vehicle"])
     try:
         return typing.cast(Scenario, build_record(Scenario, data))
     except RecordError as exc:
@@ -70,7 +74,7 @@ def load_scenario(spec: str | Path) -> Scenario:
     return parse_scenario(*scenario_source(spec))
 
 
-def with_defaults(text: str, defaults: dict[str, dict[str, float]]) -> str:
+def with_defaults(text: str, defaults: Mapping[str, Mapping[str, object]]) -> str:
     """A mission file's text with each key of `defaults` ({table: {key: value}}) that the
     file does not set added under its table's header (the table appended if the file has
     none): how a run on a known vehicle (e.g. SITL) states that vehicle's response and

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from vehicle_link.mission.profiles import PROFILES
 from vehicle_link.mission.schema import Scenario
 
 #: Descriptions of keys whose dataclass docstring has no "key: ..." clause of their own;
@@ -51,6 +52,10 @@ NOTES: dict[tuple[str, str], str] = {
     ("Envelope", "max_accel"): "m/s^2; bound of the acceleration feed-forward of a setpoint",
     ("VehicleModel", "time_constant"): "s; first-order velocity tracking",
     ("VehicleModel", "tracking_lag"): "s; how far the vehicle trails a smooth velocity command",
+    ("VehicleModel", "profile"): (
+        "a named response the unset keys come from: "
+        + ", ".join(f"`{name}`" for name in PROFILES)
+    ),
     ("VehicleModel", "response_delay"): (
         "s; dead time of the vehicle's velocity response (unset: none, gains as written)"
     ),

@@ -17,6 +17,7 @@ from vehicle_link.laws.command import LawSet
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains, delay_limited_gains
 from vehicle_link.laws.guidance import GuidanceGains
+from vehicle_link.mission.profiles import PROFILES
 from vehicle_link.mission.targets import manoeuvre_offset, path_state
 
 Vec2 = tuple[float, float]
@@ -108,8 +109,11 @@ class VehicleModel:
     (default): the point mass
     answers at once and the mission's gains are flown as written. `tracking_lag` (s): how
     far the vehicle trails a smooth velocity command (a step is shaped, a smooth command
-    with its acceleration much less): the agents feed the centre's motion forward by it."""
+    with its acceleration much less): the agents feed the centre's motion forward by it.
+    `profile`: the named response (`vehicle_link.mission.profiles`) the other keys were
+    filled in from, where the mission set none."""
 
+    profile: str = "point-mass"
     time_constant: float = 0.3
     max_accel_h: float = 5.0
     max_accel_v: float = 3.0
@@ -132,6 +136,11 @@ class VehicleModel:
             "wind_tau",
         )
         require_nonnegative(self, "wind_sigma", "position_noise", "tracking_lag")
+        if self.profile not in PROFILES:
+            raise ValueError(
+                f"profile: unknown vehicle profile {self.profile!r} "
+                f"(expected one of: {', '.join(PROFILES)})"
+            )
         if self.response_delay is not None:
             require_nonnegative(self, "response_delay")
             if self.response_delay > MAX_RESPONSE_DELAY:
