@@ -11,6 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
+from sim_vehicle.mission_items import ARDUPILOT as ARDUPILOT_LISTS
+from sim_vehicle.mission_items import PX4 as PX4_LISTS
+from sim_vehicle.mission_items import Conventions
+
 # MAVLink enums used here (common.xml).
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -54,7 +58,7 @@ class Flavour:
     modes: custom_mode -> (name, behaviour); initial_mode: custom_mode at boot;
     streams: default message intervals at boot (message id -> s);
     int_params_bytewise: PX4 sends integer params bit-cast into the float field;
-    mission_home_item: the mission list's item 0 is home (ArduPilot)."""
+    mission: how it keeps its mission, fence and rally lists."""
 
     name: str
     autopilot: int
@@ -63,7 +67,7 @@ class Flavour:
     params: dict[str, Param]
     streams: dict[int, float] = field(default_factory=dict)
     int_params_bytewise: bool = False
-    mission_home_item: bool = False
+    mission: Conventions = PX4_LISTS
     flight_sw_version: int = 0
 
     def mode_name(self, custom_mode: int) -> str:
@@ -176,7 +180,7 @@ ARDUPILOT = Flavour(
         **{name: Param(0, _INT) for name in SR_PARAMS},
     },
     streams={HEARTBEAT: 1.0},
-    mission_home_item=True,
+    mission=ARDUPILOT_LISTS,
     flight_sw_version=(4 << 24) | (6 << 16) | (0 << 8) | 255,
 )
 

@@ -4,8 +4,12 @@ MISSION_REQUEST_INT, MISSION_ACK), downloaded (MISSION_REQUEST_LIST, MISSION_COU
 MISSION_ITEM_INT asked for) and cleared (MISSION_CLEAR_ALL), as the real autopilots answer
 them (tests/sitl/test_mission_protocol.py holds the two side by side).
 
-ArduPilot keeps home as the mission's item 0: a fresh or cleared mission downloads as one
-item, and an uploaded item 0 is replaced by home. PX4's lists are what was uploaded.
+The autopilots differ (`Conventions`, measured on ArduCopter 4.8 and PX4 1.17 SITL):
+ArduCopter keeps home as the mission's item 0 (a fresh mission downloads as that one item,
+an uploaded item 0 is replaced by home, a cleared mission has none), asks for items with
+MISSION_REQUEST and gives them back in the frames without _INT (GLOBAL_RELATIVE_ALT_INT
+comes back as GLOBAL_RELATIVE_ALT); PX4's lists are what was uploaded, asked for with
+MISSION_REQUEST_INT.
 """
 
 from __future__ import annotations
@@ -25,6 +29,22 @@ ACCEPTED, ERROR, UNSUPPORTED, NO_SPACE, INVALID_SEQUENCE = 0, 1, 3, 4, 13
 CAPACITY = 500
 CMD_NAV_WAYPOINT = 16
 FRAME_GLOBAL = 0
+#: MAV_FRAME *_INT -> the frame ArduPilot reports the item in.
+FLOAT_FRAMES = {5: 0, 6: 3, 11: 10}
+
+
+@dataclass(frozen=True)
+class Conventions:
+    """How one autopilot keeps its lists: home as the mission's item 0, the request it
+    asks for items with, whether it reports the *_INT frames without _INT."""
+
+    home_item: bool = False
+    request: str = "MISSION_REQUEST_INT"
+    float_frames: bool = False
+
+
+ARDUPILOT = Conventions(home_item=True, request="MISSION_REQUEST", float_frames=True)
+PX4 = Conventions()
 
 
 @dataclass(frozen=True)
@@ -49,12 +69,16 @@ class _Upload:
 
 
 class MissionItems:
-    """One vehicle's lists. `home` gives its home (lat deg, lon deg, alt m AMSL) when the
-    flavour keeps it as item 0 (ArduPilot), None otherwise."""
+    """One vehicle's lists, kept by `conventions`; `home` gives its home (lat deg, lon deg,
+    alt m AMSL) for a home item."""
 
-    def __init__(self, home: Callable[[], tuple[float, float, float]] | None) -> None:
-        self._home = home
-        self.lists: dict[int, list[Item]] = {kind: [] for kind in TYPES}
+    def __init__(
+        self, conventions: Conventions, home: Callable[[], tuple[float, float, float]]
+    ) -> None:
+        self.conventions, self._home = conventions, home
+        self.lists: dict[int, list[Item | None]] = {kind: [] for kind in TYPES}
+        if conventions.home_item:
+            self.lists[MISSION] = [None]  # None: home, as it is when asked for
         self._upload: _Upload | None = None
 
     def handle(self, msg: Any) -> list[Message]:
@@ -67,7 +91,7 @@ class MissionItems:
         if mission_type not in TYPES:
             return [self._ack(src, UNSUPPORTED, mission_type)]
         if kind == "MISSION_REQUEST_LIST":
-            return [MAV.mission_count_encode(*src, len(self._list(mission_type)), mission_type)]
+            return [MAV.mission_count_encode(*src, len(self.lists[mission_type]), mission_type)]
         if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             return self._item(src, int(msg.seq), mission_type)
         if kind == "MISSION_CLEAR_ALL":
@@ -80,32 +104,22 @@ class MissionItems:
             return self._receive(src, msg, mission_type)
         return []
 
-    def _list(self, kind: int) -> list[Item]:
-        items = self.lists[kind]
-        if kind != MISSION or self._home is None:
-            return items
+    def _home_item(self) -> Item:
         lat, lon, alt = self._home()
-        home = Item(
-            FRAME_GLOBAL,
-            CMD_NAV_WAYPOINT,
-            1,
-            (0.0, 0.0, 0.0, 0.0),
-            round(lat * 1e7),
-            round(lon * 1e7),
-            alt,
-        )
-        return [home, *items[1:]]
+        return Item(FRAME_GLOBAL, CMD_NAV_WAYPOINT, 1, (0.0, 0.0, 0.0, 0.0),
+                    round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
 
     def _item(self, src: tuple[int, int], seq: int, kind: int) -> list[Message]:
-        items = self._list(kind)
+        items = self.lists[kind]
         if not 0 <= seq < len(items):
             return [self._ack(src, INVALID_SEQUENCE, kind)]
-        it = items[seq]
+        it = items[seq] or self._home_item()
+        frame = FLOAT_FRAMES.get(it.frame, it.frame) if self.conventions.float_frames else it.frame
         return [
             MAV.mission_item_int_encode(
                 *src,
                 seq,
-                it.frame,
+                frame,
                 it.command,
                 0,
                 it.autocontinue,
@@ -117,6 +131,11 @@ class MissionItems:
             )
         ]
 
+    def _request(self, src: tuple[int, int], seq: int, kind: int) -> Message:
+        if self.conventions.request == "MISSION_REQUEST":
+            return MAV.mission_request_encode(*src, seq, kind)
+        return MAV.mission_request_int_encode(*src, seq, kind)
+
     def _begin(self, src: tuple[int, int], count: int, kind: int) -> list[Message]:
         if count > CAPACITY:
             return [self._ack(src, NO_SPACE, kind)]
@@ -124,7 +143,7 @@ class MissionItems:
             self.lists[kind] = []
             return [self._ack(src, ACCEPTED, kind)]
         self._upload = _Upload(kind, count, src)
-        return [MAV.mission_request_int_encode(*src, 0, kind)]
+        return [self._request(src, 0, kind)]
 
     def _receive(self, src: tuple[int, int], msg: Any, kind: int) -> list[Message]:
         up = self._upload
@@ -132,7 +151,7 @@ class MissionItems:
             return [self._ack(src, ERROR, kind)]
         seq = int(msg.seq)
         if seq != len(up.items):  # a repeat or one ahead: ask again for the one wanted
-            return [MAV.mission_request_int_encode(*src, len(up.items), kind)]
+            return [self._request(src, len(up.items), kind)]
         up.items.append(
             Item(
                 int(msg.frame),
@@ -145,8 +164,11 @@ class MissionItems:
             )
         )
         if len(up.items) < up.count:
-            return [MAV.mission_request_int_encode(*src, len(up.items), kind)]
-        self.lists[kind], self._upload = up.items, None
+            return [self._request(src, len(up.items), kind)]
+        stored: list[Item | None] = list(up.items)
+        if kind == MISSION and self.conventions.home_item:
+            stored[0] = None  # item 0 is home, whatever was sent
+        self.lists[kind], self._upload = stored, None
         return [self._ack(src, ACCEPTED, kind)]
 
     @staticmethod

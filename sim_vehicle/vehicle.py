@@ -34,6 +34,7 @@ from vehicle_link.mission.schema import Origin
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+UNSUPPORTED_FRAME = 9  # MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
 # MAV_CMD
 CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
 CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED, CMD_DO_REPOSITION = 176, 178, 192
@@ -48,6 +49,7 @@ REPOSITION_CHANGE_MODE = 1
 GUIDED_ITEM = 2
 MISSION_ACCEPTED, MISSION_ERROR = 0, 1
 RELATIVE_ALT_FRAMES = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+AMSL_FRAMES = (0, 5)  # MAV_FRAME_GLOBAL(_INT)
 #: Height above home (m) below which an ArduCopter take-off has not left the ground yet
 #: (its land detector still says landed while the motors spool up and the climb begins).
 LIFTOFF_HEIGHT = 0.3
@@ -111,7 +113,7 @@ class Vehicle:
         #: addressed to this vehicle, followed or not (a recorder of what arrived).
         self.on_setpoint: Callable[[float, sp.Setpoint | sp.Rejected], None] | None = None
         self.statustext: list[str] = []
-        self.mission = MissionItems(self._home if flavour.mission_home_item else None)
+        self.mission = MissionItems(flavour.mission, self._home)
         self._apply_params()
         self._commands: dict[int, Callable[[list[float], float, Any], int]] = {
             CMD_ARM_DISARM: self._cmd_arm,
@@ -419,9 +421,12 @@ class Vehicle:
         """MAV_CMD_DO_REPOSITION (MAVSDK's goto_location): fly to lat, lon (p[4], p[5] deg)
         at p[6] m (AMSL; above home in a relative frame). ArduCopter flies it in GUIDED,
         switching to GUIDED with the change-mode flag (param2) and DENIED without it; PX4
-        switches to AUTO.LOITER with the flag and holds there."""
-        relative = msg.get_type() == "COMMAND_INT" and msg.frame in RELATIVE_ALT_FRAMES
-        target = self._location(p[4], p[5], p[6], relative)
+        needs the flag (UNSUPPORTED without it), switches to AUTO.LOITER and holds there,
+        and refuses a COMMAND_INT in another frame than MAV_FRAME_GLOBAL(_INT)."""
+        command_int = msg.get_type() == "COMMAND_INT"
+        if command_int and not self.ardupilot and msg.frame not in AMSL_FRAMES:
+            return UNSUPPORTED_FRAME  # PX4 takes a reposition in MAV_FRAME_GLOBAL(_INT) only
+        target = self._location(p[4], p[5], p[6], command_int and msg.frame in RELATIVE_ALT_FRAMES)
         change = math.isfinite(p[1]) and int(p[1]) & REPOSITION_CHANGE_MODE
         if self.ardupilot:
             guided = self.behaviour == Behaviour.GUIDED
@@ -429,7 +434,9 @@ class Vehicle:
                 return DENIED
             if not guided and (result := self._change_mode(self.flavour.mode_number("GUIDED"), t)):
                 return result
-        elif change:
+        else:
+            if not change or int(p[1]) & ~REPOSITION_CHANGE_MODE:
+                return UNSUPPORTED  # PX4 1.17 takes a reposition with the mode switch only
             loiter = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
             if result := self._change_mode(loiter, t):
                 return result

@@ -332,15 +332,19 @@ def test_armed_on_the_ground_without_take_off_disarms_itself(flavour: str) -> No
         assert b.em.vehicles[1].armed
 
 
-def _reposition(b: Bench, north_m: float, height: float, change_mode: bool) -> int:
-    """COMMAND_INT DO_REPOSITION north_m north of vehicle 0's home, height m above it."""
+def _reposition(
+    b: Bench, north_m: float, height: float, change_mode: bool, amsl: bool = False
+) -> int:
+    """COMMAND_INT DO_REPOSITION north_m north of vehicle 0's home, height m above it (in
+    MAV_FRAME_GLOBAL_INT with amsl, else MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)."""
     g = b.em.vehicles[0].geo
     lat = float(g.home_lat[0]) + north_m / 111_320.0
+    frame, z = (5, float(g.home_alt[0]) + height) if amsl else (6, height)
     replies = b.send(
         0,
         b.gcs.command_int_encode(
-            1, 1, 6, 192, 0, 0, -1, float(change_mode), 0, math.nan,
-            round(lat * 1e7), round(float(g.home_lon[0]) * 1e7), height,
+            1, 1, frame, 192, 0, 0, -1, float(change_mode), 0, math.nan,
+            round(lat * 1e7), round(float(g.home_lon[0]) * 1e7), z,
         ),
     )  # fmt: skip
     (ack,) = [r for r in replies if r.get_type() == "COMMAND_ACK"]
@@ -363,6 +367,7 @@ def test_ardupilot_reposition_needs_guided_or_the_change_mode_flag() -> None:
 
 
 def test_px4_reposition_switches_to_hold_and_flies_there() -> None:
+    """PX4 1.17: the change-mode flag and MAV_FRAME_GLOBAL(_INT) or nothing (as SITL)."""
     b = Bench(flavour="px4", count=1)
     b.run(1.0)
     v = b.em.vehicles[0]
@@ -370,7 +375,9 @@ def test_px4_reposition_switches_to_hold_and_flies_there() -> None:
     assert b.command(0, 22, math.nan, 0, 0, math.nan, math.nan, math.nan, math.nan) == ACCEPTED
     b.run_until(lambda: v.mode_name == "AUTO.LOITER", 30)
     assert b.command(0, 176, 1, 6) in (ACCEPTED, TEMP_REJECTED)  # OFFBOARD needs a stream
-    assert _reposition(b, -9.0, 6.0, change_mode=True) == ACCEPTED
+    assert _reposition(b, -9.0, 6.0, change_mode=True) == 9  # a frame PX4 does not take
+    assert _reposition(b, -9.0, 6.0, change_mode=False, amsl=True) == UNSUPPORTED
+    assert _reposition(b, -9.0, 6.0, change_mode=True, amsl=True) == ACCEPTED
     assert v.mode_name == "AUTO.LOITER"
     b.run(20.0)
     np.testing.assert_allclose(b.fleet.p[0] - b.fleet.home[0], [0.0, -9.0, 6.0], atol=0.3)
@@ -395,16 +402,20 @@ def test_ardupilot_guided_mission_item_flies_there_in_guided_only() -> None:
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_mission_fence_and_rally_lists_upload_download_and_clear(flavour: str) -> None:
-    """The mission protocol: every item asked for with MISSION_REQUEST_INT, ACCEPTED, read
-    back as sent; ArduPilot's mission keeps home as item 0 (a cleared one downloads as one
-    item); a list type that does not exist is UNSUPPORTED; an item out of turn is asked for
-    again."""
+    """The mission protocol as each autopilot answers it (tests/sitl/test_mission_protocol.py
+    holds the emulator against SITL): every item asked for, ACCEPTED, read back; ArduPilot
+    asks with MISSION_REQUEST, keeps home as the mission's item 0 (fresh: one item) and gives
+    the items back in the frames without _INT; a list type that does not exist is
+    UNSUPPORTED; an item out of turn is asked for again."""
     b = Bench(flavour=flavour, count=1)
     b.run(1.0)
-    home_item = flavour == "ardupilot"
+    ardupilot = flavour == "ardupilot"
+    request = "MISSION_REQUEST" if ardupilot else "MISSION_REQUEST_INT"
+    (fresh,) = b.send(0, b.gcs.mission_request_list_encode(1, 1, 0))
+    assert fresh.count == (1 if ardupilot else 0)
     for kind in (0, 1, 2):
         (req,) = b.send(0, b.gcs.mission_count_encode(1, 1, 3, kind))
-        assert (req.get_type(), req.seq, req.mission_type) == ("MISSION_REQUEST_INT", 0, kind)
+        assert (req.get_type(), req.seq, req.mission_type) == (request, 0, kind)
         for seq in range(3):
             item = b.gcs.mission_item_int_encode(
                 1, 1, seq, 6, 16, 0, 1, 0, 0, 0, 0, 100 + seq, 200, 5.0 + seq, kind
@@ -412,17 +423,18 @@ def test_mission_fence_and_rally_lists_upload_download_and_clear(flavour: str) -
             if seq == 1:  # a repeat of item 0 first: item 1 is asked for again
                 (again,) = b.send(0, b.gcs.mission_item_int_encode(
                     1, 1, 0, 6, 16, 0, 1, 0, 0, 0, 0, 100, 200, 5.0, kind))  # fmt: skip
-                assert (again.get_type(), again.seq) == ("MISSION_REQUEST_INT", 1)
+                assert (again.get_type(), again.seq) == (request, 1)
             (reply,) = b.send(0, item)
         assert (reply.get_type(), reply.type, reply.mission_type) == ("MISSION_ACK", 0, kind)
         (count,) = b.send(0, b.gcs.mission_request_list_encode(1, 1, kind))
         assert count.count == 3
         items = [b.send(0, b.gcs.mission_request_int_encode(1, 1, k, kind))[0] for k in range(3)]
-        first = 1 if home_item and kind == 0 else 0
+        first = 1 if ardupilot and kind == 0 else 0  # ArduPilot: item 0 is home
         assert [(i.x, i.z) for i in items[first:]] == [(100 + k, 5.0 + k) for k in range(first, 3)]
+        assert {i.frame for i in items[first:]} == {3 if ardupilot else 6}
         (ack,) = b.send(0, b.gcs.mission_clear_all_encode(1, 1, kind))
         assert ack.type == 0
         (count,) = b.send(0, b.gcs.mission_request_list_encode(1, 1, kind))
-        assert count.count == (1 if home_item and kind == 0 else 0)
+        assert count.count == 0
     (ack,) = b.send(0, b.gcs.mission_count_encode(1, 1, 2, 7))
     assert (ack.get_type(), ack.type) == ("MISSION_ACK", UNSUPPORTED)

@@ -3,12 +3,12 @@ process: `python -m tests.sitl.mission_probe URL SYSID`. It prints one JSON line
 transcript of what the vehicle answered, comparable between autopilots (no times, no
 home coordinates), so that the emulator's answers can be held against a real autopilot's.
 
-First a DO_REPOSITION on the ground without and with the change-mode flag (the result and
-the mode after it); then, for the mission, the geofence and the rally points in turn: the
-list downloaded from the fresh vehicle, an upload (the vehicle's requests and its
-MISSION_ACK), the list downloaded again (each item's command and frame, and whether its
-coordinates are the uploaded ones), a MISSION_CLEAR_ALL and the list after it. An answer
-that never comes is "timeout".
+First DO_REPOSITIONs on the ground (above home, and AMSL without and with the
+change-mode flag: the result and the mode after it); then, for the mission, the geofence
+and the rally points in turn: the list downloaded from the fresh vehicle, an upload (the
+vehicle's requests and its MISSION_ACK), the list downloaded again (each item's command
+and frame, and whether its coordinates are the uploaded ones), a MISSION_CLEAR_ALL and the
+list after it. An answer that never comes is "timeout".
 """
 
 from __future__ import annotations
@@ -66,8 +66,8 @@ class MissionProbe:
                 return msg
         return None
 
-    def home(self) -> tuple[float, float]:
-        """The vehicle's position (deg), once it reports one."""
+    def home(self) -> tuple[float, float, float]:
+        """The vehicle's position (deg, deg, m AMSL), once it reports one."""
         end = time.monotonic() + 60.0
         while time.monotonic() < end:
             self.link.mav.command_long_send(
@@ -76,7 +76,7 @@ class MissionProbe:
             )  # fmt: skip
             msg = self.recv(["GLOBAL_POSITION_INT"])
             if msg is not None and (msg.lat, msg.lon) != (0, 0):
-                return msg.lat * 1e-7, msg.lon * 1e-7
+                return msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
         raise SystemExit("no position in 60 s")
 
     def download(self, kind: int, uploaded: list[list[float]]) -> dict[str, Any]:
@@ -131,16 +131,20 @@ class MissionProbe:
         ack = self.recv(["MISSION_ACK"])
         return "timeout" if ack is None else f"MISSION_ACK {ack.type} type {ack.mission_type}"
 
-    def reposition(self, home: tuple[float, float], change_mode: bool) -> dict[str, Any]:
-        """DO_REPOSITION (COMMAND_INT) 10 m north, 5 m up, on the ground: the result (asked
-        again while the autopilot is not ready for it, up to READY s) and the mode after."""
+    def reposition(
+        self, home: tuple[float, float, float], frame: int, change_mode: bool
+    ) -> dict[str, Any]:
+        """DO_REPOSITION (COMMAND_INT in `frame`) 10 m north and 5 m up, on the ground: the
+        result (asked again while the autopilot is not ready for it, up to READY s) and
+        the mode after."""
+        alt = 5.0 if frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else home[2] + 5.0
         result: Any = "timeout"
         end = time.monotonic() + READY
         while time.monotonic() < end:
             self.link.mav.command_int_send(
-                self.sysid, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, float(change_mode), 0.0,
-                float("nan"), round((home[0] + 1e-4) * 1e7), round(home[1] * 1e7), 5.0,
+                self.sysid, 1, frame, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1.0,
+                float(change_mode), 0.0, float("nan"), round((home[0] + 1e-4) * 1e7),
+                round(home[1] * 1e7), alt,
             )  # fmt: skip
             ack = self.recv(["COMMAND_ACK"])
             if ack is None or ack.command != mavlink.MAV_CMD_DO_REPOSITION:
@@ -156,12 +160,15 @@ class MissionProbe:
 
     def transcript(self) -> dict[str, Any]:
         home = self.home()
+        lat_lon = home[:2]
+        relative, amsl = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_INT
         out: dict[str, Any] = {
-            "reposition": self.reposition(home, change_mode=False),
-            "reposition, change mode": self.reposition(home, change_mode=True),
+            "reposition, relative altitude": self.reposition(home, relative, False),
+            "reposition": self.reposition(home, amsl, False),
+            "reposition, change mode": self.reposition(home, amsl, True),
         }
         for kind, name in ((0, "mission"), (1, "fence"), (2, "rally")):
-            items = _items(kind, home)
+            items = _items(kind, lat_lon)
             coords = [c for *_, c in items]
             out[name] = {
                 "fresh": self.download(kind, []),
