@@ -13,6 +13,12 @@ limit (5 m/s²), to a 3 m/s velocity step in the air, 10 % and 90 % of it reache
 
 `tracking_lag` (s) is how far each trails a centre orbiting at 1.5 m/s (ArduCopter 0.06 m,
 PX4 SIH 0.27 m: 0.2 s).
+
+How well each predicts its SITL's formation (tests/sitl/test_emulator_predicts.py):
+px4-sih within the stated bounds (what remains is PX4 SIH's EKF wander); arducopter-sitl
+not yet: a dead time delays every command, where ArduCopter shapes a step but follows a
+smooth command almost at once, so the emulated formation is far worse than ArduCopter's.
+Its response delay fits the gains flown on ArduCopter itself (measured there).
 """
 
 from __future__ import annotations

@@ -53,8 +53,7 @@ NOTES: dict[tuple[str, str], str] = {
     ("VehicleModel", "time_constant"): "s; first-order velocity tracking",
     ("VehicleModel", "tracking_lag"): "s; how far the vehicle trails a smooth velocity command",
     ("VehicleModel", "profile"): (
-        "a named response the unset keys come from: "
-        + ", ".join(f"`{name}`" for name in PROFILES)
+        "a named response the unset keys come from: " + ", ".join(f"`{name}`" for name in PROFILES)
     ),
     ("VehicleModel", "response_delay"): (
         "s; dead time of the vehicle's velocity response (unset: none, gains as written)"
