@@ -133,6 +133,9 @@ class Emulator:
         )
         self.encoders = [Encoder(v.sysid, config.key_of(v.i)) for v in self.vehicles]
         self.endpoints: list[Endpoint] = []
+        #: Called with the simulated time (s) after every physics step (a watcher of the
+        #: fleet's state: a recorder, a test waiting for a vehicle to get somewhere).
+        self.on_tick: Callable[[float], None] | None = None
         self._targets_go = not config.targets_wait
         if config.targets_wait:
             self.world.targets_start = None
@@ -254,6 +257,8 @@ class Emulator:
         """One physics step of the whole fleet, its events, and the telemetry due."""
         events = self.fleet.step()
         t = self.fleet.t
+        if self.on_tick is not None:
+            self.on_tick(t)
         for i in events.arrived:
             self._send(int(i), self.vehicles[int(i)].on_arrived(t))
         for i in events.touched_down:

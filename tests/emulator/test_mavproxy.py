@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_vehicle.emulator import EmulatorConfig
+from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
 from tests.emulator.support import running
 
@@ -90,11 +90,12 @@ def test_mavproxy_reports_heartbeat_mode_and_position(tmp_path: Path) -> None:
             console.send("arm throttle")
             assert console.expect("ARMED", 30)
             console.send("takeoff 5")
-            assert _until(lambda: em.fleet.p[0, 2] - em.fleet.home[0, 2] > 4.5, 30)
+            assert _until(em, lambda: em.fleet.p[0, 2] - em.fleet.home[0, 2] > 4.5, 30)
             geo = em.vehicles[0].geo
             lat = float(geo.home_lat[0]) + 15.0 / 111_320.0  # 15 m north
             console.send(f"guided {lat:.7f} {float(geo.home_lon[0]):.7f} 8")
-            assert _until(lambda: abs(em.fleet.p[0, 1] - em.fleet.home[0, 1] - 15.0) < 0.5, 40)
+            north = 15.0 + em.fleet.home[0, 1]
+            assert _until(em, lambda: abs(em.fleet.p[0, 1] - north) < 0.5, 40)
             assert abs(em.fleet.p[0, 2] - em.fleet.home[0, 2] - 8.0) < 0.5
         finally:
             console.close()
@@ -103,12 +104,18 @@ def test_mavproxy_reports_heartbeat_mode_and_position(tmp_path: Path) -> None:
         assert em.vehicles[0].mode_name == "GUIDED"
 
 
-def _until(cond: Callable[[], bool], timeout: float) -> bool:
-    """Whether cond() holds within timeout wall s (polled every 0.1 s: the emulator runs
-    in its own thread, with nothing to wait on)."""
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.1)
-    return True
+def _until(em: Emulator, cond: Callable[[], bool], timeout: float) -> bool:
+    """Whether cond() (of the fleet's state) holds within timeout wall s, looked at after
+    each of the emulator's physics steps."""
+    changed = threading.Condition()
+
+    def stepped(_t: float) -> None:
+        with changed:
+            changed.notify_all()
+
+    em.on_tick = stepped
+    try:
+        with changed:
+            return changed.wait_for(cond, timeout)
+    finally:
+        em.on_tick = None

@@ -152,7 +152,7 @@ class MissionProbe:
             result = ack.result
             if result not in (mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED):
                 break
-            time.sleep(1.0)  # the autopilot's own readiness: nothing to wait on but time
+            self.recv(["HEARTBEAT"])  # not ready yet: ask again at its next heartbeat
         beat = None
         for _ in range(3):  # the first heartbeat after the answer may predate the switch
             beat = self.recv(["HEARTBEAT"])
