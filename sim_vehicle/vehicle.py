@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sim_vehicle import flavours as fl
+from sim_vehicle import mission_items
 from sim_vehicle import setpoints as sp
 from sim_vehicle.codec import MAV, Counters, Message
 from sim_vehicle.flavours import Behaviour, Flavour
@@ -47,7 +48,6 @@ FORCE_MAGIC = 21196
 REPOSITION_CHANGE_MODE = 1
 #: MISSION_ITEM_INT.current = 2: ArduPilot's "fly here" in GUIDED (MAVProxy's `guided`).
 GUIDED_ITEM = 2
-MISSION_ACCEPTED, MISSION_ERROR = 0, 1
 RELATIVE_ALT_FRAMES = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 AMSL_FRAMES = (0, 5)  # MAV_FRAME_GLOBAL(_INT)
 #: Height above home (m) below which an ArduCopter take-off has not left the ground yet
@@ -446,7 +446,7 @@ class Vehicle:
 
     def _guided_item(self, msg: Any, t: float) -> Message:
         """ArduCopter's MISSION_ITEM_INT with current = 2: fly there, in GUIDED only."""
-        result = MISSION_ERROR
+        result = mission_items.ERROR
         if self.behaviour == Behaviour.GUIDED:
             try:
                 target = self._location(
@@ -456,7 +456,7 @@ class Vehicle:
                 target = None
             if target is not None:
                 self._fly_to(target)
-                result = MISSION_ACCEPTED
+                result = mission_items.ACCEPTED
         return MAV.mission_ack_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
         )
