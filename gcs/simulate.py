@@ -68,6 +68,7 @@ def simulate(
 
     p = scenario.start_positions()
     v = np.zeros_like(p)
+    a = np.zeros_like(p)
     rng = np.random.default_rng(options.seed)
     gust = np.zeros_like(p)
     p_c = np.array(scenario.formation.centre_start, dtype=float)
@@ -97,8 +98,8 @@ def simulate(
             break
         for _ in range(substeps):
             gust = gust_step(gust, scenario.vehicle, dt, rng)
-            p, v = vehicle_step(
-                p, v, answered.v, scenario.vehicle, dt, scenario.terrain_height, answered.a, gust
+            p, v, a = vehicle_step(
+                p, v, a, answered.v, scenario.vehicle, dt, scenario.terrain_height, answered.a, gust
             )
         if leader is None:
             p_c = centre.p_next

@@ -63,6 +63,7 @@ class Fleet:
         self.home = np.array(home, dtype=float)
         self.p = self.home.copy()
         self.v = np.zeros((n, 3))
+        self.a = np.zeros((n, 3))
         self.heading = np.zeros(n)
         self.armed = np.zeros(n, dtype=bool)
         self.ctl: IntArray = np.zeros(n, dtype=np.int8)
@@ -158,8 +159,8 @@ class Fleet:
         a_ff = np.where(self.armed[:, None], a_ff, 0.0)
         self.gust = gust_step(self.gust, self.model, self.dt, self.rng)
         self.gust[~self.armed] = 0.0  # no wind moves a vehicle resting on the ground
-        self.p, self.v = step(
-            self.p, self.v, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust
+        self.p, self.v, self.a = step(
+            self.p, self.v, self.a, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust
         )
         self.ticks += 1
         self.t = self.ticks * self.dt
@@ -172,6 +173,7 @@ class Fleet:
         )
         self.p[down, 2] = self.ground  # landed: sit on the ground
         self.v[down] = 0.0
+        self.a[down] = 0.0
         expired = np.flatnonzero(self.t >= self.deadline)
         self.deadline[expired] = np.inf
         return Events(arrived, down, expired)

@@ -5,7 +5,8 @@ probes is `vehicle_link.doctor_command`; nothing here sends or waits.
 Per vehicle: the autopilot's heartbeat; its type and version (AUTOPILOT_VERSION); the
 telemetry the agent needs at the rate it needs it (GLOBAL_POSITION_INT, SYS_STATUS); the
 setpoint mode (ArduPilot GUIDED, PX4 OFFBOARD) in the vehicle type's mode map; the failsafe
-parameters as read back; the GPS fix and the position estimate; MAVLink 2 signing. For the
+parameters as read back; the mission's gains against the autopilot's velocity response; the
+GPS fix and the position estimate; MAVLink 2 signing. For the
 bus: the session, the ground station's presence token, and the clock offsets of the ground
 station's formation commands and of the agents' states against the local clock.
 """
@@ -31,7 +32,9 @@ from vehicle_link.autopilot import (
     UnsupportedAutopilotError,
     result_name,
 )
+from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, Message
+from vehicle_link.mission.profiles import PROFILES
 
 
 class Status(StrEnum):
@@ -60,12 +63,16 @@ class Check:
 class Needs:
     """What the agent needs of a vehicle: message name -> Hz (the streams it asks for),
     its control rate (Hz), its command timeout t_cmd (s) and the MAVLink system id of its
-    links (the ground station an ArduPilot GCS failsafe must watch)."""
+    links (the ground station an ArduPilot GCS failsafe must watch); the mission's
+    formation as flown: its sphere loop's radial stiffness K (1/s, `flown_gains`) and the
+    vehicle profile it names (`[vehicle] profile`)."""
 
     rates: Mapping[str, float]
     control_rate: float
     t_cmd: float
     sysid: int = LinkConfig.source_system
+    stiffness: float = 0.0
+    vehicle_profile: str = "point-mass"
 
 
 @dataclass
@@ -144,6 +151,8 @@ FAILSAFE_PARAMS: dict[str, tuple[tuple[str, ...], ...]] = {
     ArduPilot.name: (("GUID_TIMEOUT",), ("FS_GCS_ENABLE",), ("MAV_GCS_SYSID", "SYSID_MYGCS")),
     PX4.name: (("COM_OF_LOSS_T",), ("COM_OBL_RC_ACT",)),
 }
+#: The vehicle profile fitted to each autopilot's SITL (vehicle_link.mission.profiles).
+FITTED_PROFILE = {ArduPilot.name: "arducopter-sitl", PX4.name: "px4-sih"}
 #: The names of ArduPilot's GCS system id (MAV_GCS_SYSID, SYSID_MYGCS).
 GCS_SYSID_PARAMS = FAILSAFE_PARAMS[ArduPilot.name][2]
 #: The estimator report each autopilot sends (asked for with MAV_CMD_REQUEST_MESSAGE).
@@ -441,6 +450,41 @@ def check_params(p: VehicleProbe, needs: Needs) -> list[Check]:
     return rows
 
 
+def check_response(p: VehicleProbe, needs: Needs) -> Check:
+    """The mission's sphere loop against the velocity response measured on this autopilot's
+    SITL (its vehicle profile, `FITTED_PROFILE`): K·(T + 2 d) <= LOOP_DELAY_LIMIT with the
+    autopilot's dead time d, else the formation rings. A warning, not a failure: an
+    emulated vehicle of that flavour (which answers as the mission's profile says) looks
+    the same from here."""
+    hb = p.heartbeat
+    assert hb is not None
+    profile = profile_of(hb)
+    if profile is None or profile.name not in FITTED_PROFILE:
+        return Check(p.vehicle_id, "velocity response", Status.PASS, "no measured response")
+    fitted = FITTED_PROFILE[profile.name]
+    d = PROFILES[fitted]["response_delay"]
+    loop = needs.stiffness * (1.0 / needs.control_rate + 2.0 * d)
+    measured = f"{profile.name} answers a velocity setpoint {d:g} s late (profile {fitted})"
+    if loop > LOOP_DELAY_LIMIT + 1e-9:
+        return Check(
+            p.vehicle_id,
+            "velocity response",
+            Status.WARN,
+            f"{measured}: the mission's sphere loop K·(T + 2d) = {needs.stiffness:.3g} 1/s · "
+            f"({1.0 / needs.control_rate:g} + 2·{d:g}) s = {loop:.3g} > {LOOP_DELAY_LIMIT:g} "
+            f"rings on it (closest approach 0.18 m seen on ArduCopter SITL); set [vehicle] "
+            f'profile = "{fitted}" (gains fitted to it)',
+            loop,
+        )
+    other = needs.vehicle_profile not in ("point-mass", fitted)
+    detail = f"{measured}: K·(T + 2d) = {loop:.3g} <= {LOOP_DELAY_LIMIT:g}"
+    if other:
+        detail += f"; the mission's profile {needs.vehicle_profile} models another autopilot"
+    return Check(
+        p.vehicle_id, "velocity response", Status.WARN if other else Status.PASS, detail, loop
+    )
+
+
 def check_gps(p: VehicleProbe) -> Check:
     v, gps = p.vehicle_id, p.gps
     if gps is None:
@@ -543,6 +587,7 @@ def vehicle_checks(p: VehicleProbe, needs: Needs) -> list[Check]:
                 rows.append(check_stream(p, stream, hz, essential=index == 0))
             rows.append(check_offboard_mode(p))
             rows.extend(check_params(p, needs))
+            rows.append(check_response(p, needs))
             rows.append(check_gps(p))
             rows.append(check_estimate(p))
     signing = check_signing(p)

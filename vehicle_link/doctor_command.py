@@ -324,7 +324,8 @@ async def probe_bus(config: BusConfig, mission: str, timeout: float) -> BusProbe
 
 # --- the command ---------------------------------------------------------------------------
 def needs_of(scenario: Scenario, rate: float | None) -> Needs:
-    """The rates the agent asks for (as `Agent._connect` does) and its t_cmd."""
+    """The rates the agent asks for (as `Agent._connect` does), its t_cmd, and the
+    mission's formation as flown."""
     control = rate or scenario.formation.setpoint_rate
     return Needs(
         rates={
@@ -333,6 +334,8 @@ def needs_of(scenario: Scenario, rate: float | None) -> Needs:
         },
         control_rate=control,
         t_cmd=FailsafeParams().t_cmd,
+        stiffness=scenario.flown_gains().radial_stiffness,
+        vehicle_profile=scenario.vehicle.profile,
     )
 
 

@@ -41,7 +41,12 @@ from vehicle_link.doctor import (
 )
 from vehicle_link.doctor_command import Target, diagnose, needs_of
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig
-from vehicle_link.mission.loader import load_scenario
+from vehicle_link.mission.loader import (
+    load_scenario,
+    parse_scenario,
+    scenario_source,
+    with_defaults,
+)
 
 pytestmark = pytest.mark.timeout(120)
 MISSION = "paper-1"
@@ -119,6 +124,36 @@ def test_the_gcs_system_id_is_read_under_either_name() -> None:
     assert "agent's system id 250" in older.detail and "another ground station" in older.detail
     neither = row({"MAV_GCS_SYSID": None, "SYSID_MYGCS": None})
     assert (neither.name, neither.status) == ("MAV_GCS_SYSID / SYSID_MYGCS", Status.WARN)
+
+
+@pytest.mark.parametrize(
+    ("autopilot", "profile", "status", "said"),
+    [
+        (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, None, Status.WARN, 'profile = "arducopter-sitl"'),
+        (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, "arducopter-sitl", Status.PASS, "<= 1"),
+        (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4-sih", Status.WARN, "rings on it"),
+        (mavlink.MAV_AUTOPILOT_PX4, None, Status.WARN, 'profile = "px4-sih"'),
+        (mavlink.MAV_AUTOPILOT_PX4, "px4-sih", Status.PASS, "<= 1"),
+        (mavlink.MAV_AUTOPILOT_PX4, "arducopter-sitl", Status.WARN, "another autopilot"),
+    ],
+)
+def test_the_missions_gains_are_judged_against_the_autopilots_response(
+    autopilot: int, profile: str | None, status: Status, said: str
+) -> None:
+    """paper-1's gains as flown (K = 40 1/s for the point mass; fitted to a profile's dead
+    time otherwise) against the dead time measured on the autopilot's SITL: the sphere
+    loop K·(T + 2 d) must stay <= 1 there (the formation that came within 0.18 m passed
+    every other row)."""
+    text = scenario_source(MISSION)[0]
+    if profile is not None:
+        text = with_defaults(text, {"vehicle": {"profile": profile}})
+    needs = needs_of(parse_scenario(text, MISSION), None)
+    (row,) = [c for c in vehicle_checks(_probe(autopilot), needs) if c.name == "velocity response"]
+    assert row.status is status and said in row.detail, row
+    assert row.value is not None
+    if profile is None:  # 40 1/s · (0.02 + 2 d) s
+        d = 0.5 if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA else 0.2
+        assert row.value == pytest.approx(40.0 * (0.02 + 2 * d))
 
 
 def test_integer_parameters_are_decoded_as_the_autopilot_encodes_them() -> None:

@@ -9,12 +9,10 @@ Measured (paper-1, last 60 s; SITL / emulator with the profile):
   0.05 m, min separation 1.02 / 1.01 m. What the profile does not model: PX4 SIH's EKF
   wanders 0.2-0.4 m off the truth (its velocity 0.2-0.4 m/s), which the agents' laws see
   and the emulator's exact reports do not; the bounds say how much that is.
-- ArduCopter: sphere error 0.08 / 1.20 m, Thomson 1.003 / 1.47, centroid 0.16 / 1.83 m.
-  The profile answers a 3 m/s step as ArduCopter does, but as a dead time, which delays
-  every command; ArduCopter shapes a step (jerk- and acceleration-limited) and follows a
-  smooth command with its acceleration fed forward almost at once (it trailed an orbiting
-  centre by 0.06 m). A known gap, held here as a strict expected failure: the test fails
-  once the emulator predicts ArduCopter, and the mark must go then.
+- ArduCopter: sphere error 0.080 / 0.112 m, Thomson 1.003 / 1.007, centroid 0.168 / 0.250
+  m, orbit error 0.080 / 0.060 m, min separation 1.017 / 1.006 m. arducopter-sitl shapes
+  its velocity as ArduCopter does, jerk- and acceleration-limited; as a dead time of the
+  step's 0.5 s it flew 1.20 m, 1.47 and 1.83 m.
 """
 
 from __future__ import annotations
@@ -29,24 +27,27 @@ from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
-#: metric: the largest |SITL - emulator| allowed (PX4 SIH's EKF wander, measured above).
+#: autopilot -> metric -> the largest |SITL - emulator| allowed: about twice the
+#: differences measured above (PX4: its SIH's EKF wander).
 BOUNDS = {
-    "last_sphere_radius_error_mean": 0.15,
-    "last_thomson_energy_ratio_mean": 0.06,
-    "last_centroid_offset_mean": 0.45,
-    "orbit_radius_error_mean": 0.1,
-    "min_separation": 0.15,
+    "ardupilot": {
+        "last_sphere_radius_error_mean": 0.08,
+        "last_thomson_energy_ratio_mean": 0.02,
+        "last_centroid_offset_mean": 0.2,
+        "orbit_radius_error_mean": 0.06,
+        "min_separation": 0.1,
+    },
+    "px4": {
+        "last_sphere_radius_error_mean": 0.15,
+        "last_thomson_energy_ratio_mean": 0.06,
+        "last_centroid_offset_mean": 0.45,
+        "orbit_radius_error_mean": 0.1,
+        "min_separation": 0.15,
+    },
 }
 
 
-ARDUCOPTER_GAP = pytest.mark.xfail(
-    strict=True,
-    reason="arducopter-sitl models ArduCopter's step as a dead time: the emulated formation "
-    "is far worse than ArduCopter SITL's (sphere error 1.20 m against 0.08 m)",
-)
-
-
-@pytest.mark.parametrize("autopilot", [pytest.param("ardupilot", marks=ARDUCOPTER_GAP), "px4"])
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     autopilot: str, sitl_flight: SitlFlight, tmp_path: Path
 ) -> None:
@@ -56,9 +57,10 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     assert profile != "point-mass", "the SITL flight's mission names its fitted profile"
     _, emulated = fly_up(mission, "emulator", tmp_path, DURATION["paper-1"], flavour=autopilot)
     assert emulated["vehicles"] == "emulator"
+    bounds = BOUNDS[autopilot]
     table = "\n".join(
-        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}" for key in BOUNDS
+        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}" for key in bounds
     )
     print(table)
-    for key, bound in BOUNDS.items():
+    for key, bound in bounds.items():
         assert abs(real[key] - emulated[key]) <= bound, table

@@ -453,7 +453,7 @@ def test_separation_brakes_a_head_on_pair_in_time():
     closest = np.inf
     for _ in range(400):  # 8 s at 50 Hz
         command = apply_envelope(p, wanted, env, v).v
-        p, v = vehicle_step(p, v, command, model, 0.02)
+        p, v, _ = vehicle_step(p, v, np.zeros_like(v), command, model, 0.02)
         closest = min(closest, float(np.linalg.norm(p[1] - p[0])))
     assert 0.45 < closest < 0.6
 

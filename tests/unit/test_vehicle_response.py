@@ -4,6 +4,7 @@ the preflight's word on it, and the SITL profile written into a mission's copy."
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +12,8 @@ import pytest
 
 from gcs.metrics import compute_metrics
 from gcs.simulate import SimOptions, simulate
-from sim_vehicle.dynamics import DelayLine
+from sim_vehicle.dynamics import Array, DelayLine
+from sim_vehicle.dynamics import step as vehicle_step
 from sim_vehicle.fleet import Fleet
 from vehicle_link.laws.formation import (
     LOOP_DELAY_LIMIT,
@@ -125,18 +127,20 @@ def _step_times(model: VehicleModel, step: float = 3.0, dt: float = 0.02) -> tup
 
 
 @pytest.mark.parametrize(
-    ("profile", "measured"),
-    [("arducopter-sitl", (0.56, 1.38)), ("px4-sih", (0.22, 0.89))],
+    ("profile", "measured", "within"),
+    [("arducopter-sitl", (0.56, 1.38), 0.11), ("px4-sih", (0.22, 0.89), 0.06)],
 )
 def test_a_profile_answers_a_step_as_the_autopilot_it_models(
-    profile: str, measured: tuple[float, float]
+    profile: str, measured: tuple[float, float], within: float
 ) -> None:
     """`[vehicle] profile`: the emulator's vehicle reaches 10 % and 90 % of a 3 m/s step
-    when its SITL did (docs/autopilots.md), within 0.06 s; the mission's own keys win."""
+    when its SITL did (docs/autopilots.md), within `within` s (arducopter-sitl's dead time
+    is fitted to its formation, shorter than the step's: vehicle_link.mission.profiles);
+    the mission's own keys win."""
     text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"profile": profile}})
     model = parse_scenario(text, profile).vehicle
     assert model.profile == profile and model.response_delay == PROFILES[profile]["response_delay"]
-    np.testing.assert_allclose(_step_times(model), measured, atol=0.06)
+    np.testing.assert_allclose(_step_times(model), measured, atol=within)
     assert _step_times(VehicleModel()) < (0.1, 0.85)  # the point mass: at once
     own = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"tracking_lag": 0.7}})
     mine = parse_scenario(with_defaults(own, {"vehicle": {"profile": profile}}), "mine")
@@ -147,3 +151,39 @@ def test_an_unknown_profile_is_named() -> None:
     text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"profile": "px5"}})
     with pytest.raises(ScenarioError, match=r"^mine.toml: vehicle.profile: unknown .*'px5'"):
         parse_scenario(text, "mine.toml")
+
+
+def _shaped_step(model: VehicleModel, v_cmd: Callable[[float], Array], seconds: float) -> Array:
+    """(t, v_x, a_x) rows of one vehicle in the air flying v_cmd(t) (m/s, x) with its
+    acceleration fed forward, stepped as the emulator steps (50 Hz)."""
+    dt = 0.02
+    p, v, a = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
+    rows = []
+    for k in range(round(seconds / dt)):
+        t = k * dt
+        cmd = np.array([[v_cmd(t), 0.0, 0.0]])
+        a_ff = np.array([[(v_cmd(t + dt) - v_cmd(t)) / dt, 0.0, 0.0]])
+        p, v, a = vehicle_step(p, v, a, cmd, model, dt, ground=-100.0, a_ff=a_ff)
+        rows.append((t + dt, v[0, 0], a[0, 0]))
+    return np.array(rows)
+
+
+def test_a_shaped_vehicle_follows_a_step_along_an_s_curve_and_a_smooth_command_at_once() -> None:
+    """`max_jerk`: after a 3 m/s step the acceleration never changes faster than the jerk
+    limit nor passes its limit, and the velocity arrives without overshoot; a ramp
+    commanded with its acceleration is followed within one time constant's worth of lag,
+    where the same vehicle unshaped but late by the step's delay trails by that delay."""
+    model = VehicleModel(max_jerk=5.0, max_accel_h=3.2, time_constant=0.17)
+    rows = _shaped_step(model, lambda t: 3.0, 4.0)
+    jerk = np.diff(rows[:, 2]) / 0.02
+    assert np.abs(jerk).max() <= 5.0 + 1e-9
+    assert np.abs(rows[:, 2]).max() == pytest.approx(3.2)
+    assert rows[:, 1].max() <= 3.0 + 1e-9 and rows[-1, 1] == pytest.approx(3.0, abs=1e-3)
+    ramp = _shaped_step(model, lambda t: min(0.5 * t, 2.0), 6.0)
+    wanted = np.minimum(0.5 * ramp[:, 0], 2.0)
+    assert np.abs(ramp[:, 1] - wanted).max() < 0.5 * model.time_constant
+    late = DelayLine[float](round(0.2 / 0.02))
+    unshaped = _shaped_step(
+        VehicleModel(time_constant=0.17), lambda t: late.push(min(0.5 * t, 2.0)), 6.0
+    )
+    assert np.abs(unshaped[:, 1] - wanted).max() > 0.5 * 0.2

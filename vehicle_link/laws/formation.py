@@ -51,6 +51,12 @@ class FormationGains:
         if self.radial_scale > 1.0:
             raise ValueError(f"radial_scale: must be <= 1, got {self.radial_scale!r}")
 
+    @property
+    def radial_stiffness(self) -> float:
+        """K = 2 k_s r_a² α (1/s): the sphere loop's rate of return along the radius, the
+        linearisation of F_s at |p_n - p_c| = r_a, radial part scaled by α."""
+        return 2.0 * self.k_s * self.r_a**2 * self.radial_scale
+
 
 #: Bound of K·(T + 2 d) for the sampled sphere loop (`delay_limited_gains`).
 LOOP_DELAY_LIMIT = 1.0
@@ -66,7 +72,7 @@ def delay_limited_gains(
     bound measured on the sampled loop with d = 0 (K·T ≤ 1 settles as at 50 Hz). Only the
     radial mode is that stiff: the tangential one, the repulsion arranging the drones on
     the sphere, is slower by orders of magnitude and keeps its gain."""
-    K = 2.0 * gains.k_s * gains.r_a**2
+    K = replace(gains, radial_scale=1.0).radial_stiffness
     alpha = min(1.0, limit / (K * (period + 2.0 * delay)))
     return replace(gains, radial_scale=alpha * gains.radial_scale)
 

@@ -883,7 +883,7 @@ def check_loop_rate(s: Scenario) -> list[Finding]:
     """The sampled sphere loop: radial stiffness K = 2·k_s·r_a² times the law period
     T = 1/formation.setpoint_rate well below 2 (LOOP_KT_ERROR, LOOP_KT_WARNING)."""
     name = "loop-rate"
-    K = 2.0 * s.laws.k_s * s.laws.r_a**2
+    K = s.laws.radial_stiffness
     rate = s.formation.setpoint_rate
     kt = K / rate
     values = {"K": K, "T": 1.0 / rate, "KT": kt, "setpoint_rate": rate}
@@ -927,7 +927,7 @@ def check_vehicle_response(s: Scenario) -> list[Finding]:
     if d is None or flown.radial_scale == s.laws.radial_scale:
         return []
     alpha = flown.radial_scale / s.laws.radial_scale
-    K = 2.0 * s.laws.k_s * s.laws.r_a**2
+    K = s.laws.radial_stiffness
     T = 1.0 / s.formation.setpoint_rate
     values = {"K": K, "T": T, "d": d, "KTd": K * (T + 2.0 * d), "scale": alpha}
     return [

@@ -2,23 +2,29 @@
 emulator stands in for, so that a mission flown on the emulator predicts the flight on it.
 
 A mission selects one with `[vehicle] profile = "NAME"`; the keys it sets itself win over
-the profile's. Fitted on this project's SITL runs (docs/autopilots.md) as a dead time
-(`response_delay`, s) then a first-order lag (`time_constant`, s) under the acceleration
-limit (5 m/s²), to a 3 m/s velocity step in the air, 10 % and 90 % of it reached at:
+the profile's. Fitted on this project's SITL runs (docs/autopilots.md):
 
-| profile | measured (SITL) | the profile's point mass |
+- px4-sih: a dead time (`response_delay`, s) then a first-order lag (`time_constant`, s)
+  under the acceleration limit (5 m/s²).
+- arducopter-sitl: ArduCopter shapes its velocity target (jerk about 5 m/s³, acceleration
+  3.2 m/s², both read off the SITL step) and follows a smooth command almost at once; a
+  step reaches 3 % of itself only after 0.2 s. The profile shapes the same way
+  (`max_jerk`, `max_accel_h`) after a dead time (`dead_time`) of 0.12 s: the step's
+  0.2 s makes the emulated formation trail its centre twice as far as ArduCopter's (0.37
+  against 0.16 m), 0.12 s matches the formation (0.23 m) and keeps the step within 0.1 s.
+  `response_delay` 0.5 s is what the gains flown on ArduCopter itself were fitted to.
+
+A 3 m/s velocity step in the air, 10 % and 90 % of it reached at:
+
+| profile | measured (SITL) | the profile's emulated vehicle |
 | --- | --- | --- |
-| arducopter-sitl | 0.56 s / 1.38 s | 0.56 s / 1.38 s |
+| arducopter-sitl | 0.56 s / 1.38 s | 0.46 s / 1.36 s |
 | px4-sih | 0.22 s / 0.89 s | 0.26 s / 0.88 s |
 
 `tracking_lag` (s) is how far each trails a centre orbiting at 1.5 m/s (ArduCopter 0.06 m,
 PX4 SIH 0.27 m: 0.2 s).
 
-How well each predicts its SITL's formation (tests/sitl/test_emulator_predicts.py):
-px4-sih within the stated bounds (what remains is PX4 SIH's EKF wander); arducopter-sitl
-not yet: a dead time delays every command, where ArduCopter shapes a step but follows a
-smooth command almost at once, so the emulated formation is far worse than ArduCopter's.
-Its response delay fits the gains flown on ArduCopter itself (measured there).
+How well each predicts its SITL's formation: tests/sitl/test_emulator_predicts.py.
 """
 
 from __future__ import annotations
@@ -29,7 +35,14 @@ from collections.abc import Mapping
 #: defaults: a vehicle that answers a setpoint at once.
 PROFILES: dict[str, dict[str, float]] = {
     "point-mass": {},
-    "arducopter-sitl": {"response_delay": 0.5, "time_constant": 0.35, "tracking_lag": 0.0},
+    "arducopter-sitl": {
+        "response_delay": 0.5,
+        "dead_time": 0.12,
+        "max_jerk": 5.0,
+        "max_accel_h": 3.2,
+        "time_constant": 0.17,
+        "tracking_lag": 0.0,
+    },
     "px4-sih": {"response_delay": 0.2, "time_constant": 0.22, "tracking_lag": 0.2},
 }
 

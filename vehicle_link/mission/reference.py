@@ -58,6 +58,10 @@ NOTES: dict[tuple[str, str], str] = {
     ("VehicleModel", "response_delay"): (
         "s; dead time of the vehicle's velocity response (unset: none, gains as written)"
     ),
+    ("VehicleModel", "max_jerk"): "m/s^3; the simulated vehicle's jerk limit (unset: none)",
+    ("VehicleModel", "dead_time"): (
+        "s; the simulated vehicle's own dead time (unset: response_delay)"
+    ),
     ("VehicleModel", "max_accel_h"): "horizontal acceleration limit (m/s^2)",
     ("VehicleModel", "max_accel_v"): "vertical acceleration limit (m/s^2)",
     ("VehicleModel", "max_speed_h"): "horizontal speed limit (m/s)",

@@ -110,6 +110,11 @@ class VehicleModel:
     answers at once and the mission's gains are flown as written. `tracking_lag` (s): how
     far the vehicle trails a smooth velocity command (a step is shaped, a smooth command
     with its acceleration much less): the agents feed the centre's motion forward by it.
+    `max_jerk` (m/s³): the simulated vehicle's acceleration changes at most this fast (an
+    autopilot that shapes its setpoints, as ArduCopter does); None: not limited.
+    `dead_time` (s): the simulated vehicle's own dead time where it is not the response
+    delay the gains are fitted to (a shaped vehicle is late to a step mostly through its
+    shaping); None: `response_delay`.
     `profile`: the named response (`vehicle_link.mission.profiles`) the other keys were
     filled in from, where the mission set none."""
 
@@ -124,6 +129,8 @@ class VehicleModel:
     position_noise: float = 0.0
     response_delay: float | None = None
     tracking_lag: float = 0.0
+    max_jerk: float | None = None
+    dead_time: float | None = None
 
     def __post_init__(self) -> None:
         require_positive(
@@ -141,17 +148,22 @@ class VehicleModel:
                 f"profile: unknown vehicle profile {self.profile!r} "
                 f"(expected one of: {', '.join(PROFILES)})"
             )
-        if self.response_delay is not None:
-            require_nonnegative(self, "response_delay")
-            if self.response_delay > MAX_RESPONSE_DELAY:
-                raise ValueError(
-                    f"response_delay: at most {MAX_RESPONSE_DELAY:g} s, got {self.response_delay}"
-                )
+        if self.max_jerk is not None:
+            require_positive(self, "max_jerk")
+        for key in ("response_delay", "dead_time"):
+            value = getattr(self, key)
+            if value is not None:
+                require_nonnegative(self, key)
+                if value > MAX_RESPONSE_DELAY:
+                    raise ValueError(f"{key}: at most {MAX_RESPONSE_DELAY:g} s, got {value}")
 
     @property
     def delay(self) -> float:
-        """The dead time the laws and the simulated vehicle allow for (s; 0 if not set)."""
-        return 0.0 if self.response_delay is None else self.response_delay
+        """The simulated vehicle's dead time (s): `dead_time`, else `response_delay`, else 0."""
+        for value in (self.dead_time, self.response_delay):
+            if value is not None:
+                return value
+        return 0.0
 
 
 @dataclass(frozen=True)
