@@ -62,7 +62,7 @@ from vehicle_link.failsafe import (
     after_reconnect,
     decide,
 )
-from vehicle_link.frames import Array, geodetic_to_enu
+from vehicle_link.frames import Array, enu_of, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope
 from vehicle_link.laws.staging import station_integral
@@ -323,7 +323,7 @@ class Agent:
         at (`mission_position`) or a speed over the bus's MAX_SPEED is dropped and counted
         in `drops`: the agent goes on from its last good state (and holds once it is older
         than the failsafe's t_position)."""
-        v = (msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01)  # NED cm/s -> ENU m/s
+        v = enu_of(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)  # NED cm/s -> ENU m/s
         try:
             p = mission_position(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.config.origin)
             if math.hypot(*v) > MAX_SPEED:
@@ -354,7 +354,7 @@ class Agent:
                 seq=self._next_seq(),
                 p=(float(p[0]), float(p[1])),
                 h_acc=float(msg.h_acc),
-                v=(float(msg.vel_e), float(msg.vel_n)) if has_velocity else None,
+                v=enu_of(float(msg.vel_n), float(msg.vel_e), 0.0)[:2] if has_velocity else None,
                 vel_acc=float(msg.vel_acc) if has_velocity else None,
                 dist=float(msg.dist) if math.isfinite(msg.dist) and msg.dist >= 0 else None,
             )

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_link.frames import ned_of
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, RESULT_TIMEOUT, MavlinkLink, Message
 
 #: A take-off that did not climb: the vehicle stayed below CLIMBED of its take-off altitude
@@ -194,14 +195,9 @@ class Autopilot(ABC):
         """Stream one velocity (+ acceleration feed-forward) setpoint, ENU in, NED out."""
         if self.link.target_system is None:
             return
-        vx, vy, vz = float(v_enu[1]), float(v_enu[0]), -float(v_enu[2])
+        vx, vy, vz = ned_of(np.asarray(v_enu, dtype=float))
         if a_enu is not None and np.all(np.isfinite(a_enu)):
-            ax, ay, az, mask = (
-                float(a_enu[1]),
-                float(a_enu[0]),
-                -float(a_enu[2]),
-                VELOCITY_ACCEL_MASK,
-            )
+            (ax, ay, az), mask = ned_of(np.asarray(a_enu, dtype=float)), VELOCITY_ACCEL_MASK
         else:
             ax = ay = az = 0.0
             mask = VELOCITY_MASK

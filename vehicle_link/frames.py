@@ -36,6 +36,11 @@ def ned_of(enu: Array) -> tuple[float, float, float]:
     return n, e, -u
 
 
+def enu_of(north: float, east: float, down: float) -> tuple[float, float, float]:
+    """NED components (a MAVLink message's) -> one ENU vector (east, north, up) as floats."""
+    return east, north, -down
+
+
 def body_to_ned(fwd_right_down: Array, heading: float) -> Array:
     """(3,) vector in the body frame (forward, right, down) -> NED, heading rad from north."""
     c, s = math.cos(heading), math.sin(heading)
