@@ -7,6 +7,12 @@ agent (system id 250): it arms the vehicle, takes it off to ALTITUDE m above its
 prints the CAMERA_TRACKING_GEO_STATUS it hears. The mission's target stands under the
 vehicle's home, so the nadir camera sees it from the hover.
 
+Before the probe, `swarm doctor` checks the vehicle on the agent's port and leaves, and the
+probe arrives only after the autopilot's ground-station-loss timeout (a preflight and then
+the agent, as the guide runs them): the ground-station loss that gap raises refuses the
+first arming (ArduCopter "Arm: GCS failsafe on", PX4 "Preflight Fail: No connection to the
+GCS") and is cleared by the agent's heartbeats; it must not cost the launch.
+
 This module is also the probe process: `python -m tests.sitl.test_camera AGENT_URL AUTOPILOT`.
 """
 
@@ -16,13 +22,16 @@ import argparse
 import asyncio
 import json
 import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
+from sim_vehicle.sitl import GCS_TIMEOUT
 from tests.e2e.faults_support import derived_scenario
 from tests.procs import Child, swarm
 from tests.sitl.support import free_px4_offset, run_in, sitl_binaries, sitl_host, swarm_sitl
@@ -42,6 +51,14 @@ HOVER_TOL = 3.0
 REPORTS = 20
 #: Seconds the probe gets to arm the vehicle and climb (SITL's estimate converges first).
 FLY_TIMEOUT = 150.0
+#: s between the doctor leaving and the agent arriving: past the autopilot's timeout for a
+#: lost ground station (ArduCopter FS_GCS_TIMEOUT as `swarm sitl` sets it, PX4 COM_DL_LOSS_T
+#: at its default 10 s), by 2 s.
+GAP = {"ardupilot": GCS_TIMEOUT + 2.0, "px4": 12.0}
+#: What each autopilot says when the agent's heartbeats end the gap's failsafe (measured:
+#: ArduCopter first refuses "Arm: GCS failsafe on", PX4 "Preflight Fail: No connection to
+#: the GCS").
+GAP_CLEARED = {"ardupilot": "GCS Failsafe Cleared", "px4": "GCS connection regained"}
 
 
 def _mission(folder: Path) -> tuple[Path, Scenario]:
@@ -79,10 +96,25 @@ def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> 
         swarm_sitl(host, str(path), autopilot, tmp_path / "sitl", *shift) as fleet,
     ):
         (vehicle,) = fleet.vehicles
+        doctor_argv = swarm(
+            "doctor", "--mission", str(path), "--mavlink", vehicle.agent_url, "--id", "1",
+            "--json",
+        )  # fmt: skip
+        doctor = subprocess.run(
+            host.exec(doctor_argv), capture_output=True, text=True, timeout=120, check=False
+        )
+        rows = {r["check"]: r for r in json.loads(doctor.stdout)["checks"] if r["vehicle"] == 1}
+        assert rows["heartbeat"]["status"] == "pass", doctor.stdout
+        time.sleep(GAP[autopilot])  # the gap itself is under test: the autopilot's own timer
         probe_argv = [sys.executable, "-m", "tests.sitl.test_camera", vehicle.agent_url, autopilot]
         with run_in(host, camera_argv) as (camera,), run_in(host, probe_argv) as (probe,):
             camera.wait_for_match(f"camera 1: linked on {vehicle.camera_url}$", 60, "stderr")
             probe.wait_for_match("^airborne", FLY_TIMEOUT)
+            texts = [line for line in probe.stdout if line.startswith("text: ")]
+            print("\n".join(texts))
+            # the gap raised the autopilot's ground-station loss, which refused arming until
+            # the agent's heartbeats cleared it
+            assert any(GAP_CLEARED[autopilot] in line for line in texts), texts
             reports = _reports(probe, REPORTS, timeout=30)
             camera.popen.send_signal(signal.SIGUSR1)
             camera.wait_for_match("targets start at t = ", 10, "stderr")
@@ -120,13 +152,15 @@ def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> 
 # --- the probe process -------------------------------------------------------------------
 async def _probe(agent_url: str, autopilot: str) -> int:
     """Arm, take off to ALTITUDE, print "airborne", then one JSON line per tracking report
-    (lat, lon deg; alt m AMSL; h_acc, dist m; src [sysid, compid]) until SIGINT."""
+    (lat, lon deg; alt m AMSL; h_acc, dist m; src [sysid, compid]) until SIGINT; every
+    STATUSTEXT as a line "text: TEXT"."""
     stop = asyncio.Event()
     asyncio.get_running_loop().add_signal_handler(signal.SIGINT, stop.set)
     async with MavlinkLink(LinkConfig(agent_url)) as link:  # the agent's system id
         if await link.wait_autopilot(FLY_TIMEOUT) is None:
             print("error: no autopilot heartbeat", flush=True)
             return 1
+        link.subscribe("STATUSTEXT", lambda m: print(f"text: {m.text.rstrip(chr(0))}", flush=True))
         profile = Autopilot.named(autopilot)(link)
         await profile.request_streams({33: 10.0, 1: 2.0})  # GLOBAL_POSITION_INT, SYS_STATUS
         result = await profile.arm_when_ready(FLY_TIMEOUT)
