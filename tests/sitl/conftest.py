@@ -11,8 +11,9 @@ import pytest
 
 from tests.sitl.support import fly_up
 
-#: s flown in formation: paper-1's last 60 s window after the formation has gathered.
-DURATION = {"paper-1": 90.0, "paper-2": 60.0}
+#: s flown in formation: paper-1's last 60 s window after the formation has gathered;
+#: paper-2 and paper-4 their missions' 60 s.
+DURATION = {"paper-1": 90.0, "paper-2": 60.0, "paper-4": 60.0}
 #: (autopilot, scenario) -> the flight folder and its metrics.
 SitlFlight = Callable[[str, str], tuple[Path, dict[str, Any]]]
 

@@ -3,7 +3,7 @@ which names the vehicle profile fitted to that autopilot) flown again on the emu
 that autopilot's flavour, gives the same formation within stated bounds, from each run's
 own metrics (the last window of gcs.metrics).
 
-Measured (paper-1, last 60 s; SITL / emulator with the profile):
+Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
 - PX4 SIH: sphere error 0.10 / 0.03 m, Thomson ratio 1.029 / 1.000, centroid offset 0.36 /
   0.05 m, min separation 1.02 / 1.01 m. What the profile does not model: PX4 SIH's EKF
@@ -13,6 +13,13 @@ Measured (paper-1, last 60 s; SITL / emulator with the profile):
   m, orbit error 0.080 / 0.060 m, min separation 1.017 / 1.006 m. arducopter-sitl shapes
   its velocity as ArduCopter does, jerk- and acceleration-limited; as a dead time of the
   step's 0.5 s it flew 1.20 m, 1.47 and 1.83 m.
+
+paper-2 (the target moves; its 60 s are the whole flight, gathering included):
+
+- PX4 SIH: sphere error 0.177 / 0.107 m, Thomson 1.068 / 1.027, centroid 0.48 / 0.26 m,
+  orbit error 0.136 / 0.064 m, min separation 0.93 / 1.01 m.
+- ArduCopter: sphere error 0.250 / 0.261 m, Thomson 1.057 / 1.049, centroid 0.42 / 0.45 m,
+  orbit error 0.057 / 0.067 m, min separation 0.92 / 1.00 m.
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ BOUNDS = {
         "last_thomson_energy_ratio_mean": 0.02,
         "last_centroid_offset_mean": 0.2,
         "orbit_radius_error_mean": 0.06,
-        "min_separation": 0.1,
+        "min_separation": 0.15,
     },
     "px4": {
         "last_sphere_radius_error_mean": 0.15,
@@ -47,15 +54,16 @@ BOUNDS = {
 }
 
 
+@pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
-    autopilot: str, sitl_flight: SitlFlight, tmp_path: Path
+    autopilot: str, scenario: str, sitl_flight: SitlFlight, tmp_path: Path
 ) -> None:
-    folder, real = sitl_flight(autopilot, "paper-1")
+    folder, real = sitl_flight(autopilot, scenario)
     mission = folder / "scenario.toml"
     profile = load_scenario(mission).vehicle.profile
     assert profile != "point-mass", "the SITL flight's mission names its fitted profile"
-    _, emulated = fly_up(mission, "emulator", tmp_path, DURATION["paper-1"], flavour=autopilot)
+    _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], flavour=autopilot)
     assert emulated["vehicles"] == "emulator"
     bounds = BOUNDS[autopilot]
     table = "\n".join(

@@ -7,7 +7,11 @@ and measured from the flight folder it leaves, the autopilots' own reports:
 - the formation of the last window (gcs.metrics `last_*`) on its sphere, apart, and no two
   vehicles ever closer than the envelope's separation;
 - paper-2: the simulated cameras' observations of the moving target, fused by the ground
-  station's Kalman filter, track the truth.
+  station's Kalman filter, track the truth;
+- paper-4 (an obstacle between the start and the target): the parity suite's end-to-end
+  bounds for a mission with obstacles: no vehicle ever inside the obstacle, none closer to
+  another than the envelope's separation, and the formation's final Thomson ratio within
+  1 % (ArduCopter; PX4 SIH within 5 %).
 """
 
 from __future__ import annotations
@@ -26,13 +30,18 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 #: 0.08 (ArduCopter) and 0.13 m (PX4); paper-2, whose target manoeuvres, 0.21 (PX4) to
 #: 0.26 m (ArduCopter; the emulator's point mass: 0.04 m; the radial stiffness fitted to a
 #: 0.5 s response is 1 1/s); orbit error paper-1 0.07 m, paper-2 0.06-0.08 m (0.17 m seen
-#: on a loaded machine); the estimate's RMS error 0.10-0.33 m.
-SPHERE_ERROR_MEAN = {"paper-1": 0.2, "paper-2": 0.4}
-ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25}
+#: on a loaded machine); the estimate's RMS error 0.10-0.33 m; paper-4 sphere error 0.16
+#: (PX4) to 0.21 m (ArduCopter), orbit error 0.06 m.
+SPHERE_ERROR_MEAN = {"paper-1": 0.2, "paper-2": 0.4, "paper-4": 0.5}
+ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25, "paper-4": 0.25}
 TARGET_RMSE = 0.5
+#: The final Thomson ratio of a mission with obstacles: the parity suite's 1.01 on
+#: ArduCopter (measured 1.002); PX4 SIH misses it (measured 1.016: its reports wander, the
+#: same that puts its paper-1 formation at 1.028), held here as a regression guard.
+OBSTACLE_THOMSON = {"ardupilot": 1.01, "px4": 1.05}
 
 
-@pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
+@pytest.mark.parametrize("scenario", ["paper-1", "paper-2", "paper-4"])
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_a_formation_on_real_autopilots(
     autopilot: str, scenario: str, sitl_flight: SitlFlight
@@ -52,6 +61,9 @@ def test_a_formation_on_real_autopilots(
     assert metrics["min_separation"] > mission.envelope.min_separation, metrics
     assert metrics["last_sphere_radius_error_mean"] <= SPHERE_ERROR_MEAN[scenario], metrics
     assert metrics["orbit_radius_error_mean"] <= ORBIT_ERROR_MEAN[scenario], metrics
+    if mission.obstacles:
+        assert metrics["min_obstacle_clearance"] > 0, metrics
+        assert metrics["thomson_energy_ratio"] <= OBSTACLE_THOMSON[autopilot], metrics
     if scenario == "paper-2":  # a moving target, seen by the cameras and fused
         assert metrics["target_source"] == "truth"
         assert metrics["target_rmse"] is not None and metrics["target_rmse"] < TARGET_RMSE
