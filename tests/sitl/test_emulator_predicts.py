@@ -5,10 +5,10 @@ own metrics (the last window of gcs.metrics).
 
 Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
-- PX4 SIH: sphere error 0.10 / 0.03 m, Thomson ratio 1.029 / 1.000, centroid offset 0.36 /
-  0.05 m, min separation 1.02 / 1.01 m. What the profile does not model: PX4 SIH's EKF
-  wanders 0.2-0.4 m off the truth (its velocity 0.2-0.4 m/s), which the agents' laws see
-  and the emulator's exact reports do not; the bounds say how much that is.
+- PX4 SIH: sphere error 0.114 / 0.115 m, Thomson ratio 1.028 / 1.033, centroid offset
+  0.33 / 0.25 m, orbit error 0.048 / 0.046 m, min separation 1.02-1.14 / 0.95 m. px4-sih
+  models PX4 SIH's EKF velocity error as a gust the vehicle's velocity loop cannot see;
+  without it the emulated formation was far too good (sphere error 0.03 m, Thomson 1.000).
 - ArduCopter: sphere error 0.080 / 0.112 m, Thomson 1.003 / 1.007, centroid 0.168 / 0.250
   m, orbit error 0.080 / 0.060 m, min separation 1.017 / 1.006 m. arducopter-sitl shapes
   its velocity as ArduCopter does, jerk- and acceleration-limited; as a dead time of the
@@ -16,10 +16,13 @@ Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
 paper-2 (the target moves; its 60 s are the whole flight, gathering included):
 
-- PX4 SIH: sphere error 0.177 / 0.107 m, Thomson 1.068 / 1.027, centroid 0.48 / 0.26 m,
-  orbit error 0.136 / 0.064 m, min separation 0.93 / 1.01 m.
+- PX4 SIH: sphere error 0.177 / 0.177 m, Thomson 1.068 / 1.055, centroid 0.48 / 0.37 m,
+  orbit error 0.136 / 0.066 m, min separation 0.93 / 0.96 m.
 - ArduCopter: sphere error 0.250 / 0.261 m, Thomson 1.057 / 1.049, centroid 0.42 / 0.45 m,
   orbit error 0.057 / 0.067 m, min separation 0.92 / 1.00 m.
+
+The minimum separation is one extreme of a whole flight and varies most between runs (PX4
+SIH paper-1 1.02 to 1.14 m over two flights).
 """
 
 from __future__ import annotations
@@ -34,23 +37,14 @@ from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
-#: autopilot -> metric -> the largest |SITL - emulator| allowed: about twice the
-#: differences measured above (PX4: its SIH's EKF wander).
+#: metric -> the largest |SITL - emulator| allowed: about twice the largest difference
+#: measured above.
 BOUNDS = {
-    "ardupilot": {
-        "last_sphere_radius_error_mean": 0.08,
-        "last_thomson_energy_ratio_mean": 0.02,
-        "last_centroid_offset_mean": 0.2,
-        "orbit_radius_error_mean": 0.06,
-        "min_separation": 0.15,
-    },
-    "px4": {
-        "last_sphere_radius_error_mean": 0.15,
-        "last_thomson_energy_ratio_mean": 0.06,
-        "last_centroid_offset_mean": 0.45,
-        "orbit_radius_error_mean": 0.1,
-        "min_separation": 0.15,
-    },
+    "last_sphere_radius_error_mean": 0.08,
+    "last_thomson_energy_ratio_mean": 0.03,
+    "last_centroid_offset_mean": 0.25,
+    "orbit_radius_error_mean": 0.12,
+    "min_separation": 0.25,
 }
 
 
@@ -65,10 +59,9 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     assert profile != "point-mass", "the SITL flight's mission names its fitted profile"
     _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], flavour=autopilot)
     assert emulated["vehicles"] == "emulator"
-    bounds = BOUNDS[autopilot]
     table = "\n".join(
-        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}" for key in bounds
+        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}" for key in BOUNDS
     )
     print(table)
-    for key, bound in bounds.items():
+    for key, bound in BOUNDS.items():
         assert abs(real[key] - emulated[key]) <= bound, table

@@ -110,8 +110,9 @@ def test_a_late_vehicle_flies_the_fitted_formation_in_simulation() -> None:
 
 def _step_times(model: VehicleModel, step: float = 3.0, dt: float = 0.02) -> tuple[float, float]:
     """When the emulator's fleet of one, in the air, reaches 10 % and 90 % of a velocity
-    step (s after the setpoint)."""
-    fleet = Fleet(np.array([[0.0, 0.0, 10.0]]), model, dt=dt)
+    step (s after the setpoint), without the model's gusts (a disturbance, not the
+    response)."""
+    fleet = Fleet(np.array([[0.0, 0.0, 10.0]]), replace(model, wind_sigma=0.0), dt=dt)
     fleet.armed[0] = True
     while fleet.t < 1.0:  # hovering
         fleet.step()
