@@ -7,7 +7,7 @@ Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
 - PX4 SIH: sphere error 0.114 / 0.115 m, Thomson ratio 1.028 / 1.033, centroid offset
   0.33 / 0.25 m, orbit error 0.048 / 0.046 m, min separation 1.02-1.14 / 0.95 m. px4-sih
-  models PX4 SIH's EKF velocity error as a gust the vehicle's velocity loop cannot see;
+  models PX4 SIH's velocity errors as a gust the formation cannot see;
   without it the emulated formation was far too good (sphere error 0.03 m, Thomson 1.000).
 - ArduCopter: sphere error 0.080 / 0.112 m, Thomson 1.003 / 1.007, centroid 0.168 / 0.250
   m, orbit error 0.080 / 0.060 m, min separation 1.017 / 1.006 m. arducopter-sitl shapes
