@@ -60,9 +60,9 @@ STAGING = "staging"  # the agents' status while flying to their start positions
 STAGED_WINDOW = 1.0
 MEMBER_STATUSES = ("staging", "flying", "holding")
 #: What the centre is doing: waiting for the vehicles to reach their start positions, for
-#: a target, orbiting the estimate, holding over the last estimate, flying the search
-#: pattern around it.
-GUIDANCE_MODES = ("staging", "waiting", "tracking", "holding", "searching")
+#: a target, orbiting the estimate, orbiting the operator's cue (no estimate yet), holding
+#: over the last estimate, flying the search pattern around it.
+GUIDANCE_MODES = ("staging", "waiting", "tracking", "cued", "holding", "searching")
 EVENTS_KEPT = 50
 RATE_WINDOW = 20  # commands over which the command rate is measured
 
@@ -145,6 +145,7 @@ class GroundStation:
         self.target: tuple[np.ndarray, np.ndarray] | None = (  # last usable (p_t, v_t)
             None if cue is None else (np.array(cue, dtype=float), np.zeros(2))
         )
+        self._cued = cue is not None  # the target is the cue: no estimate has been usable
         self.estimate: Estimate | None = None
         self.guidance = "staging"
         self.started = False  # the formation: every vehicle staged, or the staging timeout
@@ -239,6 +240,7 @@ class GroundStation:
         self._seq += 1
         if estimate.usable:
             self.target = (np.asarray(estimate.position), np.asarray(estimate.velocity))
+            self._cued = False
         if estimate.usable or estimate.status is TrackStatus.LOST:  # lost: said, not silent
             cov = tuple(float(x) for x in np.asarray(estimate.covariance).ravel())
             self.bus.publish(
@@ -292,7 +294,7 @@ class GroundStation:
         p_t, v_t = self.target
         law: Callable[[float, float], CentreStep]  # (seconds before now, step) -> CentreStep
         if usable or pattern.behaviour == "hold":
-            self._set_guidance("tracking" if usable else "holding")
+            self._set_guidance("tracking" if usable else "cued" if self._cued else "holding")
             self._search = None
             if not usable:
                 v_t = np.zeros(2)  # hold the orbit over the last estimate

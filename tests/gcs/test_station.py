@@ -310,3 +310,24 @@ async def _staging(timeout_case: bool) -> None:
 @pytest.mark.parametrize("timeout_case", [False, True], ids=["all-staged", "stage-timeout"])
 def test_station_starts_the_formation_once_the_vehicles_are_staged(timeout_case: bool) -> None:
     asyncio.run(_staging(timeout_case))
+
+
+def test_a_cue_is_orbited_as_a_cue_until_an_estimate_comes() -> None:
+    """paper-4 has an operator's cue: before any estimate the centre orbits it and the
+    guidance says "cued" (not "holding", which reads like a lost track); once the track is
+    usable, "tracking"; a track lost after that holds over its last estimate."""
+    scenario = load_scenario("paper-4")
+
+    async def run() -> list[str]:
+        modes = []
+        async with Bus(BusConfig(listen=(zenoh_endpoint(),))) as bus:
+            station = GroundStation(StationConfig(scenario=scenario), bus)
+            station._guide(0.0, 0.0, usable=False)
+            modes.append(station.guidance)
+            station._cued = False  # as `step` does once an estimate is usable
+            for t, usable in ((0.1, True), (0.2, False)):
+                station._guide(t, 0.1, usable)
+                modes.append(station.guidance)
+        return modes
+
+    assert asyncio.run(run()) == ["cued", "tracking", "holding"]
