@@ -38,10 +38,13 @@ class PtyRelay:
             self.relayed["to-vehicle"] += len(data)
 
     def _to_agent(self) -> None:
-        while data := self.sock.recv(4096):
+        while True:
             try:
+                data = self.sock.recv(4096)
+                if not data:
+                    return
                 os.write(self.master, data)
-            except OSError:
+            except OSError:  # the vehicle's end reset, or every terminal end closed
                 return
             self.relayed["to-agent"] += len(data)
 
