@@ -34,6 +34,7 @@ from sim_vehicle.emulator import EmulatorConfig, parking
 from vehicle_link.command import LAYOUTS
 from vehicle_link.frames import enu_to_geodetic
 from vehicle_link.mavlink_io import LinkConfig
+from vehicle_link.mission.profiles import FITTED
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
@@ -50,7 +51,7 @@ SITL_MISSION: dict[str, dict[str, dict[str, object]]] = {
         "vehicle": {"profile": profile},
         "formation": {"stage_tolerance": 0.3},
     }
-    for autopilot, profile in (("ardupilot", "arducopter-sitl"), ("px4", "px4-sih"))
+    for autopilot, profile in FITTED.items()
 }
 #: Environment variables naming the builds.
 ARDUPILOT_ENV = "ARDUPILOT_SITL"

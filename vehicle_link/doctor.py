@@ -34,7 +34,7 @@ from vehicle_link.autopilot import (
 )
 from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, Message
-from vehicle_link.mission.profiles import PROFILES
+from vehicle_link.mission.profiles import FITTED, PROFILES
 
 
 class Status(StrEnum):
@@ -151,8 +151,6 @@ FAILSAFE_PARAMS: dict[str, tuple[tuple[str, ...], ...]] = {
     ArduPilot.name: (("GUID_TIMEOUT",), ("FS_GCS_ENABLE",), ("MAV_GCS_SYSID", "SYSID_MYGCS")),
     PX4.name: (("COM_OF_LOSS_T",), ("COM_OBL_RC_ACT",)),
 }
-#: The vehicle profile fitted to each autopilot's SITL (vehicle_link.mission.profiles).
-FITTED_PROFILE = {ArduPilot.name: "arducopter-sitl", PX4.name: "px4-sih"}
 #: The names of ArduPilot's GCS system id (MAV_GCS_SYSID, SYSID_MYGCS).
 GCS_SYSID_PARAMS = FAILSAFE_PARAMS[ArduPilot.name][2]
 #: The estimator report each autopilot sends (asked for with MAV_CMD_REQUEST_MESSAGE).
@@ -452,16 +450,16 @@ def check_params(p: VehicleProbe, needs: Needs) -> list[Check]:
 
 def check_response(p: VehicleProbe, needs: Needs) -> Check:
     """The mission's sphere loop against the velocity response measured on this autopilot's
-    SITL (its vehicle profile, `FITTED_PROFILE`): K·(T + 2 d) <= LOOP_DELAY_LIMIT with the
+    SITL (its vehicle profile, `profiles.FITTED`): K·(T + 2 d) <= LOOP_DELAY_LIMIT with the
     autopilot's dead time d, else the formation rings. A warning, not a failure: an
     emulated vehicle of that flavour (which answers as the mission's profile says) looks
     the same from here."""
     hb = p.heartbeat
     assert hb is not None
     profile = profile_of(hb)
-    if profile is None or profile.name not in FITTED_PROFILE:
+    if profile is None or profile.name not in FITTED:
         return Check(p.vehicle_id, "velocity response", Status.PASS, "no measured response")
-    fitted = FITTED_PROFILE[profile.name]
+    fitted = FITTED[profile.name]
     d = PROFILES[fitted]["response_delay"]
     loop = needs.stiffness * (1.0 / needs.control_rate + 2.0 * d)
     measured = f"{profile.name} answers a velocity setpoint {d:g} s late (profile {fitted})"

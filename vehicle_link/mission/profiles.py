@@ -56,6 +56,10 @@ PROFILES: dict[str, dict[str, float]] = {
 }
 
 
+#: autopilot (`Autopilot.name`) -> the profile fitted to its SITL.
+FITTED: dict[str, str] = {"ardupilot": "arducopter-sitl", "px4": "px4-sih"}
+
+
 def with_profile(table: Mapping[str, object]) -> dict[str, object]:
     """A `[vehicle]` table with its profile's keys filled in where it sets none (a table
     without `profile`, or with an unknown one, comes back as it is: the schema reports
