@@ -44,6 +44,12 @@ def _limit_horizontal(x: Array, limit: float) -> None:
         x[over, :2] *= (limit / norm[over])[:, None]
 
 
+def _limit(x: Array, horizontal: float, vertical: float) -> None:
+    """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical."""
+    _limit_horizontal(x, horizontal)
+    x[:, 2] = np.minimum(np.maximum(x[:, 2], -vertical), vertical)
+
+
 def gust_step(gust: Array, model: VehicleModel, dt: float, rng: np.random.Generator) -> Array:
     """Advance the wind gusts (N, 3), m/s: an Ornstein-Uhlenbeck process per axis with
     standard deviation wind_sigma and correlation time wind_tau, discretised exactly:
@@ -68,8 +74,7 @@ def _braking_speed(error: Array, gain: float, jerk: float) -> Array:
 def _clip_change(a: Array, a_des: Array, limit: float) -> Array:
     """a moved towards a_des (N, 3) by at most `limit` per row: horizontal norm, and |z|."""
     change = a_des - a
-    _limit_horizontal(change, limit)
-    change[:, 2] = np.clip(change[:, 2], -limit, limit)
+    _limit(change, limit, limit)
     return np.asarray(a + change)
 
 
@@ -114,13 +119,11 @@ def step(
         norm = np.linalg.norm(error, axis=1)
         scale = _braking_speed(norm, 1.0 / tau, model.max_jerk) / np.maximum(norm, 1e-12)
         a_new = error * scale[:, None]
-    _limit_horizontal(a_new, model.max_accel_h)
-    a_new[:, 2] = np.minimum(np.maximum(a_new[:, 2], -model.max_accel_v), model.max_accel_v)
+    _limit(a_new, model.max_accel_h, model.max_accel_v)
     if model.max_jerk is not None:
         a_new = _clip_change(a, a_new, model.max_jerk * dt)
     v_new = v + a_new * dt
-    _limit_horizontal(v_new, model.max_speed_h)
-    v_new[:, 2] = np.minimum(np.maximum(v_new[:, 2], -model.max_speed_v), model.max_speed_v)
+    _limit(v_new, model.max_speed_h, model.max_speed_v)
     p_new = p + (0.5 * dt) * (v + v_new)
     if gust is not None:
         p_new += gust * dt
