@@ -11,15 +11,18 @@ scenarios, which are deterministic).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs.trajectories import Trajectory
 from sim_vehicle.dynamics import DelayLine, gust_step
 from sim_vehicle.dynamics import step as vehicle_step
+from vehicle_link.control import AUTOPILOT_POSITION_GAIN, anchored_reference, released
 from vehicle_link.laws.command import Command, velocity_command
-from vehicle_link.laws.envelope import Clip
+from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
 from vehicle_link.laws.guidance import centre_step, motion_ahead
 from vehicle_link.mission.schema import Scenario
 
@@ -41,6 +44,13 @@ class SimOptions:
             raise ValueError(f"dt: must be a finite number > 0, got {self.dt!r}")
         if self.duration is not None and not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration: must be a finite number > 0, got {self.duration!r}")
+
+
+def _enveloped(
+    p: NDArray[np.float64], u: NDArray[np.float64], envelope: Envelope, v: NDArray[np.float64]
+) -> NDArray[np.bool_]:
+    """The rows of velocity setpoints v (N, 3) the envelope would change."""
+    return np.any(apply_envelope(p, v, envelope, u).clipped, axis=1)
 
 
 def _clip_bits(clipped: np.ndarray) -> np.ndarray:
@@ -73,6 +83,8 @@ def simulate(
     gust = np.zeros_like(p)
     p_c = np.array(scenario.formation.centre_start, dtype=float)
     turn = np.zeros((scenario.n_vehicles, len(laws.obstacles)), dtype=np.int8)
+    anchor = scenario.vehicle.anchor
+    reference: NDArray[np.float64] | None = None
 
     n = scenario.n_vehicles
     rec_t = np.empty(n_updates + 1)
@@ -89,7 +101,22 @@ def simulate(
         v_ff, a_ff = motion_ahead(centre.v_c, centre.a_c, scenario.vehicle.tracking_lag)
         command = velocity_command(p, p_c, v_ff, sphere, laws, turn, a_ff, v)
         turn = command.turn
-        answered = late.push(command)  # what the vehicle flies now: `delay` s old
+        flown = command
+        if anchor is not None:  # the setpoints carry a position: the autopilot's loop on it
+            reference = (
+                p.copy()
+                if reference is None
+                else anchored_reference(reference, p, rec_cmd[k - 1], control_period, anchor)
+            )
+            reference = released(
+                reference,
+                p,
+                command.v,
+                command.steered,
+                partial(_enveloped, p, v, laws.envelope),
+            )
+            flown = replace(command, v=command.v + AUTOPILOT_POSITION_GAIN * (reference - p))
+        answered = late.push(flown)  # what the vehicle flies now: `delay` s old
 
         rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t
         rec_p[k], rec_v[k], rec_cmd[k] = p, v, command.v

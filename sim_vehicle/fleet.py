@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_vehicle.dynamics import Array, DelayLine, gust_step, step
+from vehicle_link.control import AUTOPILOT_POSITION_GAIN
 from vehicle_link.mission.schema import VehicleModel
 
 IntArray = NDArray[np.int8]
@@ -25,8 +26,7 @@ CTL_POS = 2  # fly to target (+ vel_sp, acc_sp feed-forward)
 CTL_ACC = 3  # follow acc_sp only
 CTL_LAND = 4  # hold target (x, y), descend at land_speed
 
-#: Position loop gain (1/s) and arrival tolerance (m).
-POS_GAIN = 1.0
+#: Arrival tolerance (m).
 ARRIVAL_TOL = 0.2
 GROUND_TOL = 0.05  # m: this close to the ground counts as on it
 #: Electrical model: current drawn while armed (A), pack voltage full/empty (V).
@@ -137,7 +137,7 @@ class Fleet:
         """(v_cmd, a_ff), both (N, 3) ENU, for the current controller of every vehicle."""
         ctl = self.ctl
         err = self.target - self.p
-        v_pos = self.vel_sp + POS_GAIN * err
+        v_pos = self.vel_sp + AUTOPILOT_POSITION_GAIN * err
         h = np.hypot(v_pos[:, 0], v_pos[:, 1])
         scale = np.minimum(1.0, self.speed_h / np.maximum(h, 1e-9))
         v_pos[:, :2] *= scale[:, None]

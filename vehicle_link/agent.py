@@ -33,6 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from vehicle_link.actions import Step, remember, respond, screen
@@ -52,7 +53,14 @@ from vehicle_link.bus.schema import (
     decode,
 )
 from vehicle_link.bus.zenoh_io import Bus
-from vehicle_link.control import ControlParams, OwnState, formation_setpoint
+from vehicle_link.control import (
+    ControlParams,
+    OwnState,
+    anchored_reference,
+    formation_setpoint,
+    local_swarm,
+    released,
+)
 from vehicle_link.failsafe import (
     Action,
     Decision,
@@ -62,9 +70,9 @@ from vehicle_link.failsafe import (
     after_reconnect,
     decide,
 )
-from vehicle_link.frames import Array, enu_of, geodetic_to_enu
+from vehicle_link.frames import Array, enu_of, enu_to_geodetic, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
-from vehicle_link.laws.envelope import apply_envelope
+from vehicle_link.laws.envelope import apply_envelope, apply_envelope_row
 from vehicle_link.laws.staging import station_integral
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
 from vehicle_link.mission.schema import Origin
@@ -248,6 +256,8 @@ class Agent:
         self._seq = 0
         self._turn = np.zeros((1, 0), dtype=np.int8)
         self._station: tuple[float, np.ndarray] | None = None  # staging: (t s, integral m·s)
+        #: anchored setpoints: (reference m, t s, the velocity sent then m/s), mission frame
+        self._reference: tuple[np.ndarray, float, np.ndarray] | None = None
         self._wake = asyncio.Event()
         self._commanded = asyncio.Event()  # a ground station is there: time to launch
         self._prestreamed = asyncio.Event()  # setpoints have streamed `prestream` seconds
@@ -667,6 +677,7 @@ class Agent:
         p_now = np.add(self.own.p, np.multiply(self.own.v, lag))
         own = OwnState(self.own.id, now, (p_now[0], p_now[1], p_now[2]), self.own.v)
         v, a = self._hold_velocity(own), None
+        at = None
         if self.phase is Phase.FLYING and self._follows(autopilot, link):
             action = self.decision.action
             staging = (
@@ -693,18 +704,47 @@ class Agent:
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]
+                if not staging:
+                    at = self._anchored(own, v, out.steered)
             if not staging:
                 self._station = None
         elif not autopilot.idle_stream:
             self._publish_state(autopilot, link)
             return  # nothing it would follow now, or a setpoint that cancels its take-off
-        autopilot.send_velocity(v, a)
+        if at is None:
+            self._reference = None
+        autopilot.send_velocity(v, a, at)
         self.setpoints_sent += 1
         if self._streaming_since is None:
             self._streaming_since = time.monotonic()
         if time.monotonic() - self._streaming_since >= autopilot.prestream:
             self._prestreamed.set()
         self._publish_state(autopilot, link)
+
+    def _anchored(
+        self, own: OwnState, v: np.ndarray, steered: NDArray[np.bool_]
+    ) -> tuple[float, float, float] | None:
+        """The position this formation setpoint v goes with (`anchored_reference`,
+        `released`), as latitude, longitude (deg) and altitude (m AMSL); None where the
+        mission's vehicle takes velocity setpoints alone."""
+        params = self.config.control
+        if params.anchor is None:
+            return None
+        p, u = local_swarm(own, self.neighbours, params)
+        reference = p[0]
+        if self._reference is not None:
+            previous, since, sent = self._reference
+            reference = anchored_reference(previous, p[0], sent, own.t - since, params.anchor)
+        reference = released(
+            reference[None, :],
+            p[:1],
+            v[None, :],
+            steered,
+            lambda f: np.any(apply_envelope_row(p, 0, f, params.envelope, u).clipped, axis=1),
+        )[0]
+        self._reference = (reference, own.t, v)
+        lat, lon, alt = enu_to_geodetic(reference[None, :], self.config.origin)
+        return float(lat[0]), float(lon[0]), float(alt[0])
 
     def _station_integral(self, own: OwnState) -> np.ndarray:
         """The staging hold's integral (1, 3) m·s (`station_integral`), summed up to own.t

@@ -191,8 +191,15 @@ class Autopilot(ABC):
             )
         return results
 
-    def send_velocity(self, v_enu: NDArray[np.float64], a_enu: NDArray[np.float64] | None) -> None:
-        """Stream one velocity (+ acceleration feed-forward) setpoint, ENU in, NED out."""
+    def send_velocity(
+        self,
+        v_enu: NDArray[np.float64],
+        a_enu: NDArray[np.float64] | None,
+        at: tuple[float, float, float] | None = None,
+    ) -> None:
+        """Stream one velocity (+ acceleration feed-forward) setpoint, ENU in, NED out; with
+        `at` (latitude, longitude in degrees, altitude in m AMSL), the position it goes
+        with (SET_POSITION_TARGET_GLOBAL_INT), which the autopilot's position loop holds."""
         if self.link.target_system is None:
             return
         vx, vy, vz = ned_of(np.asarray(v_enu, dtype=float))
@@ -201,26 +208,24 @@ class Autopilot(ABC):
         else:
             ax = ay = az = 0.0
             mask = VELOCITY_MASK
-        self.link.send(
-            self.link.mav.set_position_target_local_ned_encode(
-                0,
-                self.link.target_system,
-                mavlink.MAV_COMP_ID_AUTOPILOT1,
-                mavlink.MAV_FRAME_LOCAL_NED,
-                mask,
-                0.0,
-                0.0,
-                0.0,
-                vx,
-                vy,
-                vz,
-                ax,
-                ay,
-                az,
-                0.0,
-                0.0,
+        target = (0, self.link.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        rest = (vx, vy, vz, ax, ay, az, 0.0, 0.0)
+        if at is None:
+            message = self.link.mav.set_position_target_local_ned_encode(
+                *target, mavlink.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0, *rest
             )
-        )
+        else:
+            lat_deg, lon_deg, alt_amsl_m = at
+            message = self.link.mav.set_position_target_global_int_encode(
+                *target,
+                mavlink.MAV_FRAME_GLOBAL_INT,
+                mask & ~_IGNORE_POS,
+                round(lat_deg * 1e7),
+                round(lon_deg * 1e7),
+                alt_amsl_m,
+                *rest,
+            )
+        self.link.send(message)
 
     async def _set_custom_mode(self, main: float, sub: float = 0.0) -> int:
         return await self.link.command(

@@ -174,6 +174,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
         avoidance=scenario.avoidance,
         max_age=args.neighbour_max_age,
         lead=scenario.vehicle.tracking_lag,
+        anchor=scenario.vehicle.anchor,
     )
     failsafe = FailsafeParams(lost_action=args.lost_action)
     if args.all:

@@ -8,7 +8,7 @@ not show up as a lag of the formation. Neighbours older than `max_age` are ignor
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +25,11 @@ from vehicle_link.laws.staging import station_velocity
 
 Array = NDArray[np.float64]
 
+#: 1/s: the position loop gain an autopilot flies a position setpoint with, velocity
+#: v_sp + K (p_sp - p) (PX4's MPC_XY_P is 0.95 by default, ArduCopter's PSC_POSXY_P 1; the
+#: emulator's).
+AUTOPILOT_POSITION_GAIN = 1.0
+
 
 @dataclass(frozen=True)
 class ControlParams:
@@ -32,7 +37,8 @@ class ControlParams:
     command and neighbour states are extrapolated at most this far ahead (s); station: the
     vehicle's start position (mission frame, m), where it waits until the formation first
     takes it in (None: it holds where it is); lead: the vehicle's response delay (s), by
-    which the centre's motion is fed forward (`motion_ahead`)."""
+    which the centre's motion is fed forward (`motion_ahead`); anchor: the reach (m) of
+    `anchored_reference` where the setpoints carry it (None: velocity only)."""
 
     envelope: Envelope
     avoidance: AvoidanceParams
@@ -40,10 +46,42 @@ class ControlParams:
     max_extrapolation: float = 0.5
     station: tuple[float, float, float] | None = None
     lead: float = 0.0
+    anchor: float | None = None
 
     def __post_init__(self) -> None:
         require_positive(self, "max_age", "max_extrapolation")
         require_nonnegative(self, "lead")
+        if self.anchor is not None:
+            require_positive(self, "anchor")
+
+
+def anchored_reference(reference: Array, p: Array, v: Array, dt: float, reach: float) -> Array:
+    """Where vehicles at p (m, ENU; (3,) or (N, 3)) would be had they flown their velocity
+    setpoints exactly: reference + v·dt, v (m/s) the setpoints of the last dt s. A vehicle
+    whose reference would be more than `reach` m from it is re-anchored at p. Sent with
+    the velocity setpoint, it lets the autopilot's own position loop take out what its
+    velocity control misses."""
+    here = np.asarray(p, dtype=float)
+    ahead = np.asarray(reference, dtype=float) + np.asarray(v, dtype=float) * dt
+    far = np.linalg.norm(ahead - here, axis=-1, keepdims=True) > reach
+    return np.where(far, here, ahead)
+
+
+def released(
+    reference: Array,
+    p: Array,
+    v: Array,
+    steered: NDArray[np.bool_],
+    clipped: Callable[[Array], NDArray[np.bool_]],
+) -> Array:
+    """The reference (m, (N, 3)) with the rows re-anchored at p where the setpoint v (m/s)
+    was steered (avoidance or the envelope changed it), or where what the autopilot flies
+    on it, v + AUTOPILOT_POSITION_GAIN (reference - p), is not within the envelope
+    (`clipped(flown)` gives the rows the envelope would change): a position setpoint never
+    takes a vehicle where its velocity setpoint would not."""
+    flown = v + AUTOPILOT_POSITION_GAIN * (reference - p)
+    release = steered | clipped(flown)
+    return np.where(release[:, None], p, reference)
 
 
 @dataclass(frozen=True)
@@ -81,6 +119,28 @@ def _command_laws(command: FormationCommand, params: ControlParams) -> LawSet:
     )
 
 
+def local_swarm(
+    own: OwnState, neighbours: Mapping[int, VehicleState], params: ControlParams
+) -> tuple[Array, Array]:
+    """Positions p (m) and velocities u (m/s), (M, 3) ENU, of the agent (row 0) and its
+    neighbours no older than `max_age`, theirs extrapolated to own.t (at most
+    `max_extrapolation` s ahead)."""
+    t = own.t
+    fresh = [
+        s
+        for vid, s in sorted(neighbours.items())
+        if vid != own.id and 0.0 <= t - s.t <= params.max_age
+    ]
+    p = np.empty((len(fresh) + 1, 3))
+    u = np.empty_like(p)
+    p[0], u[0] = own.p, own.v
+    if fresh:
+        age = np.minimum([t - s.t for s in fresh], params.max_extrapolation)[:, None]
+        u[1:] = [s.v for s in fresh]
+        p[1:] = np.array([s.p for s in fresh]) + u[1:] * age
+    return p, u
+
+
 def formation_setpoint(
     own: OwnState,
     command: FormationCommand,
@@ -98,20 +158,8 @@ def formation_setpoint(
     a vehicle with a station flies to it instead (`station_velocity`), leader included.
     Avoiding and enveloped as always.
     """
-    t = own.t
-    fresh = [
-        s
-        for vid, s in sorted(neighbours.items())
-        if vid != own.id and 0.0 <= t - s.t <= params.max_age
-    ]
-    horizon = params.max_extrapolation
-    p = np.empty((len(fresh) + 1, 3))
-    u = np.empty_like(p)
-    p[0], u[0] = own.p, own.v
-    if fresh:
-        age = np.minimum([t - s.t for s in fresh], horizon)[:, None]
-        u[1:] = [s.v for s in fresh]
-        p[1:] = np.array([s.p for s in fresh]) + u[1:] * age
+    t, horizon = own.t, params.max_extrapolation
+    p, u = local_swarm(own, neighbours, params)
     p_c, v_c = centre_at(command, t, horizon)
     is_leader = command.leader == own.id
     if command.leader is not None and not is_leader and command.leader in neighbours:

@@ -45,13 +45,15 @@ class LawSet:
 class Command:
     """v: (N, 3) safe ENU velocity setpoints (m/s); a: (N, 3) acceleration feed-forward
     (m/s^2); turn: (N, K) avoidance state; clipped: (N, len(Clip)) envelope flags;
-    v_formation: (N, 3) velocities before avoidance and envelope."""
+    v_formation: (N, 3) velocities before avoidance and envelope; steered: (N,) the rows
+    avoidance or the envelope changed (the formation's motion is not what they fly)."""
 
     v: Array
     a: Array
     turn: TurnState
     clipped: NDArray[np.bool_]
     v_formation: Array
+    steered: NDArray[np.bool_]
 
 
 def formation_velocity(
@@ -146,8 +148,8 @@ def _command(
 ) -> Command:
     """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
     a = np.zeros_like(safe.v)
+    steered = np.any(safe.clipped, axis=1) | np.any(v_avoid != v_form, axis=1)
     if a_c is not None and np.all(np.isfinite(a_c)):
         a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)
-        modified = np.any(safe.clipped, axis=1) | np.any(v_avoid != v_form, axis=1)
-        a[modified] = 0.0
-    return Command(v=safe.v, a=a, turn=turn, clipped=safe.clipped, v_formation=v_form)
+        a[steered] = 0.0
+    return Command(safe.v, a, turn, safe.clipped, v_form, steered)

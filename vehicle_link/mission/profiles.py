@@ -52,6 +52,7 @@ PROFILES: dict[str, dict[str, float]] = {
         "tracking_lag": 0.2,
         "wind_sigma": 0.3,
         "wind_tau": 4.0,
+        "anchor": 1.0,
     },
 }
 

@@ -59,6 +59,10 @@ NOTES: dict[tuple[str, str], str] = {
         "s; dead time of the vehicle's velocity response (unset: none, gains as written)"
     ),
     ("VehicleModel", "max_jerk"): "m/s^3; the simulated vehicle's jerk limit (unset: none)",
+    ("VehicleModel", "anchor"): (
+        "m; setpoints carry the position their velocities lead to, re-anchored this far off "
+        "(unset: velocity only)"
+    ),
     ("VehicleModel", "dead_time"): (
         "s; the simulated vehicle's own dead time (unset: response_delay)"
     ),

@@ -115,6 +115,13 @@ class VehicleModel:
     `dead_time` (s): the simulated vehicle's own dead time where it is not the response
     delay the gains are fitted to (a shaped vehicle is late to a step mostly through its
     shaping); None: `response_delay`.
+    `anchor` (m): the velocity setpoints go with the position the vehicle would be at had
+    it flown them exactly (`anchored_reference`), so that the autopilot's own position
+    loop takes out what its velocity control misses (PX4 SIH's estimator pushes the
+    vehicle about 0.3 m/s off its velocity setpoint); the reference is moved back to the
+    vehicle wherever it is more than `anchor` m away, or where the setpoint was steered or
+    the position would take it out of the envelope; None: velocity setpoints alone. Not
+    with `max_jerk`.
     `profile`: the named response (`vehicle_link.mission.profiles`) the other keys were
     filled in from, where the mission set none."""
 
@@ -131,6 +138,7 @@ class VehicleModel:
     tracking_lag: float = 0.0
     max_jerk: float | None = None
     dead_time: float | None = None
+    anchor: float | None = None
 
     def __post_init__(self) -> None:
         require_positive(
@@ -148,8 +156,15 @@ class VehicleModel:
                 f"profile: unknown vehicle profile {self.profile!r} "
                 f"(expected one of: {', '.join(PROFILES)})"
             )
-        if self.max_jerk is not None:
-            require_positive(self, "max_jerk")
+        for key in ("max_jerk", "anchor"):
+            if getattr(self, key) is not None:
+                require_positive(self, key)
+        if self.anchor is not None and self.max_jerk is not None:
+            raise ValueError(
+                "anchor: not with max_jerk (a vehicle that shapes its setpoints falls behind "
+                "the position they carry, and its position loop then flies it into its "
+                "neighbours)"
+            )
         for key in ("response_delay", "dead_time"):
             value = getattr(self, key)
             if value is not None:

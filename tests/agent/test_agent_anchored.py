@@ -1,0 +1,77 @@
+"""An agent whose mission's vehicle takes anchored setpoints (`[vehicle] anchor`), over real
+sockets: the emulator (PX4 flavour, MAVLink over UDP loopback) decodes position + velocity
+setpoints (SET_POSITION_TARGET_GLOBAL_INT) whose position stays within the anchor's reach
+of the vehicle, and the vehicle reaches the formation's sphere on them."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim_vehicle.setpoints import Setpoint
+from tests.agent.support import (
+    R_A,
+    Centre,
+    agent_config,
+    emulated,
+    ground_and_agent_buses,
+    publish_formation,
+    watch,
+)
+from vehicle_link.agent import Agent
+from vehicle_link.bus.schema import VehicleState
+from vehicle_link.mission.loader import load_scenario
+
+pytestmark = pytest.mark.timeout(120)
+MISSION = "anchored"
+SCENARIO = load_scenario("paper-1")
+REACH = 1.0  # m
+
+
+async def _fly() -> list[tuple[Setpoint, np.ndarray]]:
+    stop = asyncio.Event()
+    centre = Centre((0.0, 0.0, 10.0), (0.5, 0.0, 0.0))
+    seen: list[tuple[Setpoint, np.ndarray]] = []
+    async with emulated("px4", 1, SCENARIO) as (emulator, urls):
+        config = agent_config(1, urls[0], MISSION, SCENARIO)
+        config = dataclasses.replace(
+            config, control=dataclasses.replace(config.control, anchor=REACH)
+        )
+        vehicle, fleet = emulator.vehicles[0], emulator.fleet
+        async with (
+            ground_and_agent_buses() as (gcs_bus, agent_bus),
+            asyncio.TaskGroup() as tasks,
+        ):
+            states = watch(gcs_bus, MISSION, 1, "state", VehicleState)
+            tasks.create_task(Agent(config, agent_bus).run(stop))
+            publisher = tasks.create_task(publish_formation(gcs_bus, MISSION, [1], centre))
+            try:
+                on_sphere = 0
+                async with asyncio.timeout(60):
+                    while on_sphere < 20:
+                        state = await states.get()
+                        r = np.linalg.norm(np.array(state.p) - centre.at(state.t))
+                        on_sphere = on_sphere + 1 if abs(r - R_A) < 0.15 else 0
+                        setpoint = vehicle.last_setpoint
+                        if on_sphere and isinstance(setpoint, Setpoint):
+                            seen.append((setpoint, fleet.p[0].copy()))
+                assert state.status == "flying"
+            finally:
+                publisher.cancel()
+                stop.set()
+    return seen
+
+
+def test_anchored_setpoints_carry_a_position_near_the_vehicle() -> None:
+    seen = asyncio.run(_fly())
+    assert len(seen) >= 20
+    offsets = []
+    for setpoint, p in seen:
+        assert setpoint.kind.startswith("pos+vel"), setpoint.kind
+        assert setpoint.position is not None
+        offsets.append(float(np.linalg.norm(setpoint.position - p)))
+    assert max(offsets) <= REACH + 0.1  # + a tick's motion
+    assert max(offsets) > 0.01  # the reference runs with the setpoints, not pinned to p
