@@ -64,9 +64,7 @@ def test_anchored_setpoints_hold_a_pushed_formation_closer() -> None:
     )  # fmt: skip
     runs = {}
     for anchor in (None, 1.0):
-        mission = dataclasses.replace(
-            scenario, vehicle=dataclasses.replace(pushed, anchor=anchor)
-        )
+        mission = dataclasses.replace(scenario, vehicle=dataclasses.replace(pushed, anchor=anchor))
         trajectory = simulate(mission, SimOptions(duration=90.0, seed=3))
         runs[anchor] = compute_metrics(trajectory, mission.metrics)
     free, anchored = runs[None], runs[1.0]
