@@ -50,7 +50,8 @@ def _enveloped(
     p: NDArray[np.float64], u: NDArray[np.float64], envelope: Envelope, v: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
     """The rows of velocity setpoints v (N, 3) the envelope would change."""
-    return np.any(apply_envelope(p, v, envelope, u).clipped, axis=1)
+    rows: NDArray[np.bool_] = np.any(apply_envelope(p, v, envelope, u).clipped, axis=1)
+    return rows
 
 
 def _clip_bits(clipped: np.ndarray) -> np.ndarray:

@@ -5,10 +5,11 @@ own metrics (the last window of gcs.metrics).
 
 Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
-- PX4 SIH: sphere error 0.114 / 0.115 m, Thomson ratio 1.028 / 1.033, centroid offset
-  0.33 / 0.25 m, orbit error 0.048 / 0.046 m, min separation 1.02-1.14 / 0.95 m. px4-sih
-  models PX4 SIH's velocity errors as a gust the formation cannot see;
-  without it the emulated formation was far too good (sphere error 0.03 m, Thomson 1.000).
+- PX4 SIH: sphere error 0.104 / 0.103 m, Thomson ratio 1.004 / 1.010, centroid offset
+  0.15 / 0.22 m, orbit error 0.065 / 0.049 m, min separation 1.00 / 0.95 m. px4-sih
+  models PX4 SIH's velocity errors as a gust the formation cannot see, and both fly
+  anchored setpoints (`[vehicle] anchor`); without the gust the emulated formation was far
+  too good (sphere error 0.03 m, Thomson 1.000).
 - ArduCopter: sphere error 0.080 / 0.112 m, Thomson 1.003 / 1.007, centroid 0.168 / 0.250
   m, orbit error 0.080 / 0.060 m, min separation 1.017 / 1.006 m. arducopter-sitl shapes
   its velocity as ArduCopter does, jerk- and acceleration-limited; as a dead time of the
@@ -16,13 +17,13 @@ Measured (last 60 s; SITL / emulator with the profile), paper-1:
 
 paper-2 (the target moves; its 60 s are the whole flight, gathering included):
 
-- PX4 SIH: sphere error 0.177 / 0.177 m, Thomson 1.068 / 1.055, centroid 0.48 / 0.37 m,
-  orbit error 0.136 / 0.066 m, min separation 0.93 / 0.96 m.
+- PX4 SIH: sphere error 0.152 / 0.152 m, Thomson 1.031 / 1.032, centroid 0.32 / 0.31 m,
+  orbit error 0.066 / 0.063 m, min separation 1.03 / 0.95 m.
 - ArduCopter: sphere error 0.250 / 0.261 m, Thomson 1.057 / 1.049, centroid 0.42 / 0.45 m,
   orbit error 0.057 / 0.067 m, min separation 0.92 / 1.00 m.
 
 The minimum separation is one extreme of a whole flight and varies most between runs (PX4
-SIH paper-1 1.02 to 1.14 m over two flights).
+SIH paper-1 1.00 to 1.14 m over three flights).
 """
 
 from __future__ import annotations

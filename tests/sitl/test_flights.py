@@ -6,6 +6,9 @@ and measured from the flight folder it leaves, the autopilots' own reports:
   start position within the staging tolerance, the formation then starts (not by timeout);
 - the formation of the last window (gcs.metrics `last_*`) on its sphere, apart, and no two
   vehicles ever closer than the envelope's separation;
+- paper-1: issue 12's targets for a formation on real autopilots, over the last 60 s:
+  sphere error mean <= 0.15 m, Thomson ratio mean <= 1.02, the drones' mean within 0.3 m
+  of the commanded centre, no two closer than 0.5 m;
 - paper-2: the simulated cameras' observations of the moving target, fused by the ground
   station's Kalman filter, track the truth;
 - paper-4 (an obstacle between the start and the target): the parity suite's end-to-end
@@ -36,9 +39,17 @@ SPHERE_ERROR_MEAN = {"paper-1": 0.2, "paper-2": 0.4, "paper-4": 0.5}
 ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25, "paper-4": 0.25}
 TARGET_RMSE = 0.5
 #: The final Thomson ratio of a mission with obstacles: the parity suite's 1.01 on
-#: ArduCopter (measured 1.002); PX4 SIH misses it (measured 1.016: its reports wander, the
-#: same that puts its paper-1 formation at 1.028), held here as a regression guard.
+#: ArduCopter (measured 1.002); PX4 SIH misses it (measured 1.016, and 1.018 with anchored
+#: setpoints, which avoidance releases near the obstacle), held here as a regression guard.
 OBSTACLE_THOMSON = {"ardupilot": 1.01, "px4": 1.05}
+#: paper-1's formation (issue 12, item 3), measured: ArduCopter sphere error 0.080 m,
+#: Thomson ratio 1.003, centroid 0.17 m; PX4 SIH (anchored setpoints) 0.100-0.104 m, 1.004,
+#: 0.14-0.15 m; PX4 SIH's closest approach in the window 2.7 m.
+FORMATION_TARGETS = {
+    "last_sphere_radius_error_mean": 0.15,
+    "last_thomson_energy_ratio_mean": 1.02,
+    "last_centroid_offset_mean": 0.3,
+}
 
 
 @pytest.mark.parametrize("scenario", ["paper-1", "paper-2", "paper-4"])
@@ -61,6 +72,10 @@ def test_a_formation_on_real_autopilots(
     assert metrics["min_separation"] > mission.envelope.min_separation, metrics
     assert metrics["last_sphere_radius_error_mean"] <= SPHERE_ERROR_MEAN[scenario], metrics
     assert metrics["orbit_radius_error_mean"] <= ORBIT_ERROR_MEAN[scenario], metrics
+    if scenario == "paper-1":
+        for key, bound in FORMATION_TARGETS.items():
+            assert metrics[key] <= bound, (key, metrics)
+        assert metrics["last_min_separation"] > 0.5, metrics
     if mission.obstacles:
         assert metrics["min_obstacle_clearance"] > 0, metrics
         assert metrics["thomson_energy_ratio"] <= OBSTACLE_THOMSON[autopilot], metrics

@@ -5,10 +5,12 @@ A mission selects one with `[vehicle] profile = "NAME"`; the keys it sets itself
 the profile's. Fitted on this project's SITL runs (docs/autopilots.md):
 
 - px4-sih: a dead time (`response_delay`, s) then a first-order lag (`time_constant`, s)
-  under the acceleration limit (5 m/s²). PX4 SIH follows the setpoints to 0.28-0.37 m/s
-  and its EKF velocity is 0.11-0.37 m/s off the truth (1-s means, correlated over 2.5-6.5
-  s, read from the flight logs): the vehicle is pushed as by a gust the formation cannot
-  see, which is how the profile models it (`wind_sigma` 0.3 m/s, `wind_tau` 4 s).
+  under the acceleration limit (5 m/s²). PX4 SIH follows the setpoints by its own estimate,
+  but that estimate is 0.12-0.38 m/s off the truth (correlated over seconds, read from
+  the flight logs): the vehicle is pushed as by a gust the formation cannot
+  see, which is how the profile models it (`wind_sigma` 0.3 m/s, `wind_tau` 4 s). Its
+  setpoints carry the position they lead to (`anchor` 1 m), so that PX4's position loop
+  takes the push out (Thomson ratio 1.028 -> 1.004 on PX4 SIH, paper-1).
 - arducopter-sitl: ArduCopter shapes its velocity target (jerk about 5 m/s³, acceleration
   3.2 m/s², both read off the SITL step) and follows a smooth command almost at once; a
   step reaches 3 % of itself only after 0.2 s. The profile shapes the same way
