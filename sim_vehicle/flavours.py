@@ -14,6 +14,7 @@ from enum import Enum
 from sim_vehicle.mission_items import ARDUPILOT as ARDUPILOT_LISTS
 from sim_vehicle.mission_items import PX4 as PX4_LISTS
 from sim_vehicle.mission_items import Conventions
+from vehicle_link.control import AUTOPILOT_POSITION_GAIN
 
 # MAVLink enums used here (common.xml).
 MAV_TYPE_QUADROTOR = 2
@@ -197,6 +198,7 @@ PX4 = Flavour(
         "MIS_TAKEOFF_ALT": Param(2.5),  # m above home
         "COM_DISARM_PRFLT": Param(10.0),  # s armed on the ground before auto-disarm (<= 0 off)
         "MPC_XY_VEL_MAX": Param(12.0),  # m/s
+        "MPC_XY_P": Param(AUTOPILOT_POSITION_GAIN),  # 1/s, the emulator's position loop
         "MPC_Z_VEL_MAX_UP": Param(3.0),  # m/s
         "MPC_Z_VEL_MAX_DN": Param(1.5),  # m/s
         "MPC_LAND_SPEED": Param(0.7),  # m/s

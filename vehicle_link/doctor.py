@@ -32,6 +32,7 @@ from vehicle_link.autopilot import (
     UnsupportedAutopilotError,
     result_name,
 )
+from vehicle_link.control import AUTOPILOT_POSITION_GAIN
 from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, Message
 from vehicle_link.mission.profiles import FITTED, PROFILES
@@ -64,8 +65,9 @@ class Needs:
     """What the agent needs of a vehicle: message name -> Hz (the streams it asks for),
     its control rate (Hz), its command timeout t_cmd (s) and the MAVLink system id of its
     links (the ground station an ArduPilot GCS failsafe must watch); the mission's
-    formation as flown: its sphere loop's radial stiffness K (1/s, `flown_gains`) and the
-    vehicle profile it names (`[vehicle] profile`)."""
+    formation as flown: its sphere loop's radial stiffness K (1/s, `flown_gains`), the
+    vehicle profile it names (`[vehicle] profile`) and the reach of its anchored setpoints
+    (m, `[vehicle] anchor`; None: velocity setpoints alone)."""
 
     rates: Mapping[str, float]
     control_rate: float
@@ -73,6 +75,7 @@ class Needs:
     sysid: int = LinkConfig.source_system
     stiffness: float = 0.0
     vehicle_profile: str = "point-mass"
+    anchor: float | None = None
 
 
 @dataclass
@@ -151,6 +154,9 @@ FAILSAFE_PARAMS: dict[str, tuple[tuple[str, ...], ...]] = {
     ArduPilot.name: (("GUID_TIMEOUT",), ("FS_GCS_ENABLE",), ("MAV_GCS_SYSID", "SYSID_MYGCS")),
     PX4.name: (("COM_OF_LOSS_T",), ("COM_OBL_RC_ACT",)),
 }
+#: The position loop gain (1/s) an autopilot flies a position setpoint with (anchored
+#: setpoints, `[vehicle] anchor`).
+POSITION_GAIN_PARAM: dict[str, str] = {PX4.name: "MPC_XY_P"}
 #: The names of ArduPilot's GCS system id (MAV_GCS_SYSID, SYSID_MYGCS).
 GCS_SYSID_PARAMS = FAILSAFE_PARAMS[ArduPilot.name][2]
 #: The estimator report each autopilot sends (asked for with MAV_CMD_REQUEST_MESSAGE).
@@ -483,6 +489,43 @@ def check_response(p: VehicleProbe, needs: Needs) -> Check:
     )
 
 
+def check_anchor(p: VehicleProbe, needs: Needs) -> Check | None:
+    """Anchored setpoints against the autopilot's position loop: the agent keeps what the
+    vehicle flies on them, setpoint + K·(reference - position), within the envelope for K =
+    AUTOPILOT_POSITION_GAIN; a stiffer loop flies up to K·anchor m/s off the setpoint.
+    None where the mission sends velocity setpoints alone."""
+    if needs.anchor is None:
+        return None
+    hb = p.heartbeat
+    assert hb is not None
+    profile = profile_of(hb)
+    row = "anchored setpoints"
+    if profile is None or profile.name not in POSITION_GAIN_PARAM:
+        return Check(
+            p.vehicle_id, row, Status.WARN,
+            f"anchor {needs.anchor:g} m: fitted to PX4's position loop, not measured on this "
+            "autopilot",
+        )  # fmt: skip
+    name = POSITION_GAIN_PARAM[profile.name]
+    read = p.params.get(name)
+    if read is None:
+        return Check(p.vehicle_id, row, Status.WARN, f"{name} not read back (no PARAM_VALUE)")
+    gain = param_value(read[0], read[1], params_bytewise(profile, p.version))
+    if not gain <= AUTOPILOT_POSITION_GAIN + 1e-6:
+        return Check(
+            p.vehicle_id, row, Status.WARN,
+            f"{name} {gain:g} 1/s: stiffer than the {AUTOPILOT_POSITION_GAIN:g} 1/s the agent "
+            f"checks anchored setpoints against (the vehicle flies up to {gain * needs.anchor:.2g}"
+            " m/s off its enveloped setpoint); lower it or the mission's [vehicle] anchor",
+            gain,
+        )  # fmt: skip
+    return Check(
+        p.vehicle_id, row, Status.PASS,
+        f"{name} {gain:g} 1/s <= {AUTOPILOT_POSITION_GAIN:g} 1/s, anchor {needs.anchor:g} m",
+        gain,
+    )  # fmt: skip
+
+
 def check_gps(p: VehicleProbe) -> Check:
     v, gps = p.vehicle_id, p.gps
     if gps is None:
@@ -586,6 +629,9 @@ def vehicle_checks(p: VehicleProbe, needs: Needs) -> list[Check]:
             rows.append(check_offboard_mode(p))
             rows.extend(check_params(p, needs))
             rows.append(check_response(p, needs))
+            anchored = check_anchor(p, needs)
+            if anchored is not None:
+                rows.append(anchored)
             rows.append(check_gps(p))
             rows.append(check_estimate(p))
     signing = check_signing(p)

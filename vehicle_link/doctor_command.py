@@ -45,6 +45,7 @@ from vehicle_link.command import (
 from vehicle_link.doctor import (
     ESTIMATOR_MESSAGE,
     FAILSAFE_PARAMS,
+    POSITION_GAIN_PARAM,
     BusProbe,
     Check,
     Needs,
@@ -257,6 +258,8 @@ async def _telemetry(
                 probe.stream_results[MEASURED[msg_id]] = result
         await asyncio.sleep(SETTLE)
     names = [name for row in FAILSAFE_PARAMS.get(autopilot.name, ()) for name in row]
+    if needs.anchor is not None and autopilot.name in POSITION_GAIN_PARAM:
+        names.append(POSITION_GAIN_PARAM[autopilot.name])
     measuring = asyncio.create_task(_measure(link, list(needs.rates), WINDOW))
     values = await asyncio.gather(*(_read_param(link, name, tries) for name in names))
     probe.rates, probe.window = await measuring, WINDOW
@@ -336,6 +339,7 @@ def needs_of(scenario: Scenario, rate: float | None) -> Needs:
         t_cmd=FailsafeParams().t_cmd,
         stiffness=scenario.flown_gains().radial_stiffness,
         vehicle_profile=scenario.vehicle.profile,
+        anchor=scenario.vehicle.anchor,
     )
 
 

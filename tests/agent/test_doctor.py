@@ -156,6 +156,32 @@ def test_the_missions_gains_are_judged_against_the_autopilots_response(
         assert row.value == pytest.approx(40.0 * (0.02 + 2 * d))
 
 
+@pytest.mark.parametrize(
+    ("autopilot", "gain", "status", "said"),
+    [
+        (mavlink.MAV_AUTOPILOT_PX4, 0.95, Status.PASS, "MPC_XY_P 0.95 1/s <= 1 1/s, anchor 1 m"),
+        (mavlink.MAV_AUTOPILOT_PX4, 2.0, Status.WARN, "up to 2 m/s off its enveloped setpoint"),
+        (mavlink.MAV_AUTOPILOT_PX4, None, Status.WARN, "MPC_XY_P not read back"),
+        (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, None, Status.WARN, "not measured on this"),
+    ],
+)
+def test_anchored_setpoints_are_judged_against_the_position_loop(
+    autopilot: int, gain: float | None, status: Status, said: str
+) -> None:
+    """A mission whose setpoints carry a position (the px4-sih profile's anchor of 1 m):
+    the agent keeps what PX4 flies on them within the envelope for a position loop of 1
+    1/s; a stiffer MPC_XY_P is said, as is an autopilot the anchor was not fitted to."""
+    text = with_defaults(scenario_source(MISSION)[0], {"vehicle": {"profile": "px4-sih"}})
+    needs = needs_of(parse_scenario(text, MISSION), None)
+    assert needs.anchor == 1.0
+    params = {} if gain is None else {"MPC_XY_P": (gain, mavlink.MAV_PARAM_TYPE_REAL32)}
+    checks = vehicle_checks(_probe(autopilot, params=params), needs)
+    (row,) = [c for c in checks if c.name == "anchored setpoints"]
+    assert row.status is status and said in row.detail, row
+    plain = needs_of(parse_scenario(scenario_source(MISSION)[0], MISSION), None)
+    assert not [c for c in vehicle_checks(_probe(autopilot), plain) if c.name == row.name]
+
+
 def test_integer_parameters_are_decoded_as_the_autopilot_encodes_them() -> None:
     wire = struct.unpack("<f", struct.pack("<i", 4))[0]  # PX4: the int's bytes in the float
     assert doctor.param_value(wire, mavlink.MAV_PARAM_TYPE_INT32, bytewise=True) == 4.0
