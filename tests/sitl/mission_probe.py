@@ -19,8 +19,9 @@ import sys
 import time
 from typing import Any
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from tests.sitl.gcs_link import GcsLink
 
 GCS_SYSID, GCS_COMPID = 250, mavlink.MAV_COMP_ID_MISSIONPLANNER
 #: Seconds an answer may take, and requests the probe repeats at most.
@@ -47,24 +48,12 @@ def _items(kind: int, home: tuple[float, float]) -> list[tuple[int, int, float, 
 class MissionProbe:
     def __init__(self, url: str, sysid: int) -> None:
         self.sysid = sysid
-        self.link = mavutil.mavlink_connection(
-            url, source_system=GCS_SYSID, source_component=GCS_COMPID, dialect="ardupilotmega"
-        )
-        self.beat = 0.0
+        self.link = GcsLink(url, GCS_SYSID, GCS_COMPID)
 
     def recv(self, types: list[str], within: float = ANSWER) -> Any:
         """The vehicle's next message of `types` within `within` s (None), beating 1 Hz."""
         end = time.monotonic() + within
-        while (left := end - time.monotonic()) > 0:
-            if time.monotonic() - self.beat >= 1.0:
-                self.beat = time.monotonic()
-                self.link.mav.heartbeat_send(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-                )
-            msg = self.link.recv_match(type=types, blocking=True, timeout=min(left, 0.2))
-            if msg is not None and msg.get_srcSystem() == self.sysid:
-                return msg
-        return None
+        return self.link.recv(types, end, lambda msg: msg.get_srcSystem() == self.sysid)
 
     def home(self) -> tuple[float, float, float]:
         """The vehicle's position (deg, deg, m AMSL), once it reports one."""

@@ -29,6 +29,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from tests.sitl.gcs_link import GcsLink
 from vehicle_link.doctor import param_value  # (imports mavlink_io: MAVLink 2 framing)
 from vehicle_link.frames import geodetic_to_enu
 from vehicle_link.mission.schema import Origin
@@ -56,10 +57,7 @@ class Probe:
         self.args = args
         self.t0 = time.monotonic()
         self.deadline = self.t0 + args.timeout
-        self.agent = mavutil.mavlink_connection(
-            args.agent, source_system=AGENT_SYSID, source_component=AGENT_COMPID, dialect=DIALECT
-        )
-        self.last_heartbeat = 0.0
+        self.agent = GcsLink(args.agent, AGENT_SYSID, AGENT_COMPID)
 
     def now(self) -> float:
         return round(time.monotonic() - self.t0, 2)
@@ -72,21 +70,12 @@ class Probe:
         none; ProbeError past the probe's deadline. Keeps the GCS heartbeat going."""
         if time.monotonic() > self.deadline:
             raise ProbeError(f"{what}: nothing within {self.args.timeout:g} s")
-        end = min(time.monotonic() + period, self.deadline)
-        while (left := end - time.monotonic()) > 0:
-            if time.monotonic() - self.last_heartbeat >= 1.0:
-                self.last_heartbeat = time.monotonic()
-                self.agent.mav.heartbeat_send(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-                )
-            msg = self.agent.recv_match(type=types, blocking=True, timeout=min(left, 0.2))
-            if msg is None:
-                continue
-            if msg.get_srcSystem() == self.args.sysid or (
-                any_system and msg.get_srcSystem() != AGENT_SYSID
-            ):
-                return msg
-        return None
+
+        def ours(msg: Any) -> bool:
+            source = msg.get_srcSystem()
+            return bool(source == self.args.sysid or (any_system and source != AGENT_SYSID))
+
+        return self.agent.recv(types, min(time.monotonic() + period, self.deadline), ours)
 
     def heartbeat(self) -> None:
         while True:
