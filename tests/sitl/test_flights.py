@@ -39,12 +39,13 @@ SPHERE_ERROR_MEAN = {"paper-1": 0.2, "paper-2": 0.4, "paper-4": 0.5}
 ORBIT_ERROR_MEAN = {"paper-1": 0.15, "paper-2": 0.25, "paper-4": 0.25}
 TARGET_RMSE = 0.5
 #: The final Thomson ratio of a mission with obstacles: the parity suite's 1.01 on
-#: ArduCopter (measured 1.002); PX4 SIH misses it (measured 1.016, and 1.018 with anchored
-#: setpoints, which avoidance releases near the obstacle), held here as a regression guard.
+#: ArduCopter (measured 1.002-1.003); PX4 SIH meets it only at times (1.016 before anchored
+#: setpoints, 1.007 and 1.018 with them: avoidance releases the anchor near the obstacle),
+#: held here as a regression guard.
 OBSTACLE_THOMSON = {"ardupilot": 1.01, "px4": 1.05}
 #: paper-1's formation (issue 12, item 3), measured: ArduCopter sphere error 0.080 m,
-#: Thomson ratio 1.003, centroid 0.17 m; PX4 SIH (anchored setpoints) 0.100-0.104 m, 1.004,
-#: 0.14-0.15 m; PX4 SIH's closest approach in the window 2.7 m.
+#: Thomson ratio 1.003, centroid 0.17 m; PX4 SIH (anchored setpoints) 0.100-0.125 m,
+#: 1.004-1.007, 0.14-0.18 m; closest approach in the window 2.6-3.2 m.
 FORMATION_TARGETS = {
     "last_sphere_radius_error_mean": 0.15,
     "last_thomson_energy_ratio_mean": 1.02,
