@@ -24,7 +24,7 @@ from sim_vehicle import camera_command, sitl_command
 from sim_vehicle import command as emulate_command
 from sim_vehicle.sitl import VEHICLES
 from vehicle_link import command as agent_command
-from vehicle_link import doctor_command
+from vehicle_link import doctor_command, response_command
 from vehicle_link.bus import router as router_command
 from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
 
@@ -216,6 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     doctor_command.add_arguments(p_doctor)
     p_doctor.set_defaults(func=doctor_command.run)
+
+    p_response = sub.add_parser(
+        "response", help="fly one vehicle's response manoeuvres and print what it measured"
+    )
+    response_command.add_arguments(p_response)
+    p_response.set_defaults(func=response_command.run)
 
     p_router = sub.add_parser("router", help="route the swarm bus between hosts (Zenoh router)")
     router_command.add_arguments(p_router)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import signal
 import sys
 from pathlib import Path
 
 from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
+from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.vehicle import VehicleOptions
 from vehicle_link.command import add_keys_arguments, signing_keys
 from vehicle_link.mission.loader import ScenarioError, load_scenario
@@ -44,6 +46,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "keys folder of `swarm keys init` (needs --scenario): each vehicle signs with, and "
         "accepts only, its own key",
     )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a parameter's value at boot, as set on a real autopilot (repeatable)",
+    )
     p.add_argument("--record", help="write targets' ground truth and camera reports (.npz)")
     p.add_argument(
         "--truth-log",
@@ -57,6 +66,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="targets wait at their start until the process gets SIGUSR1 (swarm up sends it "
         "when the formation starts)",
     )
+
+
+def boot_params(flavour: str, settings: list[str]) -> dict[str, float]:
+    """--param NAME=VALUE settings: each a parameter of the flavour, with a finite value
+    (ScenarioError naming the setting otherwise)."""
+    known = FLAVOURS[flavour].params
+    params: dict[str, float] = {}
+    for setting in settings:
+        name, _, text = setting.partition("=")
+        if name not in known:
+            raise ScenarioError(f"--param: {setting!r}: {flavour} has no parameter {name!r}")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise ScenarioError(f"--param: {setting!r}: the value must be a finite number")
+        params[name] = value
+    return params
 
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
@@ -78,6 +106,7 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             vehicle=VehicleOptions(
                 ready_delay=args.ready_delay,
                 refuse_message_interval=args.refuse_message_interval,
+                params=boot_params(args.flavour, args.param),
             ),
             seed=args.seed,
             record=bool(args.record),

@@ -200,6 +200,7 @@ PX4 = Flavour(
         "MPC_XY_VEL_MAX": Param(12.0),  # m/s
         "MPC_XY_P": Param(AUTOPILOT_POSITION_GAIN),  # 1/s, the emulator's position loop
         "MPC_Z_VEL_MAX_UP": Param(3.0),  # m/s
+        "MPC_TKO_SPEED": Param(1.5),  # m/s, take-off climb
         "MPC_Z_VEL_MAX_DN": Param(1.5),  # m/s
         "MPC_LAND_SPEED": Param(0.7),  # m/s
         "RTL_RETURN_ALT": Param(30.0),  # m above home

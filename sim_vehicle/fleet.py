@@ -75,6 +75,7 @@ class Fleet:
         self.speed_dn = np.full(n, model.max_speed_v)
         self.land_speed = np.full(n, 0.5)
         self.deadline = np.full(n, np.inf)
+        self.liftoff = np.full(n, -np.inf)  # s: the vehicle's motors are spooling up until then
         self.watch: BoolArray = np.zeros(n, dtype=bool)
         self.consumed_mah = np.zeros(n)
         self.capacity_mah = np.full(n, 5000.0)
@@ -88,6 +89,19 @@ class Fleet:
         self.set_position(i, self.p[i].copy())
         if self.on_ground(i):
             self.ctl[i] = CTL_IDLE
+
+    def spool_up(self, i: int) -> None:
+        """Vehicle i, taking off, stays on the ground for the model's `takeoff_delay` s."""
+        if self.on_ground(i):
+            self.liftoff[i] = self.t + self.model.takeoff_delay
+
+    def hold_stopping(self, i: int) -> None:
+        """Hold vehicle i at the point where it stops when braking at its horizontal
+        acceleration limit (an autopilot's own hold entered at speed)."""
+        v = self.v[i].copy()
+        v[2] = 0.0
+        self.hold(i)
+        self.target[i] += v * float(np.hypot(v[0], v[1])) / (2.0 * self.model.max_accel_h)
 
     def brake(self, i: int) -> None:
         """Stop vehicle i (velocity 0) and keep it there."""
@@ -146,7 +160,7 @@ class Fleet:
         v_pos[land, 2] = -self.land_speed[land]
         v_cmd = np.where((ctl == CTL_POS)[:, None] | land[:, None], v_pos, self.vel_sp)
         v_cmd = np.where((ctl == CTL_ACC)[:, None], self.v, v_cmd)
-        idle = (ctl == CTL_IDLE) | ~self.armed
+        idle = (ctl == CTL_IDLE) | ~self.armed | (self.t < self.liftoff)
         v_cmd[idle] = 0.0
         a_ff = np.where(idle[:, None] | land[:, None], 0.0, self.acc_sp)
         return v_cmd, a_ff

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -72,10 +72,13 @@ class VehicleOptions:
     """ready_delay: simulated s after boot before the position estimate is ready (arming,
     GUIDED and home are refused/absent before that). refuse_message_interval: answer
     MAV_CMD_SET/GET_MESSAGE_INTERVAL with MAV_RESULT_UNSUPPORTED, as firmware older than the
-    command does (streams then follow REQUEST_DATA_STREAM and the SR0_* parameters only)."""
+    command does (streams then follow REQUEST_DATA_STREAM and the SR0_* parameters only).
+    params: parameter values at boot instead of the flavour's defaults (as a real autopilot
+    keeps what was set on it; `swarm sitl` sets `sim_vehicle.sitl.mission_params`)."""
 
     ready_delay: float = 3.0
     refuse_message_interval: bool = False
+    params: Mapping[str, float] = field(default_factory=dict)
 
 
 class Vehicle:
@@ -96,6 +99,7 @@ class Vehicle:
         self.counters = Counters()
         self.mode = flavour.initial_mode
         self.params = {name: p.value for name, p in flavour.params.items()}
+        self.params.update(options.params)
         for key in ("SYSID_THISMAV", "MAV_SYS_ID"):
             if key in self.params:
                 self.params[key] = sysid
@@ -375,6 +379,9 @@ class Vehicle:
         f.set_position(i, target)
         f.watch[i] = True
         f.deadline[i] = np.inf
+        f.spool_up(i)
+        if not self.ardupilot:  # PX4 climbs at its take-off speed
+            f.speed_up[i] = min(self.params["MPC_TKO_SPEED"], f.speed_up[i])
         self.taking_off = True
 
     def _cmd_land(self, p: list[float], t: float, msg: Any) -> int:
@@ -534,6 +541,7 @@ class Vehicle:
         """Start flying the behaviour of the mode just entered."""
         f, i = self.fleet, self.i
         self.taking_off = False
+        self._apply_params()  # a take-off's climb speed no longer applies
         self.rtl_phase = 0
         f.deadline[i] = np.inf
         airborne = not f.on_ground(i)
@@ -619,6 +627,7 @@ class Vehicle:
         f, i = self.fleet, self.i
         if self.taking_off:
             self.taking_off = False
+            self._apply_params()  # the climb speed back from the take-off's
             if not self.ardupilot:
                 self.mode = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
         elif self.rtl_phase == 1:
@@ -678,6 +687,8 @@ class Vehicle:
             self._text(f"Failsafe: offboard lost, {name}")
             self.mode = self.flavour.mode_number(name)
             self._enter(self.behaviour, t)
+            if name == "AUTO.LOITER":  # PX4 brakes, then holds where it stopped
+                f.hold_stopping(i)
         return out
 
     # -- telemetry ---------------------------------------------------------------------------

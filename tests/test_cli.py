@@ -85,3 +85,25 @@ def test_bad_option_is_exit_2(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert "--dt" in result.stderr and "> 0" in result.stderr
     assert _swarm("sim", "no-such-scenario").returncode == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["emulate", "--param", "NO_SUCH=1"], "ardupilot has no parameter 'NO_SUCH'"),
+        (["emulate", "--flavour", "px4", "--param", "COM_OF_LOSS_T=x"], "finite number"),
+        (["emulate", "--param", "GUID_TIMEOUT=nan"], "finite number"),
+        (["response", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1", "--speed", "0"],
+         "--speed: must be a finite number > 0"),
+        (["response", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1",
+          "--altitude", "500"], "--altitude: 500 m is outside paper-1's altitude band"),
+        (["response", "--mission", "paper-1", "--mavlink", "nonsense://x"], "--"),
+    ],
+)  # fmt: skip
+def test_bad_emulator_parameters_and_response_options_are_one_line(
+    argv: list[str], says: str
+) -> None:
+    result = _swarm(*argv)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], result.stderr

@@ -122,6 +122,8 @@ class VehicleModel:
     vehicle wherever it is more than `anchor` m away, or where the setpoint was steered or
     the position would take it out of the envelope; None: velocity setpoints alone. Not
     with `max_jerk`.
+    `takeoff_delay` (s): how long the simulated vehicle stays on the ground after a
+    take-off command (its motors spooling up; 3.3 s on ArduCopter SITL, 4.5 s on PX4 SIH).
     `profile`: the named response (`vehicle_link.mission.profiles`) the other keys were
     filled in from, where the mission set none."""
 
@@ -139,6 +141,7 @@ class VehicleModel:
     max_jerk: float | None = None
     dead_time: float | None = None
     anchor: float | None = None
+    takeoff_delay: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive(
@@ -150,7 +153,7 @@ class VehicleModel:
             "max_speed_v",
             "wind_tau",
         )
-        require_nonnegative(self, "wind_sigma", "position_noise", "tracking_lag")
+        require_nonnegative(self, "wind_sigma", "position_noise", "tracking_lag", "takeoff_delay")
         if self.profile not in PROFILES:
             raise ValueError(
                 f"profile: unknown vehicle profile {self.profile!r} "

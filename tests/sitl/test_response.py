@@ -1,0 +1,109 @@
+"""The emulator answers the manoeuvres as the SITL it models: `swarm response` flown on one
+real SITL vehicle and on one emulated vehicle of that autopilot's flavour with the profile
+fitted to it (the mission copy `swarm up --vehicles AUTOPILOT-sitl` flies), each number
+the profile is fitted to within its bound of the other (the others are printed, and listed
+below with what they measured). The numbers: the take-off, the climb, the drift in hover,
+a 3 m/s velocity step, the stop after the last setpoint (distance, time, the autopilot's
+action: its mode then), the descent and the landing (`vehicle_link.response`).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from sim_vehicle.flavours import FLAVOURS
+from sim_vehicle.sitl import SITL_MISSION, mission_params
+from tests.procs import swarm
+from tests.sitl.support import run_in, sitl_host, swarm_sitl
+from vehicle_link.command import LAYOUTS
+from vehicle_link.mission.loader import scenario_source, with_defaults
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+#: s a response flight may take: arming a cold ArduCopter (20-40 s), then about 45 s.
+RESPONSE_TIMEOUT = 200.0
+#: autopilot -> number -> the largest |SITL - emulator| allowed (the profile fits these).
+#: Measured on this machine kind (SITL / emulator with the profile):
+#: ArduCopter: take-off 6.92 / 6.46 s, hover drift 0.03 / 0.00 m, step 10 % 0.60 / 0.56 s,
+#: 90 % 1.45 / 1.40 s, stop distance 5.73 / 5.21 m (GUID_TIMEOUT 1 s on both), descent
+#: 0.50 / 0.50 m/s; stopped in GUIDED on both.
+#: PX4 SIH: take-off 9.42 and 11.71 / 8.12 s (its spool-up and take-off ramp vary between
+#: flights; without the profile's take-off delay the emulator took 2.70 s), step 10 % 0.22
+#: and 0.29 / 0.36 and 0.30 s, 90 % 0.92 and 0.94 / 0.96 and 0.90 s; stopped in AUTO.LOITER
+#: on both (COM_OBL_RC_ACT 5).
+BOUNDS = {
+    "ardupilot": {
+        "takeoff_s": 1.5,
+        "hover_drift": 0.3,
+        "step_t10": 0.15,
+        "step_t90": 0.3,
+        "stop_distance": 1.5,
+        "descent_rate": 0.15,
+    },
+    "px4": {"takeoff_s": 4.0, "step_t10": 0.25, "step_t90": 0.3},
+}
+#: What the profiles do not predict yet (printed, not bounded), measured SITL / emulator:
+#: - climb rate: ArduCopter 1.87 / 2.38 m/s (its take-off is jerk-shaped at about 1 m/s²,
+#:   the emulator climbs at the model's vertical acceleration limit); PX4 1.17 / 1.58 m/s.
+#: - stop time: ArduCopter 4.25 and 2.10 / 2.00 s (its brake sometimes ends in a slow
+#:   creep); PX4 2.85 and 2.26 / 1.50 s.
+#: - land time (command to disarmed): ArduCopter 13.6 and 12.6 / 10.4 s, PX4 15.4 and 16.6
+#:   / 9.4 s (their
+#:   land detectors take seconds after touch-down; the emulator disarms at touch-down).
+#: - PX4 SIH only: hover drift 1.22 and 0.93 / 3.39 m, stop distance 6.58 and 5.96 / 4.2
+#:   m, descent 0.65 and 0.60 / 0.40 m/s. px4-sih models PX4's estimator errors as a gust
+#:   on all three axes (fitted to the formation, anchored); on zero-velocity setpoints
+#:   without an anchor that gust pushes the emulated vehicle further than PX4's errors
+#:   push PX4, up and down too.
+
+
+def _mission(autopilot: str, folder: Path) -> Path:
+    text, _ = scenario_source("paper-1")
+    path = folder / "mission.toml"
+    path.write_text(with_defaults(text, SITL_MISSION[f"{autopilot}-sitl"]), "utf-8")
+    return path
+
+
+def _boot_params(autopilot: str) -> list[str]:
+    """`swarm emulate --param` for the parameters `swarm sitl` sets that the emulator
+    models (the setpoint timeouts and actions)."""
+    known = FLAVOURS[autopilot].params
+    params = mission_params(autopilot, 1.0)
+    return [a for k, v in params.items() if k in known for a in ("--param", f"{k}={v:g}")]
+
+
+def _response(host: Any, mission: Path, url: str) -> dict[str, Any]:
+    argv = swarm("response", "--mission", str(mission), "--mavlink", url, "--json")
+    done = subprocess.run(
+        host.exec(argv), capture_output=True, text=True, check=False, timeout=RESPONSE_TIMEOUT
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return dict(json.loads(done.stdout))
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_the_emulator_answers_the_manoeuvres_as_sitl_does(autopilot: str, tmp_path: Path) -> None:
+    mission = _mission(autopilot, tmp_path)
+    with (
+        sitl_host() as host,
+        swarm_sitl(host, str(mission), autopilot, tmp_path / "sitl", "--count", "1") as fleet,
+    ):
+        real = _response(host, mission, fleet.vehicles[0].agent_url)
+    emulate = swarm(
+        "emulate", "--scenario", str(mission), "--flavour", autopilot, "--count", "1",
+        *_boot_params(autopilot),
+    )  # fmt: skip
+    with sitl_host() as host, run_in(host, emulate) as (emulator,):
+        emulator.wait_for_match(r"^emulating", 30.0)
+        template, port, _ = LAYOUTS[autopilot]
+        emulated = _response(host, mission, template.format(port=port))
+    table = "\n".join(f"{k}: SITL {real[k]}, emulator {emulated[k]}" for k in real)
+    print(table)
+    assert real["stop_mode"] == emulated["stop_mode"], table
+    for key, bound in BOUNDS[autopilot].items():
+        assert abs(real[key] - emulated[key]) <= bound, f"{key}\n{table}"
