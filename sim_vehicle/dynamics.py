@@ -44,8 +44,9 @@ def _limit_horizontal(x: Array, limit: float) -> None:
         x[over, :2] *= (limit / norm[over])[:, None]
 
 
-def _limit(x: Array, horizontal: float, vertical: float) -> None:
-    """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical."""
+def _limit(x: Array, horizontal: float, vertical: float | Array) -> None:
+    """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical (a number,
+    or one per row)."""
     _limit_horizontal(x, horizontal)
     x[:, 2] = np.minimum(np.maximum(x[:, 2], -vertical), vertical)
 
@@ -88,6 +89,7 @@ def step(
     ground: float = 0.0,
     a_ff: Array | None = None,
     gust: Array | None = None,
+    accel_v: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """Advance (p, v, a) by dt seconds towards the setpoint v_cmd; returns new (p, v, a).
 
@@ -104,7 +106,9 @@ def step(
     returned is the velocity's change over dt, limits included. Non-finite setpoint
     components are ignored (the vehicle keeps its velocity). A gust (N, 3) m/s
     (`gust_step`) carries the vehicle on top of its own velocity, which its velocity loop
-    does not see. A vehicle at the ground (z <= ground) cannot descend.
+    does not see. A vehicle at the ground (z <= ground) cannot descend. `accel_v` (N,),
+    m/s²: each vehicle's own vertical acceleration limit instead of max_accel_v (an
+    autopilot's take-off climbs gentler than it flies).
     """
     tau = model.time_constant
     v_star = np.array(v_cmd, dtype=float)
@@ -119,7 +123,7 @@ def step(
         norm = np.linalg.norm(error, axis=1)
         scale = _braking_speed(norm, 1.0 / tau, model.max_jerk) / np.maximum(norm, 1e-12)
         a_new = error * scale[:, None]
-    _limit(a_new, model.max_accel_h, model.max_accel_v)
+    _limit(a_new, model.max_accel_h, model.max_accel_v if accel_v is None else accel_v)
     if model.max_jerk is not None:
         a_new = _clip_change(a, a_new, model.max_jerk * dt)
     v_new = v + a_new * dt

@@ -169,6 +169,7 @@ ARDUPILOT = Flavour(
         "WPNAV_SPEED": Param(1000.0),  # cm/s, horizontal speed of position targets
         "WPNAV_SPEED_UP": Param(250.0),  # cm/s
         "WPNAV_SPEED_DN": Param(150.0),  # cm/s
+        "WPNAV_ACCEL_Z": Param(100.0),  # cm/s², vertical acceleration of a take-off
         "LAND_SPEED": Param(50.0),  # cm/s, final descent
         "RTL_ALT": Param(1500.0),  # cm above home
         "FS_GCS_ENABLE": Param(0, _INT),  # failsafe action on GCS loss (0 disabled)
@@ -201,6 +202,7 @@ PX4 = Flavour(
         "MPC_XY_P": Param(AUTOPILOT_POSITION_GAIN),  # 1/s, the emulator's position loop
         "MPC_Z_VEL_MAX_UP": Param(3.0),  # m/s
         "MPC_TKO_SPEED": Param(1.5),  # m/s, take-off climb
+        "MPC_TKO_RAMP_T": Param(3.0),  # s, the take-off's climb speed ramps up over it
         "MPC_Z_VEL_MAX_DN": Param(1.5),  # m/s
         "MPC_LAND_SPEED": Param(0.7),  # m/s
         "RTL_RETURN_ALT": Param(30.0),  # m above home

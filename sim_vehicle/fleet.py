@@ -73,9 +73,11 @@ class Fleet:
         self.speed_h = np.full(n, model.max_speed_h)
         self.speed_up = np.full(n, model.max_speed_v)
         self.speed_dn = np.full(n, model.max_speed_v)
+        self.accel_v = np.full(n, model.max_accel_v)  # m/s², lower while taking off
         self.land_speed = np.full(n, 0.5)
         self.deadline = np.full(n, np.inf)
         self.liftoff = np.full(n, -np.inf)  # s: the vehicle's motors are spooling up until then
+        self.landed_at = np.full(n, np.inf)  # s: touched down then, not yet disarmed
         self.watch: BoolArray = np.zeros(n, dtype=bool)
         self.consumed_mah = np.zeros(n)
         self.capacity_mah = np.full(n, 5000.0)
@@ -174,8 +176,9 @@ class Fleet:
         self.gust = gust_step(self.gust, self.model, self.dt, self.rng)
         self.gust[~self.armed] = 0.0  # no wind moves a vehicle resting on the ground
         self.p, self.v, self.a = step(
-            self.p, self.v, self.a, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust
-        )
+            self.p, self.v, self.a, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust,
+            self.accel_v,
+        )  # fmt: skip
         self.ticks += 1
         self.t = self.ticks * self.dt
         self.consumed_mah += self.armed * (ARMED_CURRENT * 1000.0 / 3600.0 * self.dt)

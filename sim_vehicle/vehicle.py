@@ -196,6 +196,7 @@ class Vehicle:
             f.speed_dn[i] = speed("MPC_Z_VEL_MAX_DN")
             f.land_speed[i] = speed("MPC_LAND_SPEED")
             f.capacity_mah[i] = max(p["BAT1_CAPACITY"], 1.0)
+        f.accel_v[i] = f.model.max_accel_v
 
     def _param_value(self, name: str) -> Message:
         kind = self.flavour.params[name].kind
@@ -348,6 +349,7 @@ class Vehicle:
 
     def _disarm(self) -> None:
         self.fleet.armed[self.i] = False
+        self.fleet.landed_at[self.i] = np.inf
         self.fleet.hold(self.i)
         self.taking_off = False
         self.rtl_phase = 0
@@ -380,8 +382,12 @@ class Vehicle:
         f.watch[i] = True
         f.deadline[i] = np.inf
         f.spool_up(i)
-        if not self.ardupilot:  # PX4 climbs at its take-off speed
+        if self.ardupilot:  # ArduCopter's take-off accelerates at WPNAV_ACCEL_Z
+            accel = self.params["WPNAV_ACCEL_Z"] * 0.01
+        else:  # PX4's ramps up to its take-off speed over MPC_TKO_RAMP_T
             f.speed_up[i] = min(self.params["MPC_TKO_SPEED"], f.speed_up[i])
+            accel = f.speed_up[i] / max(self.params["MPC_TKO_RAMP_T"], 1e-3)
+        f.accel_v[i] = min(max(accel, MIN_SPEED), f.accel_v[i])
         self.taking_off = True
 
     def _cmd_land(self, p: list[float], t: float, msg: Any) -> int:
@@ -654,8 +660,14 @@ class Vehicle:
         return out
 
     def on_touchdown(self, t: float) -> list[Message]:
+        """On the ground while landing (each step): disarmed once the model's
+        `land_detect` s have passed since the touch-down."""
         out: list[Message] = []
         self._pending = out
+        f, i = self.fleet, self.i
+        f.landed_at[i] = min(f.landed_at[i], t)
+        if t - f.landed_at[i] < f.model.land_detect:
+            return out
         self._disarm()
         self._text("Landed, disarmed", SEVERITY_INFO)
         return out

@@ -27,42 +27,52 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 #: s a response flight may take: arming a cold ArduCopter (20-40 s), then about 45 s.
 RESPONSE_TIMEOUT = 200.0
-#: autopilot -> number -> the largest |SITL - emulator| allowed (the profile fits these).
-#: Measured on this machine kind (SITL / emulator with the profile):
-#: ArduCopter: take-off 6.92 / 6.46 s, hover drift 0.03 / 0.00 m, step 10 % 0.60 / 0.56 s,
-#: 90 % 1.45 / 1.40 s, stop distance 5.73 / 5.21 m (GUID_TIMEOUT 1 s on both), descent
-#: 0.50 / 0.50 m/s; stopped in GUIDED on both.
-#: PX4 SIH: take-off 9.42 and 11.71 / 8.12 s (its spool-up and take-off ramp vary between
-#: flights; without the profile's take-off delay the emulator took 2.70 s), step 10 % 0.22
-#: and 0.29 / 0.36 and 0.30 s, 90 % 0.92 and 0.94 / 0.96 and 0.90 s; stopped in AUTO.LOITER
-#: on both (COM_OBL_RC_ACT 5).
+#: autopilot -> number -> the largest |SITL - emulator| allowed (the numbers the profile and
+#: the flavour's parameters are fitted to). Measured on this machine kind, SITL (two
+#: flights) / emulator with the profile:
+#: ArduCopter: take-off 6.92, 6.95 / 6.76 s; climb 1.87, 1.88 / 2.06 m/s (the take-off
+#: accelerates at WPNAV_ACCEL_Z); hover drift 0.03, 0.03 / 0.00 m; step 10 % 0.60, 0.60 /
+#: 0.50-0.56 s, 90 % 1.45, 1.44 / 1.40 s; stop distance 5.73, 5.44 / 5.21-5.27 m
+#: (GUID_TIMEOUT 1 s on both); descent 0.50 / 0.50 m/s; land to disarmed 13.6, 12.6 / 14.2
+#: s; stopped in GUIDED.
+#: PX4 SIH: take-off 9.42, 11.71, 10.00 / 9.62 s (its spool-up varies between flights; without the
+#: profile's take-off delay and PX4's take-off speed and ramp the emulator took 2.70 s);
+#: climb 1.17, 1.07 / 1.05 m/s; step 10 % 0.22, 0.29 / 0.30-0.36 s, 90 % 0.92, 0.94 /
+#: 0.90-0.96 s; land to disarmed 15.4, 16.6, 13.4 / 15.9 s; stopped in AUTO.LOITER
+#: (COM_OBL_RC_ACT 5).
 BOUNDS = {
     "ardupilot": {
         "takeoff_s": 1.5,
+        "climb_rate": 0.3,
         "hover_drift": 0.3,
         "step_t10": 0.15,
         "step_t90": 0.3,
         "stop_distance": 1.5,
         "descent_rate": 0.15,
+        "land_s": 2.5,
     },
-    "px4": {"takeoff_s": 4.0, "step_t10": 0.25, "step_t90": 0.3},
+    "px4": {
+        "takeoff_s": 3.0,
+        "climb_rate": 0.3,
+        "step_t10": 0.25,
+        "step_t90": 0.3,
+        "land_s": 3.5,
+    },
 }
-#: What the profiles do not predict yet (printed, not bounded), measured SITL / emulator:
-#: - climb rate: ArduCopter 1.87 / 2.38 m/s (its take-off is jerk-shaped at about 1 m/s²,
-#:   the emulator climbs at the model's vertical acceleration limit); PX4 1.17 / 1.58 m/s.
-#: - stop time: ArduCopter 4.25 and 2.10 / 2.00 s (its brake sometimes ends in a slow
-#:   creep); PX4 2.85 and 2.26 / 1.50 s.
-#: - land time (command to disarmed): ArduCopter 13.6 and 12.6 / 10.4 s, PX4 15.4 and 16.6
-#:   / 9.4 s (their
-#:   land detectors take seconds after touch-down; the emulator disarms at touch-down).
-#: - PX4 SIH only: hover drift 1.22 and 0.93 / 3.39 m, stop distance 6.58 and 5.96 / 4.2
-#:   m, descent 0.65 and 0.60 / 0.40 m/s. px4-sih models PX4's estimator errors as a gust
-#:   on all three axes (fitted to the formation, anchored); on zero-velocity setpoints
-#:   without an anchor that gust pushes the emulated vehicle further than PX4's errors
-#:   push PX4, up and down too.
+#: What is not predicted yet (printed, not bounded), SITL / emulator:
+#: - the stop's duration: ArduCopter 4.25, 2.10 / 2.00 s (its brake sometimes ends in a
+#:   slow creep); PX4 2.85, 2.26 / 1.44-1.50 s.
+#: - PX4 SIH's stop distance 6.58, 5.96 / 3.9-4.2 m: PX4 keeps the last setpoint for about
+#:   1.35 s (COM_OF_LOSS_T 1 s) and brakes at about 2.7 m/s²; the emulator brakes after
+#:   1.2 s onto the stopping point at its position gain.
+#: - PX4 SIH's hover drift 1.22, 0.93 / 2.7-3.4 m and descent 0.65, 0.60 / 0.40-0.49 m/s:
+#:   px4-sih models PX4's estimator errors as a gust on all three axes, fitted to the
+#:   anchored formation; on zero-velocity setpoints without an anchor that gust pushes the
+#:   emulated vehicle further than PX4's errors push PX4, up and down too.
 
 
 def _mission(autopilot: str, folder: Path) -> Path:
+    """paper-1 as `swarm up --vehicles AUTOPILOT-sitl` copies it (the fitted profile)."""
     text, _ = scenario_source("paper-1")
     path = folder / "mission.toml"
     path.write_text(with_defaults(text, SITL_MISSION[f"{autopilot}-sitl"]), "utf-8")

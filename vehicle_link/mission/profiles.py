@@ -26,9 +26,9 @@ A 3 m/s velocity step in the air, 10 % and 90 % of it reached at:
 | arducopter-sitl | 0.56 s / 1.38 s | 0.46 s / 1.36 s |
 | px4-sih | 0.22 s / 0.89 s | 0.26 s / 0.88 s |
 
-`takeoff_delay` (s): from the take-off command to the climb (the motors spooling up),
-read off `swarm response` on each SITL (tests/sitl/test_response.py: ArduCopter 3.3 s,
-PX4 SIH 4.5 s).
+`takeoff_delay` (s): from the take-off command to the climb (the motors spooling up), and
+`land_detect` (s): from touch-down to disarmed, read off `swarm response` on each SITL
+(tests/sitl/test_response.py: ArduCopter 3.3 and 2.4 s, PX4 SIH 4.5 and 5.1 s).
 
 `tracking_lag` (s) is how far each trails a centre orbiting at 1.5 m/s (ArduCopter 0.06 m,
 PX4 SIH 0.27 m: 0.2 s).
@@ -52,6 +52,7 @@ PROFILES: dict[str, dict[str, float]] = {
         "time_constant": 0.17,
         "tracking_lag": 0.0,
         "takeoff_delay": 3.3,
+        "land_detect": 2.4,
     },
     "px4-sih": {
         "response_delay": 0.2,
@@ -61,6 +62,7 @@ PROFILES: dict[str, dict[str, float]] = {
         "wind_tau": 4.0,
         "anchor": 1.0,
         "takeoff_delay": 4.5,
+        "land_detect": 5.1,
     },
 }
 

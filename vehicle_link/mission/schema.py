@@ -124,6 +124,9 @@ class VehicleModel:
     with `max_jerk`.
     `takeoff_delay` (s): how long the simulated vehicle stays on the ground after a
     take-off command (its motors spooling up; 3.3 s on ArduCopter SITL, 4.5 s on PX4 SIH).
+    `land_detect` (s): how long it stays armed on the ground after touching down in a
+    landing (the autopilot's land detector and disarm delay: 2.4 s on ArduCopter SITL, 5.1 s
+    on PX4 SIH).
     `profile`: the named response (`vehicle_link.mission.profiles`) the other keys were
     filled in from, where the mission set none."""
 
@@ -142,6 +145,7 @@ class VehicleModel:
     dead_time: float | None = None
     anchor: float | None = None
     takeoff_delay: float = 0.0
+    land_detect: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive(
@@ -153,7 +157,9 @@ class VehicleModel:
             "max_speed_v",
             "wind_tau",
         )
-        require_nonnegative(self, "wind_sigma", "position_noise", "tracking_lag", "takeoff_delay")
+        require_nonnegative(
+            self, "wind_sigma", "position_noise", "tracking_lag", "takeoff_delay", "land_detect"
+        )
         if self.profile not in PROFILES:
             raise ValueError(
                 f"profile: unknown vehicle profile {self.profile!r} "
