@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python -m bench.fusion
 	$(BIN)/python -m bench.gcs_load
 	$(BIN)/python -m bench.latency
+	$(BIN)/python -m bench.startup
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -34,6 +34,11 @@ def load_run(folder: Path) -> tuple[Trajectory, dict[str, Any]]:
     return Trajectory.load(npz), metrics
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("folder", help="flight folder or `swarm sim` output folder")
+    p.add_argument("--out", help="figure path (default FOLDER/figure.png)")
+
+
 def run(args: argparse.Namespace) -> int:
     folder = Path(args.folder)
     out = Path(args.out) if args.out else folder / "figure.png"

@@ -102,6 +102,10 @@ def replay(folder: Path) -> dict[str, Any]:
     return metrics
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("folder", help="flight folder (written by `swarm up` or `swarm gcs`)")
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         metrics = replay(Path(args.folder))

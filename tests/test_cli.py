@@ -107,3 +107,28 @@ def test_bad_emulator_parameters_and_response_options_are_one_line(
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], result.stderr
+
+
+def _imported_by(argv: list[str], names: tuple[str, ...]) -> list[str]:
+    """Which of `names` are imported after `main(argv)` (argparse exits after --help)."""
+    probe = (
+        "import sys\nfrom gcs.cli import main\n"
+        f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+        f"print(','.join(m for m in {names!r} if m in sys.modules), file=sys.stderr)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return [m for m in done.stderr.strip().split(",") if m]
+
+
+def test_help_imports_no_subcommand() -> None:
+    modules = ("numpy", "pymavlink", "zenoh", "rich", "vehicle_link.mission.loader")
+    assert _imported_by(["--help"], modules) == []
+
+
+@pytest.mark.parametrize("command", ["agent", "emulate", "camera", "sitl", "response", "router"])
+def test_vehicle_side_commands_do_not_load_the_ground_stations_libraries(command: str) -> None:
+    heavy = ("matplotlib", "scipy.stats", "estimator.tracker", "gcs.figures")
+    assert _imported_by([command, "--help"], heavy) == []

@@ -1,0 +1,86 @@
+"""`swarm up SCENARIO`: the whole system flown end to end (gcs.up), its metrics printed as
+JSON and as a table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from gcs.up import UpOptions, up
+from sim_vehicle.sitl import VEHICLES
+from vehicle_link.mission.loader import ScenarioError
+from vehicle_link.processes import ChildFailedError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="built-in scenario name or path")
+    p.add_argument("--out", default="runs", help="parent of the flight folder (default runs)")
+    p.add_argument("--seed", type=int, default=0, help="emulator random seed (default 0)")
+    p.add_argument("--duration", type=float, help="s flown in formation (default: scenario's)")
+    p.add_argument(
+        "--vehicles",
+        choices=VEHICLES,
+        default="emulator",
+        help="what the agents fly: the emulator (default), or real SITL autopilots started "
+        "by `swarm sitl` with `swarm camera` as their tracking cameras",
+    )
+    p.add_argument(
+        "--flavour",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="the emulator's autopilot flavour (default ardupilot)",
+    )
+    p.add_argument(
+        "--join-timeout",
+        type=float,
+        help="s allowed to take off and join (default 90; 240 on SITL, whose EKF needs GPS first)",
+    )
+    p.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="fly secured with this `swarm keys init` folder of the scenario: the bus over TLS "
+        "with access control, every vehicle link signed with its vehicle's key",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        options = UpOptions(
+            scenario=args.scenario,
+            out=Path(args.out),
+            seed=args.seed,
+            duration=args.duration,
+            flavour=args.flavour,
+            join_timeout=args.join_timeout,
+            keys=args.keys,
+            vehicles=args.vehicles,
+        )
+    except ValueError as exc:
+        raise ScenarioError(f"--{exc}") from None
+    try:
+        metrics, folder = up(options)
+    except (ChildFailedError, TimeoutError, ValueError) as exc:
+        print(f"swarm up: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(metrics, indent=2))
+    _print_metrics_table(metrics)
+    print(f"flight folder: {folder}\nfigure: {folder / 'figure.png'}", file=sys.stderr)
+    return 0
+
+
+def _print_metrics_table(metrics: dict[str, object]) -> None:
+    table = Table(title=f"{metrics.get('scenario')}: metrics")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, value in metrics.items():
+        if isinstance(value, float):
+            table.add_row(key, f"{value:.4g}")
+        elif isinstance(value, int | str | bool) or value is None:
+            table.add_row(key, str(value))
+    Console(stderr=True).print(table)
