@@ -36,17 +36,18 @@ class DelayLine(Generic[T]):
         return self._items[0]
 
 
-def _limit_horizontal(x: Array, limit: float) -> None:
-    """Scale rows of x (N, 3) in place so that |(x, y)| <= limit."""
+def _limit_horizontal(x: Array, limit: float | Array) -> None:
+    """Scale rows of x (N, 3) in place so that |(x, y)| <= limit (a number, or one per row)."""
     norm = np.hypot(x[:, 0], x[:, 1])
-    over = norm > limit
+    limits = np.broadcast_to(limit, norm.shape)
+    over = norm > limits
     if over.any():
-        x[over, :2] *= (limit / norm[over])[:, None]
+        x[over, :2] *= (limits[over] / norm[over])[:, None]
 
 
-def _limit(x: Array, horizontal: float, vertical: float | Array) -> None:
-    """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical (a number,
-    or one per row)."""
+def _limit(x: Array, horizontal: float | Array, vertical: float | Array) -> None:
+    """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical (each a
+    number, or one per row)."""
     _limit_horizontal(x, horizontal)
     x[:, 2] = np.minimum(np.maximum(x[:, 2], -vertical), vertical)
 
@@ -89,6 +90,7 @@ def step(
     ground: float = 0.0,
     a_ff: Array | None = None,
     gust: Array | None = None,
+    accel_h: Array | None = None,
     accel_v: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """Advance (p, v, a) by dt seconds towards the setpoint v_cmd; returns new (p, v, a).
@@ -106,9 +108,9 @@ def step(
     returned is the velocity's change over dt, limits included. Non-finite setpoint
     components are ignored (the vehicle keeps its velocity). A gust (N, 3) m/s
     (`gust_step`) carries the vehicle on top of its own velocity, which its velocity loop
-    does not see. A vehicle at the ground (z <= ground) cannot descend. `accel_v` (N,),
-    m/s²: each vehicle's own vertical acceleration limit instead of max_accel_v (an
-    autopilot's take-off climbs gentler than it flies).
+    does not see. A vehicle at the ground (z <= ground) cannot descend. `accel_h`, `accel_v`
+    (N,), m/s²: each vehicle's own acceleration limits instead of max_accel_h and
+    max_accel_v (an autopilot's take-off climbs, and its hold brakes, gentler than it flies).
     """
     tau = model.time_constant
     v_star = np.array(v_cmd, dtype=float)
@@ -123,7 +125,11 @@ def step(
         norm = np.linalg.norm(error, axis=1)
         scale = _braking_speed(norm, 1.0 / tau, model.max_jerk) / np.maximum(norm, 1e-12)
         a_new = error * scale[:, None]
-    _limit(a_new, model.max_accel_h, model.max_accel_v if accel_v is None else accel_v)
+    _limit(
+        a_new,
+        model.max_accel_h if accel_h is None else accel_h,
+        model.max_accel_v if accel_v is None else accel_v,
+    )
     if model.max_jerk is not None:
         a_new = _clip_change(a, a_new, model.max_jerk * dt)
     v_new = v + a_new * dt

@@ -199,6 +199,8 @@ PX4 = Flavour(
         "MIS_TAKEOFF_ALT": Param(2.5),  # m above home
         "COM_DISARM_PRFLT": Param(10.0),  # s armed on the ground before auto-disarm (<= 0 off)
         "MPC_XY_VEL_MAX": Param(12.0),  # m/s
+        "MPC_ACC_HOR": Param(3.0),  # m/s², horizontal acceleration of its own modes
+        "MPC_JERK_AUTO": Param(4.0),  # m/s³, and its jerk
         "MPC_XY_P": Param(AUTOPILOT_POSITION_GAIN),  # 1/s, the emulator's position loop
         "MPC_Z_VEL_MAX_UP": Param(3.0),  # m/s
         "MPC_TKO_SPEED": Param(1.5),  # m/s, take-off climb

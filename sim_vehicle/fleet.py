@@ -73,6 +73,7 @@ class Fleet:
         self.speed_h = np.full(n, model.max_speed_h)
         self.speed_up = np.full(n, model.max_speed_v)
         self.speed_dn = np.full(n, model.max_speed_v)
+        self.accel_h = np.full(n, model.max_accel_h)  # m/s², lower while braking to a hold
         self.accel_v = np.full(n, model.max_accel_v)  # m/s², lower while taking off
         self.land_speed = np.full(n, 0.5)
         self.deadline = np.full(n, np.inf)
@@ -97,16 +98,20 @@ class Fleet:
         if self.on_ground(i):
             self.liftoff[i] = self.t + self.model.takeoff_delay
 
-    def hold_stopping(self, i: int) -> None:
-        """Hold vehicle i at the point where it stops when braking at its horizontal
-        acceleration limit (an autopilot's own hold entered at speed)."""
+    def hold_stopping(self, i: int, deceleration: float, jerk: float) -> None:
+        """Hold vehicle i at the point where it stops braking at `deceleration` m/s² reached
+        at `jerk` m/s³ (s = v²/2a + v·a/2j), the deceleration limiting its horizontal
+        acceleration until its next command (an autopilot's own hold entered at speed)."""
         v = self.v[i].copy()
         v[2] = 0.0
         self.hold(i)
-        self.target[i] += v * float(np.hypot(v[0], v[1])) / (2.0 * self.model.max_accel_h)
+        a = min(deceleration, self.model.max_accel_h)
+        self.target[i] += v * (float(np.hypot(v[0], v[1])) / (2.0 * a) + a / (2.0 * jerk))
+        self.accel_h[i] = a
 
     def brake(self, i: int) -> None:
         """Stop vehicle i (velocity 0) and keep it there."""
+        self.accel_h[i] = self.model.max_accel_h
         self.ctl[i] = CTL_VEL
         self.vel_sp[i] = 0.0
         self.acc_sp[i] = 0.0
@@ -116,6 +121,7 @@ class Fleet:
     def set_position(
         self, i: int, target: Array, vel: Array | None = None, acc: Array | None = None
     ) -> None:
+        self.accel_h[i] = self.model.max_accel_h
         self.ctl[i] = CTL_POS
         self.target[i] = target
         self.vel_sp[i] = 0.0 if vel is None else vel
@@ -123,17 +129,20 @@ class Fleet:
         self.watch[i] = False
 
     def set_velocity(self, i: int, vel: Array, acc: Array | None = None) -> None:
+        self.accel_h[i] = self.model.max_accel_h
         self.ctl[i] = CTL_VEL
         self.vel_sp[i] = vel
         self.acc_sp[i] = 0.0 if acc is None else acc
         self.watch[i] = False
 
     def set_acceleration(self, i: int, acc: Array) -> None:
+        self.accel_h[i] = self.model.max_accel_h
         self.ctl[i] = CTL_ACC
         self.acc_sp[i] = acc
         self.watch[i] = False
 
     def land(self, i: int) -> None:
+        self.accel_h[i] = self.model.max_accel_h
         self.ctl[i] = CTL_LAND
         self.target[i] = self.p[i]
         self.vel_sp[i] = 0.0
@@ -177,7 +186,7 @@ class Fleet:
         self.gust[~self.armed] = 0.0  # no wind moves a vehicle resting on the ground
         self.p, self.v, self.a = step(
             self.p, self.v, self.a, v_cmd, self.model, self.dt, self.ground, a_ff, self.gust,
-            self.accel_v,
+            self.accel_h, self.accel_v,
         )  # fmt: skip
         self.ticks += 1
         self.t = self.ticks * self.dt

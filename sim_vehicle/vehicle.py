@@ -699,8 +699,10 @@ class Vehicle:
             self._text(f"Failsafe: offboard lost, {name}")
             self.mode = self.flavour.mode_number(name)
             self._enter(self.behaviour, t)
-            if name == "AUTO.LOITER":  # PX4 brakes, then holds where it stopped
-                f.hold_stopping(i)
+            if name == "AUTO.LOITER":  # PX4 brakes (MPC_ACC_HOR, MPC_JERK_AUTO), then holds
+                f.hold_stopping(
+                    i, self.params["MPC_ACC_HOR"], max(self.params["MPC_JERK_AUTO"], MIN_SPEED)
+                )
         return out
 
     # -- telemetry ---------------------------------------------------------------------------

@@ -38,8 +38,10 @@ RESPONSE_TIMEOUT = 200.0
 #: PX4 SIH: take-off 9.42, 11.71, 10.00 / 9.62 s (its spool-up varies between flights; without the
 #: profile's take-off delay and PX4's take-off speed and ramp the emulator took 2.70 s);
 #: climb 1.17, 1.07 / 1.05 m/s; step 10 % 0.22, 0.29 / 0.30-0.36 s, 90 % 0.92, 0.94 /
-#: 0.90-0.96 s; land to disarmed 15.4, 16.6, 13.4 / 15.9 s; stopped in AUTO.LOITER
-#: (COM_OBL_RC_ACT 5).
+#: 0.90-0.96 s; stop 2.85, 2.26, 2.91 / 2.36 s and 6.58, 5.96, 6.85 / 5.21 m (it keeps the
+#: last setpoint for about 1.35 s with COM_OF_LOSS_T 1 s, then brakes at MPC_ACC_HOR,
+#: MPC_JERK_AUTO; the emulator brakes after 1.2 s, so short by up to 1.6 m); land to
+#: disarmed 15.4, 16.6, 13.4 / 15.9 s; stopped in AUTO.LOITER (COM_OBL_RC_ACT 5).
 BOUNDS = {
     "ardupilot": {
         "takeoff_s": 1.5,
@@ -56,15 +58,14 @@ BOUNDS = {
         "climb_rate": 0.3,
         "step_t10": 0.25,
         "step_t90": 0.3,
+        "stop_s": 1.0,
+        "stop_distance": 2.0,
         "land_s": 3.5,
     },
 }
 #: What is not predicted yet (printed, not bounded), SITL / emulator:
-#: - the stop's duration: ArduCopter 4.25, 2.10 / 2.00 s (its brake sometimes ends in a
-#:   slow creep); PX4 2.85, 2.26 / 1.44-1.50 s.
-#: - PX4 SIH's stop distance 6.58, 5.96 / 3.9-4.2 m: PX4 keeps the last setpoint for about
-#:   1.35 s (COM_OF_LOSS_T 1 s) and brakes at about 2.7 m/s²; the emulator brakes after
-#:   1.2 s onto the stopping point at its position gain.
+#: - ArduCopter's stop duration: 4.25, 2.10 / 2.00 s (its brake sometimes ends in a slow
+#:   creep).
 #: - PX4 SIH's hover drift 1.22, 0.93 / 2.7-3.4 m and descent 0.65, 0.60 / 0.40-0.49 m/s:
 #:   px4-sih models PX4's estimator errors as a gust on all three axes, fitted to the
 #:   anchored formation; on zero-velocity setpoints without an anchor that gust pushes the
