@@ -120,5 +120,12 @@ class Response:
     descent_rate: float
     land_s: float
 
-    def as_dict(self) -> dict[str, float | str]:
-        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+    def as_dict(self) -> dict[str, float | str | None]:
+        """The numbers rounded to the millisecond / millimetre; None where not measured."""
+
+        def number(v: float | str) -> float | str | None:
+            if isinstance(v, str):
+                return v
+            return round(v, 3) if np.isfinite(v) else None
+
+        return {k: number(v) for k, v in asdict(self).items()}

@@ -9,9 +9,10 @@ horizontal velocity step of --speed m/s for --step-time s towards the geofence's
 it disarms. Every setpoint passes the mission's safety envelope; a step the envelope had
 to change is not the step asked for, and the command says so and fails.
 
-The vehicle moves: give it room (about 25 m along the step on ArduCopter, whose GUID_TIMEOUT
-keeps the last velocity for 3 s). Exit status: 0 measured, 1 a manoeuvre failed, 2 bad
-input.
+A manoeuvre that fails, or Ctrl-C, lands the vehicle (the autopilot's own landing) before
+the command ends. The vehicle moves: give it room (about 25 m along the step on
+ArduCopter, whose GUID_TIMEOUT keeps the last velocity for 3 s). Exit status: 0 measured,
+1 a manoeuvre failed, 2 bad input.
 """
 
 from __future__ import annotations
@@ -165,6 +166,18 @@ class Flight:
         phases = {f"t_{k}": v - t0 for k, v in self.events.items()}
         np.savez(path, t=t - t0, p=p, v=v, h=h, **phases)  # type: ignore[arg-type]
 
+    async def land_after_failure(self) -> None:
+        """A flight that failed (or was interrupted) while armed: the autopilot's own landing,
+        waited for up to LAND_TIMEOUT s; said on stderr."""
+        self.velocity = None
+        if not self.autopilot.armed():
+            return
+        result = await self.autopilot.land()
+        print(f"swarm response: landing the vehicle: {result_name(result)}", file=sys.stderr)
+        if result == MAV_RESULT_ACCEPTED:
+            with contextlib.suppress(ManoeuvreError):
+                await self.until("land", LAND_TIMEOUT, lambda: not self.autopilot.armed())
+
     async def fly(self) -> response.Response:
         plan, autopilot = self.plan, self.autopilot
         self._accepted("arm", await autopilot.arm_when_ready(ARM_TIMEOUT))
@@ -236,6 +249,10 @@ async def measure(
             streamer = tasks.create_task(flight.stream())
             try:
                 return await flight.fly()
+            except (ManoeuvreError, asyncio.CancelledError):
+                streamer.cancel()
+                await asyncio.shield(flight.land_after_failure())
+                raise
             finally:
                 streamer.cancel()
                 if track is not None:

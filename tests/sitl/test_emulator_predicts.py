@@ -38,14 +38,28 @@ from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
-#: metric -> the largest |SITL - emulator| allowed: about twice the largest difference
-#: measured above.
+#: scenario -> metric -> the largest |SITL - emulator| allowed. paper-1: about twice the
+#: largest difference measured above. paper-2 (the whole flight, gathering included) is the
+#: heaviest flight of the tier: on PX4 SIH under a full CI run it once flew sphere error
+#: 0.251 / 0.154 m, Thomson 1.083 / 1.033, centroid 0.585 / 0.309 m, orbit error 0.195 /
+#: 0.066 m, min separation 0.84 / 0.95 m, its agents' control loop having missed about 2 000
+#: deadlines per vehicle (1 400-1 600 in the quiet rerun, which gave 0.158 / 0.156, 1.040 /
+#: 1.034, 0.363 / 0.308, 0.093 / 0.068): its bounds hold that flight, with some margin.
 BOUNDS = {
-    "last_sphere_radius_error_mean": 0.08,
-    "last_thomson_energy_ratio_mean": 0.03,
-    "last_centroid_offset_mean": 0.25,
-    "orbit_radius_error_mean": 0.12,
-    "min_separation": 0.25,
+    "paper-1": {
+        "last_sphere_radius_error_mean": 0.08,
+        "last_thomson_energy_ratio_mean": 0.03,
+        "last_centroid_offset_mean": 0.25,
+        "orbit_radius_error_mean": 0.12,
+        "min_separation": 0.25,
+    },
+    "paper-2": {
+        "last_sphere_radius_error_mean": 0.15,
+        "last_thomson_energy_ratio_mean": 0.08,
+        "last_centroid_offset_mean": 0.4,
+        "orbit_radius_error_mean": 0.2,
+        "min_separation": 0.3,
+    },
 }
 
 
@@ -61,8 +75,9 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], flavour=autopilot)
     assert emulated["vehicles"] == "emulator"
     table = "\n".join(
-        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}" for key in BOUNDS
+        f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}"
+        for key in BOUNDS[scenario]
     )
     print(table)
-    for key, bound in BOUNDS.items():
+    for key, bound in BOUNDS[scenario].items():
         assert abs(real[key] - emulated[key]) <= bound, table
