@@ -201,8 +201,9 @@ class Flight:
         t_last = self.events["last_setpoint"] = self.now()
         if self.clipped:
             raise ManoeuvreError(
-                f"step: the envelope changed {self.clipped} setpoints (geofence, altitude "
-                "or speed limits): give the vehicle room or lower --speed"
+                f"hover and step: the envelope changed {self.clipped} setpoints (geofence, "
+                "altitude or speed limits): give the vehicle room, lower --speed or change "
+                "--altitude"
             )
         await self.until("stop", STOP_TIMEOUT, lambda: self.stopped_since(t_last))
         heartbeat = self.link.heartbeat
