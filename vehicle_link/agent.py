@@ -460,7 +460,7 @@ class Agent:
         else:
             profile = Autopilot.named(self.config.autopilot)
         autopilot = profile(link)
-        results = await autopilot.request_streams(self._streams())
+        results = await autopilot.request_streams({**profile.quieted, **self._streams()})
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
         position = await link.wait_message(
             "GLOBAL_POSITION_INT", self.config.connect_timeout, lambda m: m is self._fix

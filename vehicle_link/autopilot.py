@@ -79,6 +79,11 @@ class Autopilot(ABC):
     #: The autopilot's setpoint timeout: its parameter, the parameter's default (s) and
     #: what the vehicle does when setpoints stop for longer (said when the agent stalled).
     setpoint_timeout: ClassVar[tuple[str, float, str]]
+    #: Streams the autopilot sends on a companion computer's link faster than anything
+    #: on it needs them, message id -> Hz (0: off), asked for with the agent's own: each
+    #: costs the agent's process a parse per message (on its link only; the autopilot's
+    #: other links keep their rates).
+    quieted: ClassVar[Mapping[int, float]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -169,15 +174,16 @@ class Autopilot(ABC):
         not accepted (firmware older than the command), fall back to REQUEST_DATA_STREAM:
         each one's stream group (`DATA_STREAM_OF`) at the highest rate asked of the group,
         after MAV_DATA_STREAM_ALL at the rate of those of no known group (the groups then
-        override it). Returns the SET_MESSAGE_INTERVAL MAV_RESULT per message id."""
+        override it). A rate of 0 stops the message (interval -1), with no fallback.
+        Returns the SET_MESSAGE_INTERVAL MAV_RESULT per message id."""
         results: dict[int, int] = {}
         for msg_id, hz in rates.items():
             results[msg_id] = await self.link.command(
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz if hz > 0 else -1.0
             )
         groups: dict[int, float] = {}
         for msg_id, hz in rates.items():
-            if results[msg_id] != MAV_RESULT_ACCEPTED:
+            if results[msg_id] != MAV_RESULT_ACCEPTED and hz > 0:
                 group = DATA_STREAM_OF.get(msg_id, mavlink.MAV_DATA_STREAM_ALL)
                 groups[group] = max(hz, groups.get(group, 0.0))
         target = self.link.target_system
@@ -310,6 +316,16 @@ class PX4(Autopilot):
     mav_autopilot = mavlink.MAV_AUTOPILOT_PX4
     prestream = 1.0
     setpoint_timeout = ("COM_OF_LOSS_T", 1.0, "leaves OFFBOARD (COM_OBL_RC_ACT: hold, RTL, land)")
+    #: PX4's "onboard" link mode streams some 440 messages a second (ATTITUDE at 100 Hz,
+    #: HIGHRES_IMU, ATTITUDE_QUATERNION and GLOBAL_POSITION_INT at 50, ODOMETRY and
+    #: LOCAL_POSITION_NED at 30); the attitude and local position stay in the tlog at 10 Hz.
+    quieted: ClassVar[Mapping[int, float]] = {
+        mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.0,
+        mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
+        mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    }
     MAIN: ClassVar[dict[int, str]] = {
         1: "MANUAL",
         2: "ALTCTL",

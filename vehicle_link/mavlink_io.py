@@ -1,7 +1,7 @@
 """MAVLink I/O of an agent: one connection to one autopilot, with exactly one reader.
 
-The reader is a thread that blocks in pymavlink and hands every parsed message to the
-asyncio loop (`call_soon_threadsafe`); everything else subscribes to what it parsed, on the
+The reader is a thread that blocks in pymavlink and hands the parsed messages to the
+asyncio loop in batches (`call_soon_threadsafe`, once for what had arrived); everything else subscribes to what it parsed, on the
 loop. Sending queues the message for a writer thread, so the loop never blocks on a link
 that is down (pymavlink's TCP reconnect sleeps inside its write). Connection strings are
 the ones users know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
@@ -48,6 +48,8 @@ _URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "udp:")
 #: briefly leaves the socket None, hence AttributeError).
 _LINK_DOWN = (OSError, ValueError, AttributeError)
 _OUTBOX = 200  # messages: 10 s of setpoints at 20 Hz
+#: Most messages the reader hands to the loop at once.
+_BATCH = 64
 #: Seconds between the link's own HEARTBEATs (autopilots watch for a GCS at 1 Hz).
 HEARTBEAT_PERIOD = 1.0
 
@@ -156,14 +158,16 @@ class Tlog:
         self._last = 0
         self.errors = 0
 
-    def write(self, msg: Message) -> None:
-        data = bytes(msg.get_msgbuf())
+    def write(self, *msgs: Message) -> None:
+        """Append msgs, all stamped now, in one write."""
+        data = [bytes(msg.get_msgbuf()) for msg in msgs]
         with self._lock:
-            if self._file.closed:  # a thread that outlived the link's close
+            if self._file.closed or not data:  # a thread that outlived the link's close
                 return
             self._last = max(time.time_ns() // 1000, self._last)
+            stamp = struct.pack(">Q", self._last)
             try:
-                self._file.write(struct.pack(">Q", self._last) + data)
+                self._file.write(b"".join(stamp + frame for frame in data))
                 self._file.flush()
             except OSError:
                 self.errors += 1
@@ -242,22 +246,34 @@ class MavlinkLink:
 
     # --- the one reader -------------------------------------------------------------------
     def _read(self) -> None:
+        """Block for a message, then take every one already parsed or waiting on the
+        connection (at most _BATCH): one tlog write and one wake-up of the loop per batch,
+        not per message (an autopilot's onboard link streams some 400 messages a second)."""
         while not self._stop.is_set():
             try:
                 msg = self._conn.recv_match(blocking=True, timeout=0.2)
+                batch = [msg] if msg is not None else []
+                while batch and len(batch) < _BATCH:
+                    if (msg := self._conn.recv_match(blocking=False)) is None:
+                        break
+                    batch.append(msg)
             except _LINK_DOWN:  # a closed or resetting socket: retry
                 if self._stop.wait(0.2):
                     return
                 continue
-            if msg is None:
+            if not batch:
                 continue
             tlog = self._tlog
-            if tlog is not None and msg.get_type() != "BAD_DATA":
-                tlog.write(msg)
+            if tlog is not None:
+                tlog.write(*(m for m in batch if m.get_type() != "BAD_DATA"))
             loop = self._loop
             if loop is None or loop.is_closed():
                 return
-            loop.call_soon_threadsafe(self._dispatch, msg)
+            loop.call_soon_threadsafe(self._dispatch_batch, batch)
+
+    def _dispatch_batch(self, batch: list[Message]) -> None:
+        for msg in batch:
+            self._dispatch(msg)
 
     def _dispatch(self, msg: Message) -> None:
         kind = msg.get_type()

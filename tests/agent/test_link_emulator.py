@@ -112,6 +112,24 @@ def test_refused_and_unanswered_commands_are_reported() -> None:
     asyncio.run(_refused_commands_are_reported())
 
 
+async def _stopped_stream() -> None:
+    async with flying_link("px4") as (autopilot, link):
+        assert await link.wait_message("ATTITUDE", 5.0) is not None  # the flavour's default
+        results = await autopilot.request_streams({30: 0.0, 33: 10.0})
+        assert results == {30: MAV_RESULT_ACCEPTED, 33: MAV_RESULT_ACCEPTED}
+        count = link.received["ATTITUDE"]
+        for _ in range(10):  # 1 s of the position stream, which goes on
+            assert await link.wait_message("GLOBAL_POSITION_INT", 2.0) is not None
+        assert link.received["ATTITUDE"] <= count + 1  # one may have been on its way
+
+
+def test_a_stream_asked_at_rate_zero_stops() -> None:
+    """Rate 0 stops a message (SET_MESSAGE_INTERVAL -1), as the agent asks of PX4's
+    high-rate streams it has no use for (`Autopilot.quieted`)."""
+    assert PX4.quieted and all(hz >= 0 for hz in PX4.quieted.values())
+    asyncio.run(_stopped_stream())
+
+
 def test_connection_strings() -> None:
     assert parse_url("udpin:0.0.0.0:14540") == ("udpin:0.0.0.0:14540", None)
     assert parse_url("tcp:127.0.0.1:5760") == ("tcp:127.0.0.1:5760", None)

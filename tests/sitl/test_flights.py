@@ -20,11 +20,15 @@ and measured from the flight folder it leaves, the autopilots' own reports:
 from __future__ import annotations
 
 import re
+from collections import Counter
 
 import pytest
+from pymavlink import mavutil
 
-from gcs.recording import PROCESS_LOG_DIR, SITL_DIR
+from gcs.recording import PROCESS_LOG_DIR, SITL_DIR, TLOG_DIR
 from tests.sitl.conftest import SitlFlight
+from vehicle_link.autopilot import PX4
+from vehicle_link.mavlink_io import mavlink
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -83,3 +87,33 @@ def test_a_formation_on_real_autopilots(
     if scenario == "paper-2":  # a moving target, seen by the cameras and fused
         assert metrics["target_source"] == "truth"
         assert metrics["target_rmse"] is not None and metrics["target_rmse"] < TARGET_RMSE
+
+
+#: Seconds after the agent asked for its streams when PX4's rates are judged, and how long.
+QUIET_AFTER, QUIET_FOR = 2.0, 20.0
+SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+
+
+def test_the_agent_quiets_px4_streams_it_does_not_use(sitl_flight: SitlFlight) -> None:
+    """PX4's onboard link streams some 440 messages a second, each a parse in the agents'
+    process; after its take-over an agent's link carries the ones `PX4.quieted` keeps at
+    their rates (measured: 168 messages a second, the position at the control rate)."""
+    folder, _ = sitl_flight("px4", "paper-1")
+    mission = load_scenario(folder / "scenario.toml")
+    asked, counts = None, Counter[str]()
+    tlog = mavutil.mavlink_connection(str(folder / TLOG_DIR / "vehicle-1.tlog"))
+    while (msg := tlog.recv_match()) is not None:
+        kind = msg.get_type()
+        if asked is None and kind == "COMMAND_LONG" and msg.command == SET_MESSAGE_INTERVAL:
+            asked = msg._timestamp  # the agent's first
+        elif msg.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1 or asked is None:
+            continue
+        elif 0 <= msg._timestamp - asked - QUIET_AFTER < QUIET_FOR:
+            counts[kind] += 1
+    assert asked is not None, "the agent asked for no stream"
+    rates = {kind: n / QUIET_FOR for kind, n in counts.items()}
+    for msg_id, hz in PX4.quieted.items():
+        kind = mavlink.mavlink_map[msg_id].msgname
+        assert rates.get(kind, 0.0) <= 1.2 * hz, (kind, rates)
+    assert rates["GLOBAL_POSITION_INT"] >= 0.8 * mission.formation.setpoint_rate, rates
+    assert sum(rates.values()) < 250.0, rates
