@@ -8,12 +8,16 @@ prints the CAMERA_TRACKING_GEO_STATUS it hears. The mission's target stands unde
 vehicle's home, so the nadir camera sees it from the hover.
 
 Before the probe, `swarm doctor` checks the vehicle on the agent's port and leaves, and the
-probe arrives only after the autopilot's ground-station-loss timeout (a preflight and then
-the agent, as the guide runs them): the ground-station loss that gap raises refuses the
+probe arrives only after the autopilot has noticed the ground station's loss (a preflight
+and then the agent, as the guide runs them): a silent listener on the agent's port waits
+for the autopilot's heartbeat to leave MAV_STATE_STANDBY once the autopilot's own timeout
+has run (ArduCopter: CRITICAL, its GCS failsafe; PX4: UNINIT, its preflight checks failing
+for the lost GCS; measured 4.5 s and 10.7-12.2 s after the doctor). The loss refuses the
 first arming (ArduCopter "Arm: GCS failsafe on", PX4 "Preflight Fail: No connection to the
 GCS") and is cleared by the agent's heartbeats; it must not cost the launch.
 
-This module is also the probe process: `python -m tests.sitl.test_camera AGENT_URL AUTOPILOT`.
+This module is also the probe process: `python -m tests.sitl.test_camera AGENT_URL
+AUTOPILOT`, and the listener: `python -m tests.sitl.test_camera AGENT_URL --listen S`.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicle.sitl import GCS_TIMEOUT
 from tests.e2e.faults_support import derived_scenario
@@ -51,10 +57,11 @@ HOVER_TOL = 3.0
 REPORTS = 20
 #: Seconds the probe gets to arm the vehicle and climb (SITL's estimate converges first).
 FLY_TIMEOUT = 150.0
-#: s between the doctor leaving and the agent arriving: past the autopilot's timeout for a
-#: lost ground station (ArduCopter FS_GCS_TIMEOUT as `swarm sitl` sets it, PX4 COM_DL_LOSS_T
-#: at its default 10 s), by 2 s.
-GAP = {"ardupilot": GCS_TIMEOUT + 2.0, "px4": 12.0}
+#: Seconds the listener waits for the autopilot to report the lost ground station.
+LOSS_TIMEOUT = 60.0
+#: Seconds without a ground station after which each autopilot reports its loss
+#: (ArduCopter FS_GCS_TIMEOUT as `swarm sitl` sets it; PX4 COM_DL_LOSS_T, its default).
+LOST_AFTER = {"ardupilot": GCS_TIMEOUT, "px4": 10.0}
 #: What each autopilot says when the agent's heartbeats end the gap's failsafe (measured:
 #: ArduCopter first refuses "Arm: GCS failsafe on", PX4 "Preflight Fail: No connection to
 #: the GCS").
@@ -105,7 +112,12 @@ def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> 
         )
         rows = {r["check"]: r for r in json.loads(doctor.stdout)["checks"] if r["vehicle"] == 1}
         assert rows["heartbeat"]["status"] == "pass", doctor.stdout
-        time.sleep(GAP[autopilot])  # the gap itself is under test: the autopilot's own timer
+        listener = [
+            sys.executable, "-m", "tests.sitl.test_camera", vehicle.agent_url,
+            "--listen", str(LOST_AFTER[autopilot]),
+        ]  # fmt: skip
+        with run_in(host, listener) as (listen,):
+            listen.wait_for_match("^ground station lost", LOSS_TIMEOUT)
         probe_argv = [sys.executable, "-m", "tests.sitl.test_camera", vehicle.agent_url, autopilot]
         with run_in(host, camera_argv) as (camera,), run_in(host, probe_argv) as (probe,):
             camera.wait_for_match(f"camera 1: linked on {vehicle.camera_url}$", 60, "stderr")
@@ -190,9 +202,39 @@ async def _probe(agent_url: str, autopilot: str) -> int:
     return 0
 
 
+def _listen(agent_url: str, after: float) -> int:
+    """Print "ground station lost: STATE" at the first heartbeat of the autopilot, heard
+    without a word said (no heartbeat of ours), out of MAV_STATE_STANDBY once its timeout
+    for a lost ground station (`after` s) has run from the start (before it PX4's preflight
+    checks may fail for other reasons, e.g. a heading estimate not yet stable); then wait
+    for SIGINT."""
+    link = mavutil.mavlink_connection(
+        agent_url, source_system=LinkConfig(agent_url).source_system, dialect="ardupilotmega"
+    )
+    start = time.monotonic()
+    try:
+        while True:
+            beat = link.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if beat is None or beat.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1:
+                continue
+            if beat.system_status != mavlink.MAV_STATE_STANDBY and time.monotonic() - start > after:
+                state = mavlink.enums["MAV_STATE"][beat.system_status].name
+                print(f"ground station lost: {state}", flush=True)
+                signal.pause()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        link.close()
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description="fly a SITL vehicle up, print its camera reports")
     p.add_argument("agent", help="the agent's connection string")
-    p.add_argument("autopilot", choices=("ardupilot", "px4"))
+    p.add_argument("autopilot", nargs="?", choices=("ardupilot", "px4"))
+    p.add_argument("--listen", type=float, metavar="S", help="only wait for the loss, S s on")
     args = p.parse_args()
+    if args.listen is not None:
+        sys.exit(_listen(args.agent, args.listen))
+    if args.autopilot is None:
+        p.error("the autopilot is required to fly")
     sys.exit(asyncio.run(_probe(args.agent, args.autopilot)))
