@@ -74,6 +74,7 @@ def _title(traj: Trajectory, m: Mapping[str, Any]) -> str:
         f"E/E_min {_fmt(m.get('thomson_energy_ratio'), '.4f')}, "
         f"min separation {_fmt(m.get('min_separation'), '.2f', ' m')}, "
         f"{_settle_text(m)}"
+        + ("\nDEGRADED RUN: " + "; ".join(m["degraded"]) if m.get("degraded") else "")
     )
 
 

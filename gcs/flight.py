@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.keeping_up import timing_metrics
 from gcs.metrics import (
     ErrorTraces,
     compute_metrics,
@@ -107,6 +108,18 @@ class Flight:
     def usable_estimates(self) -> list[TargetEstimate]:
         """The estimates guidance could follow (a lost track's are published too)."""
         return [e for e in self.estimates if e.status in USABLE_TRACK]
+
+    def published(self) -> dict[int, list[tuple[float, int]]]:
+        """Vehicle id -> (t, seq) of every message its agent published that was received:
+        states, observations and status events (one sequence per agent)."""
+        out: dict[int, list[tuple[float, int]]] = {}
+        for vid, trail in self.states.items():
+            out.setdefault(vid, []).extend((s.t, s.seq) for s in trail)
+        for _, obs in self.observations:
+            out.setdefault(obs.observer, []).append((obs.t, obs.seq))
+        for event in self.events:
+            out.setdefault(event.id, []).append((event.t, event.seq))
+        return out
 
     def add(self, rx: float, message: Message) -> None:
         """File one message received at bus time rx."""
@@ -384,7 +397,9 @@ def flight_metrics(
     are around the truth when emulated) and the settle time around it: the errors'
     SETTLE_WINDOW running means in the end-to-end bands (`end_to_end_bands`; the estimate
     moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, the
-    run start and the trajectory's t = 0 (bus UTC s); and the trajectory behind them. A
+    run start and the trajectory's t = 0 (bus UTC s), whether the run kept up over the
+    trajectory's span (`timing`, and `degraded`: its reasons, empty when it kept up,
+    gcs.keeping_up); and the trajectory behind them. A
     metric the flight lacks an input for is null, `unavailable` says why (metric -> reason;
     a settle time is then unknown; null without a reason, it is "not settled")."""
     trajectory, t0 = flight_trajectory(flight, duration)
@@ -418,6 +433,11 @@ def flight_metrics(
         formation_start_utc=t0 if formed else None,
         trajectory_start_utc=t0,
     )
+    rate = flight.scenario.formation.setpoint_rate
+    metrics["timing"] = timing_metrics(
+        flight.states, flight.published(), flight.commands, t0, end, rate
+    )
+    metrics["degraded"] = metrics["timing"]["degraded"]
     metrics["unavailable"] = _unavailable(metrics, _causes(flight, formed, estimated))
     return metrics, trajectory
 

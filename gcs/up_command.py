@@ -1,5 +1,6 @@
 """`swarm up SCENARIO`: the whole system flown end to end (gcs.up), its metrics printed as
-JSON and as a table."""
+JSON and as a table; a run that fell behind its clock (gcs.keeping_up) says why and exits
+DEGRADED unless --allow-degraded."""
 
 from __future__ import annotations
 
@@ -15,6 +16,9 @@ from gcs.up import UpOptions, up
 from sim_vehicle.sitl import VEHICLES
 from vehicle_link.mission.loader import ScenarioError
 from vehicle_link.processes import ChildFailedError
+
+#: Exit status of a run that fell behind its clock (without --allow-degraded).
+DEGRADED = 3
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--join-timeout",
         type=float,
         help="s allowed to take off and join (default 90; 240 on SITL, whose EKF needs GPS first)",
+    )
+    p.add_argument(
+        "--allow-degraded",
+        action="store_true",
+        help="exit 0 even when the run fell behind its clock (metrics.json `degraded`)",
     )
     p.add_argument(
         "--keys",
@@ -71,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps(metrics, indent=2))
     _print_metrics_table(metrics)
     print(f"flight folder: {folder}\nfigure: {folder / 'figure.png'}", file=sys.stderr)
-    return 0
+    for reason in metrics["degraded"]:
+        print(f"swarm up: degraded run: {reason}", file=sys.stderr)
+    return DEGRADED if metrics["degraded"] and not args.allow_degraded else 0
 
 
 def _print_metrics_table(metrics: dict[str, object]) -> None:

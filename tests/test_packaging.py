@@ -316,7 +316,17 @@ def test_installed_swarm_up_flies(venv: Venv) -> None:
     """The emulator, the agents and the ground station as children of the installed `swarm`
     (each `sys.executable -m gcs.cli`, the new environment's interpreter)."""
     out = venv.cwd / "up"
-    up = venv.run(venv.swarm, "up", "paper-2", "--duration", "10", "--out", out, timeout=240)
+    up = venv.run(
+        venv.swarm,
+        "up",
+        "paper-2",
+        "--duration",
+        "10",
+        "--out",
+        out,
+        "--allow-degraded",
+        timeout=240,
+    )
     assert up.returncode == 0, up.stderr[-3000:]
     metrics = json.loads(up.stdout)
     assert metrics["scenario"] == "paper-2" and metrics["n_vehicles"] == 4

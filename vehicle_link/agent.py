@@ -422,6 +422,7 @@ class Agent:
             armed=autopilot.armed(),
             status=self.status,
             battery=remaining,
+            missed=self.drops[(SETPOINT, "late")],
         )
         self.neighbours[state.id] = state  # the process's own agents see it at once
         self.bus.publish(keys.vehicle(self.config.mission, self.config.vehicle_id, "state"), state)

@@ -1,14 +1,14 @@
 """MAVLink I/O of an agent: one connection to one autopilot, with exactly one reader.
 
 The reader is a thread that blocks in pymavlink and hands the parsed messages to the
-asyncio loop in batches (`call_soon_threadsafe`, once for what had arrived); everything else subscribes to what it parsed, on the
-loop. Sending queues the message for a writer thread, so the loop never blocks on a link
-that is down (pymavlink's TCP reconnect sleeps inside its write). Connection strings are
-the ones users know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
-`tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`). Optionally both
-threads write every message they handle to a tlog. With a signing key, incoming frames pass
-`vehicle_link.signing`'s strict check instead of pymavlink's (which a forged frame can use
-to lock the vehicle out).
+asyncio loop in batches (`call_soon_threadsafe`, once for what had arrived); everything
+else subscribes to what it parsed, on the loop. Sending queues the message for a writer
+thread, so the loop never blocks on a link that is down (pymavlink's TCP reconnect sleeps
+inside its write). Connection strings are the ones users know from MAVProxy and pymavlink:
+`udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g.
+`/dev/ttyUSB0,57600`). Optionally both threads write every message they handle to a tlog.
+With a signing key, incoming frames pass `vehicle_link.signing`'s strict check instead of
+pymavlink's (which a forged frame can use to lock the vehicle out).
 """
 
 from __future__ import annotations

@@ -108,6 +108,7 @@ BAD = [
     (_payload(v=None), "v: expected an array of 3 numbers"),
     (_payload(status="dancing"), "status: unknown status"),
     (_payload(battery=1.5), "battery: must be a fraction"),
+    (_payload(missed=-1), "missed: must be a count >= 0"),
     (_payload(armed="yes"), "armed: expected true or false"),
     (_payload(p=[1e7, 0.0, 0.0]), "p: magnitude over"),
     (_payload(seq=-1), "seq: out of range"),

@@ -125,6 +125,11 @@ def formation(where: Loopback, members: tuple[int, ...] = ALL, span: float = 1.0
     assert command.members == members
 
 
+#: What the tests add to the guide's `swarm up`: a short flight, judged by its metrics
+#: (a run that fell behind is tested in tests/e2e/test_up.py).
+UP_EXTRA = ("--duration", "10", "--allow-degraded")
+
+
 def answered(done: subprocess.CompletedProcess[str], ids: tuple[int, ...]) -> None:
     """`swarm action` printed an answer of every vehicle (its exit status says all came)."""
     action = done.args[done.args.index("action") + 1]
@@ -326,7 +331,7 @@ def test_quick_start_whole_system(workdir: Path) -> None:
     s.run(sim)
     metrics = json.loads((workdir / "runs" / "paper-2" / "metrics.json").read_text())
     assert metrics["scenario"] == "paper-2" and metrics["duration"] >= 60
-    flown = json.loads(s.run(up, extra=("--duration", "10"), timeout=240).stdout)
+    flown = json.loads(s.run(up, extra=UP_EXTRA, timeout=240).stdout)
     (folder,) = (workdir / "runs" / "demo").iterdir()
     assert folder.name.startswith("paper-2-")
     assert json.loads((folder / "metrics.json").read_text()) == flown
@@ -359,7 +364,7 @@ def test_across_machines_with_keys(workdir: Path, group: Group) -> None:
         elif sub in SERVING:
             s.start(command)
         elif sub == "up":
-            assert json.loads(s.run(command, extra=("--duration", "10"), timeout=240).stdout)
+            assert json.loads(s.run(command, extra=UP_EXTRA, timeout=240).stdout)
         elif sub == "action":
             answered(s.run(command), tuple(flown))
         elif sub == "doctor":
@@ -405,7 +410,7 @@ def test_sitl_swarm_up(vehicles: str, workdir: Path) -> None:
     sitl_ready(vehicles)
     (up,) = session_commands(f"sitl-{SITL_AUTOPILOT[vehicles]}-up")
     with in_namespace() as s:
-        flown = json.loads(s.run(up, extra=("--duration", "10"), timeout=SITL_UP).stdout)
+        flown = json.loads(s.run(up, extra=UP_EXTRA, timeout=SITL_UP).stdout)
     (folder,) = (workdir / "runs").iterdir()
     assert folder.name.startswith(f"{MISSION}-")
     assert json.loads((folder / "metrics.json").read_text()) == flown

@@ -38,7 +38,8 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
         simulate(scenario, SimOptions(duration=duration, seed=SEED)), scenario.metrics
     )
     result = subprocess.run(
-        swarm("up", name, "--seed", str(SEED), "--duration", str(duration), "--out", str(tmp_path)),
+        swarm("up", name, "--seed", str(SEED), "--duration", str(duration), "--out", str(tmp_path),
+              "--allow-degraded"),
         check=False, capture_output=True, text=True, timeout=280,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
@@ -92,7 +93,7 @@ def test_the_repulsion_cut_off_is_flown_as_simulated(tmp_path: Path) -> None:
     out = tmp_path / "out"
     result = subprocess.run(
         swarm("up", str(mission), "--seed", str(SEED), "--duration", str(duration),
-              "--out", str(out)),
+              "--out", str(out), "--allow-degraded"),
         check=False, capture_output=True, text=True, timeout=280,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]

@@ -84,7 +84,10 @@ def _signed_by(tlog: Path, key: bytes) -> Counter[str]:
 
 
 def test_secured_up_flies_signed_over_tls_and_logs_no_key(fleet: Manifest, tmp_path: Path) -> None:
-    argv = ["up", MISSION, "--keys", str(fleet.folder), "--duration", "10", "--out", str(tmp_path)]
+    argv = [
+        "up", MISSION, "--keys", str(fleet.folder), "--duration", "10", "--out", str(tmp_path),
+        "--allow-degraded",
+    ]  # fmt: skip
     result = subprocess.run(
         swarm(*argv), check=False, capture_output=True, text=True, timeout=280
     )  # fmt: skip

@@ -7,13 +7,18 @@ import json
 import os
 import signal
 import subprocess
+import threading
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
 from gcs.flight import read_flight
+from gcs.up_command import DEGRADED
 from tests.procs import Child, swarm
+from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(240)
 #: The keys `swarm sim` writes to metrics.json.
@@ -58,7 +63,9 @@ def _flight_folder(child: Child) -> Path:
 
 
 def test_up_flies_records_and_replays(tmp_path: Path) -> None:
-    result = _run("up", "paper-1", "--duration", "25", "--out", str(tmp_path), timeout=200)
+    result = _run(
+        "up", "paper-1", "--duration", "25", "--out", str(tmp_path), "--allow-degraded", timeout=200
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads(result.stdout)
     assert SIM_KEYS | {"target_rmse"} <= set(metrics)
@@ -124,3 +131,69 @@ def test_up_stops_every_child(tmp_path: Path, how: str) -> None:
         assert code == 1
         up.wait_for_match(r"agents exited with status -9; last lines of", 5, stream="stderr")
     assert not _alive(children)
+
+
+#: Formation commands the ground station publishes while the agents' process is frozen
+#: (at its 10 Hz: about 2 s, 100 control deadlines at paper-1's 50 Hz, 8 % of a 25 s run).
+FROZEN_FOR = 20
+
+
+def _commands_logged(folder: Path) -> int:
+    text = (folder / "bus.jsonl").read_text(encoding="utf-8")
+    return text.count('"type":"formation-command"')
+
+
+def _wait_commands(folder: Path, count: int, timeout: float) -> None:
+    """Until the bus log holds `count` formation commands (polled, bounded)."""
+    deadline = time.monotonic() + timeout
+    while _commands_logged(folder) < count:
+        assert time.monotonic() < deadline, f"fewer than {count} commands in {timeout} s"
+        threading.Event().wait(0.05)
+
+
+def test_a_starved_run_says_it_fell_behind(tmp_path: Path) -> None:
+    """The agents' process frozen in formation flight while the ground station goes on:
+    the run is degraded (metrics.json, the console), `swarm up` exits DEGRADED, and the
+    missed deadlines recomputed from the bus log's own states equal the metrics."""
+    up = Child(swarm("up", "paper-1", "--duration", "25", "--out", str(tmp_path)))
+    try:
+        folder = _flight_folder(up)
+        up.wait_for_match("formation formed", 120, stream="stderr")
+        (agents,) = [
+            pid
+            for pid in _children_of(up.popen.pid)
+            if b"agent" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        ]
+        frozen_at = _commands_logged(folder)
+        os.kill(agents, signal.SIGSTOP)
+        try:
+            _wait_commands(folder, frozen_at + FROZEN_FOR, 30)
+        finally:
+            os.kill(agents, signal.SIGCONT)
+        code = up.popen.wait(timeout=120)
+    finally:
+        up.stop()
+        up.reap()
+    assert code == DEGRADED, up.tail()
+    metrics = json.loads((folder / "metrics.json").read_text())
+    degraded = [line for line in up.stderr if "swarm up: degraded run: " in line]
+    assert degraded and len(degraded) == len(metrics["degraded"]), up.stderr[-10:]
+    assert any("of its control deadlines" in reason for reason in metrics["degraded"])
+
+    # recomputed from bus.jsonl alone: each vehicle's missed deadlines over the window
+    start = metrics["trajectory_start_utc"]
+    end = start + float(np.load(folder / "trajectories.npz")["t"][-1])
+    rate = load_scenario(folder / "scenario.toml").formation.setpoint_rate
+    states: dict[int, list[dict[str, float]]] = {}
+    for line in (folder / "bus.jsonl").read_text().splitlines():
+        record = json.loads(line)
+        if record.get("type") == "state" and start <= record["msg"]["t"] <= end:
+            states.setdefault(record["msg"]["id"], []).append(record["msg"])
+    for vid, trail in states.items():
+        missed = (trail[-1]["missed"] - trail[0]["missed"]) / ((end - start) * rate)
+        timing = metrics["timing"]["per_vehicle"][str(vid)]
+        assert timing["missed_fraction"] == pytest.approx(missed, rel=1e-9)
+    assert (
+        max(timing["missed_fraction"] for timing in metrics["timing"]["per_vehicle"].values())
+        > 0.05
+    )

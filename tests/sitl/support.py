@@ -128,6 +128,7 @@ def fly_up(
     argv = swarm(
         "up", str(mission), "--vehicles", vehicles, "--out", str(out),
         "--duration", str(duration), *(("--flavour", flavour) if flavour else ()),
+        "--allow-degraded",
     )  # fmt: skip
     with sitl_host() as host:
         done = subprocess.run(

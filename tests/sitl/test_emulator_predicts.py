@@ -78,6 +78,7 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
         f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}"
         for key in BOUNDS[scenario]
     )
+    table += f"\nfell behind: SITL {real['degraded']}, emulator {emulated['degraded']}"
     print(table)
     for key, bound in BOUNDS[scenario].items():
         assert abs(real[key] - emulated[key]) <= bound, table

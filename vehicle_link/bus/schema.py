@@ -104,6 +104,7 @@ class VehicleState:
     armed: bool
     status: str
     battery: float | None = None  # remaining fraction 0..1
+    missed: int = 0  # control deadlines the agent's loop passed without a step, so far
 
     TYPE: typing.ClassVar[str] = "state"
 
@@ -116,6 +117,8 @@ class VehicleState:
             raise ValueError(f"status: unknown status {self.status!r}")
         if self.battery is not None and not 0.0 <= self.battery <= 1.0:
             raise ValueError(f"battery: must be a fraction 0..1, got {self.battery!r}")
+        if not 0 <= self.missed < 2**63:
+            raise ValueError(f"missed: must be a count >= 0, got {self.missed!r}")
 
 
 @dataclass(frozen=True)
