@@ -695,6 +695,7 @@ class Agent:
                 self._publish_state(autopilot, link)
                 return
             if action is Action.FORMATION and self.command is not None:
+                swarm = local_swarm(own, self.neighbours, self.config.control)
                 out = formation_setpoint(
                     own,
                     self.command,
@@ -702,11 +703,12 @@ class Agent:
                     self.config.control,
                     self._turn,
                     self._station_integral(own) if staging else None,
+                    swarm,
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]
                 if not staging:
-                    at = self._anchored(own, v, out.steered)
+                    at = self._anchored(own, swarm, v, out.steered)
             if not staging:
                 self._station = None
         elif not autopilot.idle_stream:
@@ -723,15 +725,19 @@ class Agent:
         self._publish_state(autopilot, link)
 
     def _anchored(
-        self, own: OwnState, v: np.ndarray, steered: NDArray[np.bool_]
+        self,
+        own: OwnState,
+        swarm: tuple[np.ndarray, np.ndarray],
+        v: np.ndarray,
+        steered: NDArray[np.bool_],
     ) -> tuple[float, float, float] | None:
         """The position this formation setpoint v goes with (`anchored_reference`,
-        `released`), as latitude, longitude (deg) and altitude (m AMSL); None where the
-        mission's vehicle takes velocity setpoints alone."""
+        `released`; swarm: the step's `local_swarm`), as latitude, longitude (deg) and
+        altitude (m AMSL); None where the mission's vehicle takes velocity setpoints alone."""
         params = self.config.control
         if params.anchor is None:
             return None
-        p, u = local_swarm(own, self.neighbours, params)
+        p, u = swarm
         reference = p[0]
         if self._reference is not None:
             previous, since, sent = self._reference

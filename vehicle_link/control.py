@@ -148,6 +148,7 @@ def formation_setpoint(
     params: ControlParams,
     turn_prev: TurnState,
     staging: Array | None = None,
+    swarm: tuple[Array, Array] | None = None,
 ) -> Command:
     """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
     (`velocity_command_row`, O(N) in the number of neighbours). Returns a one-row Command
@@ -156,10 +157,11 @@ def formation_setpoint(
     neither the leader nor in `command.members` holds (zero velocity) until the ground
     station takes it in. While `staging` (the formation has not taken the vehicle in yet)
     a vehicle with a station flies to it instead (`station_velocity`), leader included.
-    Avoiding and enveloped as always.
+    Avoiding and enveloped as always. `swarm`: `local_swarm(own, neighbours, params)`
+    where the caller has it already.
     """
     t, horizon = own.t, params.max_extrapolation
-    p, u = local_swarm(own, neighbours, params)
+    p, u = swarm if swarm is not None else local_swarm(own, neighbours, params)
     p_c, v_c = centre_at(command, t, horizon)
     is_leader = command.leader == own.id
     if command.leader is not None and not is_leader and command.leader in neighbours:
