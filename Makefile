@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bus_encoding.py
 	$(BIN)/python bench/agent_step.py
 	$(BIN)/python -m bench.agent_fleet
+	$(BIN)/python -m bench.mavlink_reader
 	$(BIN)/python -m sim_vehicle.bench
 	$(BIN)/python bench/emulator_sockets.py
 	$(BIN)/python -m bench.fusion

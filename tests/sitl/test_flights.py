@@ -24,11 +24,11 @@ from collections import Counter
 
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.recording import PROCESS_LOG_DIR, SITL_DIR, TLOG_DIR
 from tests.sitl.conftest import SitlFlight
 from vehicle_link.autopilot import PX4
-from vehicle_link.mavlink_io import mavlink
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
