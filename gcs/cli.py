@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 from collections.abc import Sequence
 
@@ -62,6 +63,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm", description="Formation tracking of a ground target with MAVLink drones."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     wanted = set(COMMANDS) if argv is None else {_chosen(argv)}
     for name, (module_name, text) in COMMANDS.items():
@@ -72,6 +74,14 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
             if hasattr(module, "run"):
                 p.set_defaults(func=module.run)
     return parser
+
+
+def _version() -> str:
+    """The installed distribution's version (the source tree's when not installed)."""
+    try:
+        return importlib.metadata.version("swarm-commander")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -21,6 +21,7 @@ from gcs.trajectories import Trajectory
 from sim_vehicle.dynamics import DelayLine, gust_step
 from sim_vehicle.dynamics import step as vehicle_step
 from vehicle_link.control import AUTOPILOT_POSITION_GAIN, anchored_reference, released
+from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.laws.command import Command, velocity_command
 from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
 from vehicle_link.laws.guidance import centre_step, motion_ahead
@@ -44,6 +45,7 @@ class SimOptions:
             raise ValueError(f"dt: must be a finite number > 0, got {self.dt!r}")
         if self.duration is not None and not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration: must be a finite number > 0, got {self.duration!r}")
+        require_nonnegative(self, "seed")
 
 
 def _enveloped(

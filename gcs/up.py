@@ -76,6 +76,7 @@ from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.command import LAYOUTS
 from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
+from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.loopback import free_port, free_port_block
 from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
@@ -122,6 +123,7 @@ class UpOptions:
     def __post_init__(self) -> None:
         if self.duration is not None and not self.duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {self.duration}")
+        require_nonnegative(self, "seed")
         if self.flavour not in LAYOUTS:
             raise ValueError(f"flavour: one of {', '.join(LAYOUTS)}, got {self.flavour!r}")
         if self.vehicles not in VEHICLES:

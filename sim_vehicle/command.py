@@ -89,7 +89,18 @@ def boot_params(flavour: str, settings: list[str]) -> dict[str, float]:
 
 def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
     scenario = load_scenario(args.scenario) if args.scenario else None
-    count = args.count or (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
+    count = (
+        args.count
+        if args.count is not None
+        else (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
+    )
+    if count < 1:
+        raise ScenarioError(f"--count: must be >= 1, got {count}")
+    if scenario is not None and not 0 <= args.first < args.first + count <= scenario.n_vehicles:
+        raise ScenarioError(
+            f"--first {args.first} --count {count}: the vehicles must be within "
+            f"{scenario.name}'s {scenario.n_vehicles} (0..{scenario.n_vehicles - 1})"
+        )
     keys = signing_keys(args, scenario, range(args.first + 1, args.first + count + 1))
     own_keys = tuple(k for k in keys.values() if k is not None) if args.keys else ()
     try:

@@ -23,6 +23,7 @@ from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
 from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
 from sim_vehicle.world import CameraConfig, World
+from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
 
 DEFAULT_BASE_PORT = {"ardupilot": 5760, "px4": 14540}
@@ -73,16 +74,33 @@ class EmulatorConfig:
             raise ValueError(f"first: must be >= 0, got {self.first}")
         if self.count < 1:
             raise ValueError(f"count: must be >= 1, got {self.count}")
+        require_nonnegative(self, "seed")
         if self.flavour not in FLAVOURS:
             raise ValueError(f"flavour: must be one of {', '.join(FLAVOURS)}")
         if not self.speedup > 0:
             raise ValueError(f"speedup: must be > 0, got {self.speedup}")
+        if self.base_port is not None and not 0 <= self.base_port <= 65535:
+            raise ValueError(f"base-port: a port is 1..65535, got {self.base_port}")
+        top = max(max(p or 0 for p in self.ports(i)) for i in (0, self.count - 1))
+        if top > 65535:
+            raise ValueError(
+                f"base-port: {self.port} leaves no room for {self.count} vehicles "
+                f"(their ports go up to {top})"
+            )
         if self.signing_keys and (
             self.signing_key is not None or len(self.signing_keys) != self.count
         ):
             raise ValueError(
                 f"signing-keys: one per vehicle ({self.count}) and no fleet-wide signing_key"
             )
+
+    def ports(self, i: int) -> tuple[int, int | None]:
+        """Vehicle i's local port (0: ephemeral) and, for PX4, the remote (agent) port."""
+        c = self.port
+        if self.flavour == "ardupilot":
+            return (c + 10 * i if c else 0), None
+        local = c + 40 if self.px4_local_base is None else self.px4_local_base
+        return (local + i if local else 0), c + i
 
     def key_of(self, i: int) -> bytes | None:
         """The signing key of vehicle i (0-based; None: unsigned)."""
@@ -153,16 +171,15 @@ class Emulator:
         try:
             for v in self.vehicles:
                 sink = self._sink(v.i)
-                if c.flavour == "ardupilot":
+                local, remote = c.ports(v.i)
+                if remote is None:
                     tcp = TcpEndpoint(sink, v.counters, c.key_of(v.i))
                     self.endpoints.append(tcp)
-                    await tcp.open(c.bind, c.port + 10 * v.i if c.port else 0)
+                    await tcp.open(c.bind, local)
                 else:
                     udp = UdpEndpoint(sink, v.counters, c.key_of(v.i))
                     self.endpoints.append(udp)
-                    local = c.port + 40 if c.px4_local_base is None else c.px4_local_base
-                    remote = (c.remote_host, c.port + v.i)
-                    await udp.open(c.bind, local + v.i if local else 0, remote)
+                    await udp.open(c.bind, local, (c.remote_host, remote))
         except BaseException:
             await self.close()
             raise

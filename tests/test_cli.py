@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -98,15 +99,30 @@ def test_bad_option_is_exit_2(tmp_path: Path) -> None:
         (["response", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1",
           "--altitude", "500"], "--altitude: 500 m is outside paper-1's altitude band"),
         (["response", "--mission", "paper-1", "--mavlink", "nonsense://x"], "--"),
+        (["emulate", "--scenario", "paper-1", "--count", "-1"], "--count: must be >= 1, got -1"),
+        (["emulate", "--scenario", "paper-1", "--count", "0"], "--count: must be >= 1, got 0"),
+        (["emulate", "--scenario", "paper-1", "--count", "9"],
+         "--first 0 --count 9: the vehicles must be within paper-1's 4 (0..3)"),
+        (["emulate", "--base-port", "70000"], "--base-port: a port is 1..65535, got 70000"),
+        (["emulate", "--scenario", "paper-1", "--base-port", "65530"],
+         "--base-port: 65530 leaves no room for 4 vehicles (their ports go up to 65560)"),
+        (["emulate", "--seed", "-1"], "--seed: must be a finite number >= 0"),
+        (["sim", "paper-1", "--seed", "-1"], "--seed: must be a finite number >= 0"),
+        (["up", "paper-1", "--seed", "-1"], "--seed: must be a finite number >= 0"),
     ],
 )  # fmt: skip
-def test_bad_emulator_parameters_and_response_options_are_one_line(
+def test_bad_options_of_emulate_response_sim_and_up_are_one_line(
     argv: list[str], says: str
 ) -> None:
     result = _swarm(*argv)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], result.stderr
+
+
+def test_version() -> None:
+    result = _swarm("--version")
+    assert result.returncode == 0 and re.fullmatch(r"swarm \d+\.\d+\.\d+\n", result.stdout)
 
 
 def _imported_by(argv: list[str], names: tuple[str, ...]) -> list[str]:
