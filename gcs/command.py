@@ -28,8 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--mission",
         "--scenario",
         dest="mission",
-        default="paper-1",
-        help="scenario or mission file (default paper-1)",
+        required=True,
+        help="mission file or built-in scenario: required, never assumed, since it bounds "
+        "where the vehicles may fly",
     )
     p.add_argument(
         "--headless",

@@ -120,6 +120,16 @@ def test_bad_options_of_emulate_response_sim_and_up_are_one_line(
     assert len(lines) == 1 and says in lines[0], result.stderr
 
 
+@pytest.mark.parametrize(
+    "argv", [["agent", "--mavlink", "tcp:127.0.0.1:5760"], ["agent", "--all"], ["gcs"]]
+)
+def test_the_agent_and_the_ground_station_never_assume_a_mission(argv: list[str]) -> None:
+    """A forgotten --mission must not fly a built-in scenario's geofence on a vehicle."""
+    result = _swarm(*argv)
+    assert result.returncode == 2
+    assert "the following arguments are required: --mission" in result.stderr
+
+
 def test_version() -> None:
     result = _swarm("--version")
     assert result.returncode == 0 and re.fullmatch(r"swarm \d+\.\d+\.\d+\n", result.stdout)

@@ -429,14 +429,21 @@ class Agent:
 
     # --- link sessions ---------------------------------------------------------------------
     async def _open(self, stop: asyncio.Event) -> MavlinkLink | None:
-        """A newly opened link (retried while the connection is refused); None if stopped."""
-        link = MavlinkLink(self.config.link)
-        while not stop.is_set():  # an autopilot that is not up yet: keep trying, as a GCS does
+        """A newly opened link, retried while the connection is refused: for connect_timeout
+        s the first time (then TimeoutError with the reason), without end after a link loss
+        (a restarting autopilot); None if stopped."""
+        link, url = MavlinkLink(self.config.link), self.config.link.url
+        give_up = time.monotonic() + self.config.connect_timeout if self._link is None else None
+        while not stop.is_set():
             try:
                 await link.open()
             except OSError as exc:
+                reason = exc.strerror or str(exc)
+                if give_up is not None and time.monotonic() >= give_up:
+                    wait = f"{self.config.connect_timeout:g} s"
+                    raise TimeoutError(f"no autopilot on {url} in {wait}: {reason}") from None
                 if self.status != "link-lost":
-                    self._set_status("connecting", f"{self.config.link.url}: {exc.strerror or exc}")
+                    self._set_status("connecting", f"{url}: {reason}")
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), RECONNECT_DELAY)
                 continue

@@ -101,13 +101,14 @@ def keyed_bus(args: argparse.Namespace, identity: str) -> BusConfig:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", type=int, help="vehicle id on the bus, 1..65535 (default 1)")
     p.add_argument("--mavlink", help="connection string: udpin:H:P, udpout:H:P, tcp:H:P, DEV,BAUD")
-    p.add_argument("--all", action="store_true", help="every vehicle of --scenario, one process")
+    p.add_argument("--all", action="store_true", help="every vehicle of --mission, one process")
     p.add_argument(
-        "--scenario",
         "--mission",
+        "--scenario",
         dest="scenario",
-        default="paper-1",
-        help="scenario or mission file (origin, envelope, bus name); default paper-1",
+        required=True,
+        help="mission file or built-in scenario (origin, geofence, envelope, bus name): "
+        "required, never assumed, since it bounds where the vehicles may fly",
     )
     p.add_argument("--autopilot", choices=("auto", *sorted(Autopilot.registry)), default="auto")
     add_layout_arguments(p, "with --all")

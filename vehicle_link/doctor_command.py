@@ -152,7 +152,7 @@ def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
         try:
             targets.append(Target(vid, LinkConfig(url, signing_key=keys[vid])))
         except ValueError as exc:
-            raise ScenarioError(f"--mavlink: {exc}") from None
+            raise ScenarioError(f"--{exc}") from None
     return targets
 
 

@@ -82,13 +82,13 @@ def parse_url(url: str) -> tuple[str, int | None]:
         host_port = url.split(":", 1)[1]
         host, sep, port = host_port.rpartition(":")
         if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise ValueError(f"url: expected PREFIX:HOST:PORT, got {url!r}")
+            raise ValueError(f"mavlink: expected PREFIX:HOST:PORT, got {url!r}")
         return url, None
     device, sep, baud = url.rpartition(",")
     if sep and device and baud.isdigit():
         return device, int(baud)
     raise ValueError(
-        f"url: {url!r} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD"
+        f"mavlink: {url!r} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or DEVICE,BAUD"
     )
 
 
@@ -215,6 +215,7 @@ class MavlinkLink:
             "source_component": self.config.source_component,
             "dialect": "ardupilotmega",
             "autoreconnect": True,
+            "retries": 0,  # one TCP connect per open (pymavlink's own retries print and sleep)
         }
         if baud is not None:
             kwargs["baud"] = baud

@@ -111,8 +111,9 @@ def test_a_vehicle_that_never_answers_does_not_ground_the_others(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
     """`swarm agent --all`'s agents: vehicle 2's link has no autopilot (no heartbeat within
-    its connect timeout); vehicle 1 launches and flies on after vehicle 2's agent failed,
-    and the failure names vehicle 2."""
+    its connect timeout), vehicle 3's TCP autopilot refuses the connection for as long;
+    vehicle 1 launches and flies on after vehicle 2's agent failed, and each failure names
+    its vehicle and why, in one line."""
     asyncio.run(_one_silent_vehicle(caplog))
 
 
@@ -123,11 +124,13 @@ async def _one_silent_vehicle(caplog: pytest.LogCaptureFixture) -> None:
         Bus(BusConfig(listen=(endpoint,))) as gcs_bus,
     ):
         silent = f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
+        refused = f"tcp:127.0.0.1:{free_port()}"  # nobody listens: the connection is refused
         agents = [
             (replace(agent_config(vid, url, MISSION, SCENARIO), connect_timeout=2.0), config)
             for vid, url, config in (
                 (1, urls[0], BusConfig(connect=(endpoint,))),
                 (2, silent, BusConfig(connect=(endpoint,))),
+                (3, refused, BusConfig(connect=(endpoint,))),
             )
         ]
         states = watch(gcs_bus, MISSION, 1, "state", VehicleState)
@@ -147,4 +150,7 @@ async def _one_silent_vehicle(caplog: pytest.LogCaptureFixture) -> None:
             stop.set()
             failures = await flying
             publisher.cancel()
-        assert [str(f) for f in failures] == ["vehicle 2: no autopilot heartbeat on " + silent]
+        assert sorted(str(f) for f in failures) == [
+            "vehicle 2: no autopilot heartbeat on " + silent,
+            f"vehicle 3: no autopilot on {refused} in 2 s: Connection refused",
+        ]

@@ -14,7 +14,7 @@ from vehicle_link.control import ControlParams, OwnState, formation_setpoint
 from vehicle_link.mission.loader import load_scenario
 
 SCENARIO = load_scenario("paper-1")
-ONE = ("--mavlink", "tcp:127.0.0.1:5760")
+ONE = ("--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:5760")
 
 
 def _configs(*argv: str) -> list[AgentConfig]:
@@ -26,7 +26,7 @@ def _configs(*argv: str) -> list[AgentConfig]:
 def test_the_neighbour_max_age_reaches_one_agent_and_every_agent_of_all() -> None:
     assert [c.control.max_age for c in _configs(*ONE)] == [ControlParams.max_age]
     assert [c.control.max_age for c in _configs(*ONE, "--neighbour-max-age", "0.3")] == [0.3]
-    fleet = _configs("--all", "--neighbour-max-age", "2.5")
+    fleet = _configs("--all", "--mission", "paper-1", "--neighbour-max-age", "2.5")
     assert len(fleet) == SCENARIO.n_vehicles
     assert {c.control.max_age for c in fleet} == {2.5}
 

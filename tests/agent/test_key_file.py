@@ -57,7 +57,7 @@ def test_a_missing_key_file_is_one_line_naming_it(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     "argv",
     [
-        ["agent", "--mavlink", "tcp:127.0.0.1:9"],
+        ["agent", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:9"],
         ["agent", "--all", "--scenario", "paper-1"],
         ["emulate", "--count", "1"],
     ],

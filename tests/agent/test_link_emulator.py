@@ -135,7 +135,7 @@ def test_connection_strings() -> None:
     assert parse_url("tcp:127.0.0.1:5760") == ("tcp:127.0.0.1:5760", None)
     assert parse_url("/dev/ttyUSB0,57600") == ("/dev/ttyUSB0", 57600)
     for bad in ("tcp:127.0.0.1", "udpin::14540", "COM3", "tcp:host:99999"):
-        with pytest.raises(ValueError, match="url: "):
+        with pytest.raises(ValueError, match="mavlink: "):
             parse_url(bad)
     with pytest.raises(UnsupportedAutopilotError, match="one of ardupilot, px4"):
         Autopilot.named("betaflight")

@@ -137,7 +137,7 @@ def test_a_bad_file_is_a_one_line_error_naming_it(
     assert str(refused.value).startswith(f"zenoh-config: {path}: ")
     assert reason in str(refused.value) and "\n" not in str(refused.value)
     assert " at /" not in str(refused.value)  # no source location of Zenoh's own
-    assert main(["gcs", "--zenoh-config", str(path)]) == 2
+    assert main(["gcs", "--mission", "paper-1", "--zenoh-config", str(path)]) == 2
     assert capsys.readouterr().err == f"swarm: error: --{refused.value}\n"
 
 
