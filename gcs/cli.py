@@ -87,11 +87,11 @@ def _version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv).parse_args(argv)
-    from vehicle_link.mission.loader import ScenarioError
+    from vehicle_link.errors import UsageError
 
     try:
         return int(args.func(args))
-    except ScenarioError as exc:
+    except UsageError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ import pytest
 
 from gcs.cli import main
 from gcs.trajectories import Trajectory
+from vehicle_link.loopback import free_port
 
 CONTRACT = {
     "orbit_radius_error_mean",
@@ -128,6 +130,25 @@ def test_the_agent_and_the_ground_station_never_assume_a_mission(argv: list[str]
     result = _swarm(*argv)
     assert result.returncode == 2
     assert "the following arguments are required: --mission" in result.stderr
+
+
+def test_a_bus_endpoint_that_does_not_open_is_one_line() -> None:
+    def station(endpoint: str) -> subprocess.CompletedProcess[str]:
+        return _swarm("gcs", "--mission", "paper-1", "--headless", "--zenoh-listen", endpoint)
+
+    port = free_port()
+    with socket.create_server(("127.0.0.1", port)):  # busy
+        busy = station(f"tcp/127.0.0.1:{port}")
+    invalid = station("tcp/127.0.0.1:99999")
+    for result, says in (
+        (busy, f"--zenoh-listen: tcp/127.0.0.1:{port}: "),
+        (invalid, "--zenoh-listen: tcp/127.0.0.1:99999: invalid port value"),
+    ):
+        assert result.returncode == 2, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"swarm: error: {says}"), result.stderr
+        assert ".rs:" not in lines[0]  # no source location of Zenoh's own
+    assert "Address already in use" in busy.stderr
 
 
 def test_version() -> None:

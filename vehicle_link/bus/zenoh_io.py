@@ -22,6 +22,7 @@ import zenoh
 
 from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
 from vehicle_link.bus.tls import BusSecurity, check_private_keys
+from vehicle_link.errors import UsageError
 
 BUS_MODES = ("peer", "client", "router")
 #: Seconds a client session keeps trying its endpoints when it opens (a peer does not wait).
@@ -55,6 +56,22 @@ def _reason(error: zenoh.ZError) -> str:
     if found := _VALUE.search(text):
         return f"line {found[2]}, column {found[3]}: {found[1]}"
     return " ".join(text.split())
+
+
+class BusOpenError(UsageError):
+    """A bus session that could not open (an endpoint busy, invalid or unreachable); the
+    message is one line naming the option and the endpoints."""
+
+
+def _open_failure(config: BusConfig, error: zenoh.ZError) -> str:
+    """Why a session of config did not open, as one line naming the option at fault:
+    --zenoh-listen when a listener failed, else --zenoh-connect (or the bus, with neither)."""
+    reason = _reason(error)
+    if config.listen and ("listener" in reason or "port" in reason):
+        return f"--zenoh-listen: {' '.join(config.listen)}: {reason}"
+    if config.connect:
+        return f"--zenoh-connect: {' '.join(config.connect)}: {reason}"
+    return f"zenoh: the bus session did not open: {reason}"
 
 
 def _check_endpoints(endpoints: Iterable[str], security: BusSecurity | None) -> None:
@@ -160,7 +177,10 @@ class Bus:
 
     async def __aenter__(self) -> Self:
         self._loop = asyncio.get_running_loop()
-        self._session = await asyncio.to_thread(zenoh.open, self.config.to_zenoh())
+        try:
+            self._session = await asyncio.to_thread(zenoh.open, self.config.to_zenoh())
+        except zenoh.ZError as exc:
+            raise BusOpenError(_open_failure(self.config, exc)) from None
         return self
 
     async def __aexit__(

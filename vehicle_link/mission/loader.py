@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
+from vehicle_link.errors import UsageError
 from vehicle_link.mission.profiles import with_profile
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.records import RecordError, build_record
@@ -22,8 +23,9 @@ BUILTIN_PACKAGE = "vehicle_link.mission"
 BUILTIN_DIR = "scenarios"
 
 
-class ScenarioError(Exception):
-    """A scenario file that cannot be used; str() is the one-line report."""
+class ScenarioError(UsageError):
+    """A scenario file (or an option of a command) that cannot be used; str() is the
+    one-line report."""
 
 
 def parse_scenario(text: str, source: str) -> Scenario:
