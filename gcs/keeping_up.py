@@ -6,7 +6,8 @@ their times. Over the metrics window [start, end] (bus UTC s):
 
 - steps_per_s (per vehicle): states received per second, from the window's first state
   to its last;
-- missed_fraction: deadlines missed over the deadlines of the window (length × rate);
+- missed_fraction: deadlines missed (the advance of `missed`, across an agent's restart)
+  over the deadlines of the window (length × rate);
 - lost_fraction: messages the agent published (its seq advanced) but the ground station
   never received, over those published;
 - command_gap_max: the longest time between two formation commands (s).
@@ -51,9 +52,15 @@ def vehicle_timing(
     sent = max(seqs) - min(seqs) + 1
     return {
         "steps_per_s": (len(window) - 1) / max(window[-1].t - window[0].t, 1e-9),
-        "missed_fraction": (window[-1].missed - window[0].missed) / ((end - start) * rate),
+        "missed_fraction": _advance([s.missed for s in window]) / ((end - start) * rate),
         "lost_fraction": (sent - len(seqs)) / sent,
     }
+
+
+def _advance(counts: Sequence[int]) -> int:
+    """How far a running count advanced over its samples, across restarts of its counter
+    (an agent restarted counts again from 0)."""
+    return sum(b - a if b >= a else b for a, b in itertools.pairwise(counts))
 
 
 def command_gap_max(commands: Sequence[FormationCommand], start: float, end: float) -> float:

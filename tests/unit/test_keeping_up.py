@@ -3,6 +3,8 @@ falling behind is named with its vehicle and its number."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from gcs.keeping_up import COMMAND_GAP, MISSED_LIMIT, timing_metrics, vehicle_timing
@@ -108,3 +110,11 @@ def test_only_the_window_counts() -> None:
     timing = vehicle_timing(late, sent, 0.0, SPAN, RATE)
     assert timing is not None and timing["missed_fraction"] == pytest.approx(0.2, rel=0.02)
     assert vehicle_timing(late, sent, SPAN + 1.0, SPAN + 2.0, RATE) is None  # no state in it
+
+
+def test_a_restarted_agent_counts_its_misses_again_from_zero() -> None:
+    before, after = _states(1, missed_per_s=10.0), _states(1, missed_per_s=10.0)
+    shift = SPAN + 1.0 / RATE
+    restarted = [*before, *(replace(st, t=st.t + shift) for st in after)]
+    timing = vehicle_timing(restarted, [(st.t, st.seq) for st in before], 0.0, 2 * SPAN, RATE)
+    assert timing is not None and timing["missed_fraction"] == pytest.approx(0.2, rel=0.02)
