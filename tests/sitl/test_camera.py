@@ -168,11 +168,13 @@ async def _probe(agent_url: str, autopilot: str) -> int:
     STATUSTEXT as a line "text: TEXT"."""
     stop = asyncio.Event()
     asyncio.get_running_loop().add_signal_handler(signal.SIGINT, stop.set)
-    async with MavlinkLink(LinkConfig(agent_url)) as link:  # the agent's system id
+    link = MavlinkLink(LinkConfig(agent_url))  # the agent's system id
+    # before the link's first heartbeat, which clears the lost ground station at once
+    link.subscribe("STATUSTEXT", lambda m: print(f"text: {m.text.rstrip(chr(0))}", flush=True))
+    async with link:
         if await link.wait_autopilot(FLY_TIMEOUT) is None:
             print("error: no autopilot heartbeat", flush=True)
             return 1
-        link.subscribe("STATUSTEXT", lambda m: print(f"text: {m.text.rstrip(chr(0))}", flush=True))
         profile = Autopilot.named(autopilot)(link)
         await profile.request_streams({33: 10.0, 1: 2.0})  # GLOBAL_POSITION_INT, SYS_STATUS
         result = await profile.arm_when_ready(FLY_TIMEOUT)
