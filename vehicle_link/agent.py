@@ -468,7 +468,7 @@ class Agent:
         else:
             profile = Autopilot.named(self.config.autopilot)
         autopilot = profile(link)
-        results = await autopilot.request_streams({**profile.quieted, **self._streams()})
+        results = await autopilot.request_streams(self._streams(autopilot))
         log.info("vehicle %d: %s, streams %s", self.config.vehicle_id, profile.name, results)
         position = await link.wait_message(
             "GLOBAL_POSITION_INT", self.config.connect_timeout, lambda m: m is self._fix
@@ -479,15 +479,19 @@ class Agent:
             )
         return autopilot, position
 
-    def _streams(self) -> dict[int, float]:
-        """The telemetry asked of the autopilot (message id -> Hz): STREAMS, the position
-        at the control rate if that is higher."""
-        return {**STREAMS, POSITION: max(STREAMS[POSITION], self.config.rate)}
+    def _position_rate(self) -> float:
+        """The position's rate asked for (Hz): STREAMS', or the control rate if higher."""
+        return max(STREAMS[POSITION], self.config.rate)
+
+    def _streams(self, autopilot: Autopilot) -> dict[int, float]:
+        """The telemetry asked of the autopilot (message id -> Hz): the streams its profile
+        turns down (`Autopilot.quieted`), STREAMS, the position at `_position_rate`."""
+        return {**autopilot.quieted, **STREAMS, POSITION: self._position_rate()}
 
     async def _watch_streams(self, link: MavlinkLink) -> None:
         """Window by window while the vehicle is taken over: the position stream asked for
         again while it is starved (`RateWatch`), which is said once until it is back."""
-        kind, wanted = "GLOBAL_POSITION_INT", self._streams()[POSITION]
+        kind, wanted = "GLOBAL_POSITION_INT", self._position_rate()
         watch = RateWatch(wanted)
         while True:
             await asyncio.sleep(watch.window)
@@ -504,7 +508,7 @@ class Agent:
                 continue
             if verdict is Verdict.FELL:
                 self._event(self.status, f"{rate}: asked again")
-            await autopilot.request_streams(self._streams())
+            await autopilot.request_streams(self._streams(autopilot))
             watch.restart(time.monotonic(), link.received[kind])
 
     async def _session(self, link: MavlinkLink, heartbeat: Message, stop: asyncio.Event) -> bool:
