@@ -1,5 +1,6 @@
 """Start-up of the command line: wall time of `swarm --help`, of each subcommand's `--help`
-(its module imported, nothing run) and what each imports of the heavy libraries.
+(its module imported, nothing run) and what each imports of the heavy libraries; and how
+soon a (re)started ground station listens on its bus endpoint (what its agents wait for).
 
 Run with `.venv/bin/python -m bench.startup` (part of `make bench`). The baseline is a bare
 `python -c pass` measured in the same run; each time is the median of REPEATS runs.
@@ -7,6 +8,7 @@ Run with `.venv/bin/python -m bench.startup` (part of `make bench`). The baselin
 
 from __future__ import annotations
 
+import socket
 import statistics
 import subprocess
 import sys
@@ -14,6 +16,7 @@ import time
 
 from bench.common import machine_line
 from gcs.cli import COMMANDS
+from vehicle_link.loopback import free_port
 
 REPEATS = 5
 #: Libraries an agent or an emulator process must not need.
@@ -44,6 +47,26 @@ def heavy_imports(command: str) -> list[str]:
     return [m for m in lines[-1].split(",") if m] if lines else []
 
 
+def listening(argv: list[str], port: int) -> float:
+    """Median time (s) from starting argv to its first accepted TCP connection on port."""
+    times = []
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            while child.poll() is None and time.perf_counter() - start < 30:
+                try:
+                    socket.create_connection(("127.0.0.1", port), timeout=0.05).close()
+                    break
+                except OSError:
+                    time.sleep(0.01)
+            times.append(time.perf_counter() - start)
+        finally:
+            child.terminate()
+            child.wait(timeout=30)
+    return statistics.median(times)
+
+
 def main() -> None:
     print(machine_line())
     base = wall([sys.executable, "-c", "pass"])
@@ -56,6 +79,10 @@ def main() -> None:
         t = wall([*swarm, name, "--help"])
         heavy = ", ".join(heavy_imports(name)) or "-"
         print(f"{name:>10}  {t * 1e3:9.1f}  {t / base:6.1f}  {heavy}")
+    port = free_port()
+    gcs = [*swarm, "gcs", "--mission", "paper-1", "--headless"]
+    listen = listening([*gcs, "--zenoh-listen", f"tcp/127.0.0.1:{port}"], port)
+    print(f"swarm gcs listening after {listen * 1e3:.0f} ms ({listen / base:.1f}x the baseline)")
 
 
 if __name__ == "__main__":

@@ -51,31 +51,51 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
 
 
 def _settle(m: Mapping[str, Any]) -> tuple[float | None, str]:
-    """The settle time to show and how it was measured: a flown run's end-to-end one
-    (around the estimate, gcs.flight) where it has one, else the headless one."""
+    """The settle time to mark and its label: a flown run's end-to-end one (around the
+    estimate, gcs.flight) where it has one, else the headless one."""
     key = "settle_time_end_to_end"
     if key in m and key not in m.get("unavailable", {}):
-        return m[key], " (end to end)"
-    return m.get("settle_time"), ""
+        return m[key], "settled end to end"
+    return m.get("settle_time"), "settled"
 
 
-def _settle_text(m: Mapping[str, Any]) -> str:
-    settle, how = _settle(m)
+def _part_text(m: Mapping[str, Any], settle_key: str, start_key: str) -> str:
+    """Which part of the run the orbit numbers cover: the settled part, or the unsettled
+    run's last part (gcs.metrics.SETTLED_PART), or why the settle time is unknown."""
+    settle, start = m.get(settle_key), m.get(start_key)
     if settle is not None:
-        return f"settle time{how} {settle:.1f} s"
-    unknown = {"settle_time", "settle_time_end_to_end"} & set(m.get("unavailable", {}))
-    return f"settle time{how} {'unknown' if unknown else 'not settled'}"
+        return f"settled at {settle:.1f} s, taken from then"
+    if settle_key in m.get("unavailable", {}):
+        return "settle time unknown"
+    if start is None or "duration" not in m:
+        return "not settled"
+    return f"not settled, taken over the last {m['duration'] - start:.1f} s"
 
 
 def _title(traj: Trajectory, m: Mapping[str, Any]) -> str:
-    return (
+    """The figure's headline: the formation's final numbers, the orbit error around the
+    target its metrics were taken around, and a flown run's around the estimate it steered
+    by (end-to-end bands), each with the part of the run it covers."""
+    around = "estimated" if m.get("target_source") == "estimate" else "true"
+    lines = [
         f"{traj.scenario}: N = {traj.p.shape[1]}, "
-        f"orbit error mean {_fmt(m.get('orbit_radius_error_mean'), '.3f', ' m')}, "
-        f"E/E_min {_fmt(m.get('thomson_energy_ratio'), '.4f')}, "
-        f"min separation {_fmt(m.get('min_separation'), '.2f', ' m')}, "
-        f"{_settle_text(m)}"
-        + ("\nDEGRADED RUN: " + "; ".join(m["degraded"]) if m.get("degraded") else "")
-    )
+        f"final E/E_min {_fmt(m.get('thomson_energy_ratio'), '.4f')}, "
+        f"min separation {_fmt(m.get('min_separation'), '.2f', ' m')}",
+        f"around the {around} target: orbit error mean "
+        f"{_fmt(m.get('orbit_radius_error_mean'), '.3f', ' m')}, "
+        f"max {_fmt(m.get('orbit_radius_error_max'), '.3f', ' m')} "
+        f"({_part_text(m, 'settle_time', 'settled_part_start')})",
+    ]
+    if "orbit_radius_error_mean_vs_estimate" in m:
+        lines.append(
+            "around the estimate it steered by (end-to-end bands): orbit error mean "
+            f"{_fmt(m.get('orbit_radius_error_mean_vs_estimate'), '.3f', ' m')}, "
+            f"max {_fmt(m.get('orbit_radius_error_max_vs_estimate'), '.3f', ' m')} "
+            f"({_part_text(m, 'settle_time_end_to_end', 'settled_part_start_end_to_end')})"
+        )
+    if m.get("degraded"):
+        lines.append("DEGRADED RUN: " + "; ".join(m["degraded"]))
+    return "\n".join(lines)
 
 
 def _colours(sphere: Any) -> list[Any]:
@@ -188,10 +208,10 @@ def _distances(traj: Trajectory) -> tuple[Array | None, Array | None]:
     return known[0], known[1]
 
 
-def _finish(axes: list[Axes], settle: float | None) -> None:
+def _finish(axes: list[Axes], settle: float | None, what: str) -> None:
     for k, ax in enumerate(axes):
         if settle is not None:
-            label = f"settled, {settle:.1f} s" if k == 0 else None
+            label = f"{what}, {settle:.1f} s" if k == 0 else None
             ax.axvline(settle, color="g", ls="-.", lw=1.0, label=label)
         ax.grid(alpha=0.3, which="both" if ax.get_yscale() == "log" else "major")
         if ax.get_legend_handles_labels()[0]:
@@ -243,5 +263,5 @@ def render_run_figure(traj: Trajectory, metrics: Mapping[str, Any], out_path: Pa
         ax_clear.axhline(0.0, color="r", lw=0.8, ls=":")
         ax_clear.set(ylabel="clearance (m)")
     axes[-1].set_xlabel("time (s)")
-    _finish(axes, _settle(metrics)[0])
+    _finish(axes, *_settle(metrics))
     fig.savefig(out_path, dpi=DPI, format="png")

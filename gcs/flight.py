@@ -24,10 +24,11 @@ from numpy.typing import NDArray
 
 from gcs.keeping_up import timing_metrics
 from gcs.metrics import (
-    ErrorTraces,
+    as_number,
     compute_metrics,
     error_traces,
     settle_index,
+    settled_part,
     traces_known,
 )
 from gcs.recording import BUS_LOG, SCENARIO_FILE, TRUTH_LOG
@@ -54,10 +55,6 @@ SAMPLE_PERIOD = 0.05
 #: How many times wider than the scenario's the settling bands of a flown run are (the
 #: end-to-end allowance for the orbit error, applied to every band).
 END_TO_END_BANDS = 2.0
-#: Window (s) of the running mean taken of a flown run's error traces before its settle
-#: time: the estimate's noise moves the orbit error from sample to sample faster than any
-#: formation can follow (single samples 0.1 m out, the mean around 0.02 m).
-SETTLE_WINDOW = 1.0
 #: The metrics that need the target's position, a formed formation (its centre) and every
 #: vehicle's states, and those around the estimate (flights with a truth log).
 _ORBIT_KEYS = ("orbit_radius_error_mean", "orbit_radius_error_max", "settle_time", "settled")
@@ -68,7 +65,7 @@ _SPHERE_KEYS = (
 _OBSTACLE_KEYS = ("min_obstacle_clearance", "min_ellipse_radius")
 _VS_ESTIMATE_KEYS = (
     "orbit_radius_error_mean_vs_estimate", "orbit_radius_error_max_vs_estimate",
-    "settle_time_end_to_end",
+    "settle_time_end_to_end", "settled_part_start_end_to_end",
 )  # fmt: skip
 _KINDS: dict[str, type[Any]] = {
     k.TYPE: k for k in (VehicleState, Observation, FormationCommand, TargetEstimate, StatusEvent)
@@ -313,23 +310,6 @@ def target_rmse(flight: Flight, start: float, end: float) -> float | None:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
-def _running_mean(x: Array, n: int) -> Array:
-    """Centred running mean of x (T, ...) along time over n samples (fewer at the ends)."""
-    kernel = np.ones(n)
-    flat = x.reshape(x.shape[0], -1)
-    sums = np.column_stack([np.convolve(col, kernel, mode="same") for col in flat.T])
-    counts = np.convolve(np.ones(x.shape[0]), kernel, mode="same")
-    return np.asarray((sums / counts[:, None]).reshape(x.shape), dtype=float)
-
-
-def smoothed(traces: ErrorTraces, n: int) -> ErrorTraces:
-    """The error traces as running means over n samples."""
-    ratio = None if traces.ratio is None else _running_mean(traces.ratio, n)
-    return ErrorTraces(
-        orbit=_running_mean(traces.orbit, n), sphere=_running_mean(traces.sphere, n), ratio=ratio
-    )
-
-
 def end_to_end_bands(tol: MetricsConfig) -> MetricsConfig:
     """The settling bands of a flown run: each of the scenario's END_TO_END_BANDS times as
     wide (orbit and sphere errors, the Thomson ratio's excess over 1)."""
@@ -394,9 +374,10 @@ def flight_metrics(
 ) -> tuple[dict[str, Any], Trajectory]:
     """The metrics of `swarm sim` (gcs.metrics) for a flight, plus target_rmse (m), the
     orbit errors around the estimated target (what the formation steers by; the plain ones
-    are around the truth when emulated) and the settle time around it: the errors'
-    SETTLE_WINDOW running means in the end-to-end bands (`end_to_end_bands`; the estimate
-    moves with its noise and the laws act on 20-50 ms old states), the bus drop counts, the
+    are around the truth when emulated) and the settle time around it (gcs.metrics' rule in
+    the end-to-end bands, `end_to_end_bands`: the estimate moves with its noise and the laws
+    act on 20-50 ms old states), those orbit errors taken over the settled part that settle
+    time starts (`settled_part_start_end_to_end`, s), the bus drop counts, the
     run start and the trajectory's t = 0 (bus UTC s), whether the run kept up over the
     trajectory's span (`timing`, and `degraded`: its reasons, empty when it kept up,
     gcs.keeping_up); and the trajectory behind them. A
@@ -417,13 +398,14 @@ def flight_metrics(
         believed = replace(
             trajectory, p_t=np.column_stack([_series(est_t, x[:, :2], at), trajectory.p_t[:, 2]])
         )
-        seen = compute_metrics(believed, flight.scenario.metrics)
-        metrics["orbit_radius_error_mean_vs_estimate"] = seen["orbit_radius_error_mean"]
-        metrics["orbit_radius_error_max_vs_estimate"] = seen["orbit_radius_error_max"]
-        traces = smoothed(error_traces(believed), round(SETTLE_WINDOW / SAMPLE_PERIOD))
-        known = traces_known(traces)
-        settled = settle_index(traces, end_to_end_bands(flight.scenario.metrics)) if known else None
+        traces = error_traces(believed)
+        bands = end_to_end_bands(flight.scenario.metrics)
+        settled = settle_index(believed.t, traces, bands) if traces_known(traces) else None
+        part = settled_part(believed.t, settled)
+        metrics["orbit_radius_error_mean_vs_estimate"] = as_number(np.mean(traces.orbit[part]))
+        metrics["orbit_radius_error_max_vs_estimate"] = as_number(np.max(traces.orbit[part]))
         metrics["settle_time_end_to_end"] = None if settled is None else float(believed.t[settled])
+        metrics["settled_part_start_end_to_end"] = float(believed.t[part][0])
     metrics.update(
         setpoint_clips=None,  # counted by each agent, not published on the bus
         setpoint_clips_by_stage=None,

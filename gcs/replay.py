@@ -2,13 +2,14 @@
 
 The logged observations go through a fresh `TargetTracker` in their arrival order (with
 their arrival times as the tracker's clock); the estimate is re-evaluated at every time the
-ground station published one, and the metrics are computed from the log exactly as `swarm up`
-computes them live, over the run's own window (the `duration` of its metrics.json, when it
-has one: `swarm up --duration` flies less than the scenario's). The output compares both
-with what the run recorded. Replayed estimates
-equal the live ones except where an observation arrived within a fraction of a millisecond
-of a publication: which of the two came first is not in the log (the ground station and its
-recorder receive each sample on separate callbacks), and there the two differ by one update.
+ground station published one, after the observations it had fused (its `fused_up_to`), and
+the metrics are computed from the log exactly as `swarm up` computes them live, over the
+run's own window (the `duration` of its metrics.json, when it has one: `swarm up
+--duration` flies less than the scenario's). The output compares both with what the run
+recorded. A log from before estimates said what they had fused is replayed by arrival
+time: an observation that arrived within ARRIVAL_SLACK after a publication counts as fused
+by it (the ground station and its recorder receive each sample on separate callbacks), and
+there the two can differ by one update.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from bisect import bisect_left
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +25,7 @@ import numpy as np
 
 from estimator import TargetTracker, TrackerConfig
 from gcs.flight import Flight, flight_metrics, read_flight, with_estimates
-from gcs.station import track_observation, tracker_config
+from gcs.station import NONE_FUSED, track_observation, tracker_config
 from vehicle_link.bus.schema import TargetEstimate
 from vehicle_link.flight_log import FlightLogError
 from vehicle_link.mission.loader import ScenarioError
@@ -40,10 +42,16 @@ def replay_estimates(flight: Flight, config: TrackerConfig | None = None) -> lis
     """The estimates a fresh tracker gives at the logged estimate times."""
     tracker = TargetTracker(config or tracker_config(flight.scenario))
     arrivals = sorted(flight.observations, key=lambda item: item[0])
+    where: dict[tuple[int, int], list[int]] = {}
+    for j, (_, obs) in enumerate(arrivals):
+        where.setdefault((obs.observer, obs.seq), []).append(j)
     replayed: list[TargetEstimate] = []
     k = 0
     for logged in sorted(flight.estimates, key=lambda e: e.t):
-        while k < len(arrivals) and arrivals[k][0] <= logged.t + ARRIVAL_SLACK:
+        stop = _fused_stop(logged, where, k)
+        while k < len(arrivals) and (
+            k < stop if stop is not None else arrivals[k][0] <= logged.t + ARRIVAL_SLACK
+        ):
             rx, obs = arrivals[k]
             tracker.submit(track_observation(obs), now=rx)
             k += 1
@@ -58,9 +66,24 @@ def replay_estimates(flight: Flight, config: TrackerConfig | None = None) -> lis
                 x=(float(x[0]), float(x[1]), float(x[2]), float(x[3])),
                 cov=tuple(float(c) for c in np.asarray(estimate.covariance).ravel()),
                 status=str(estimate.status.value),
+                fused_up_to=logged.fused_up_to,
             )
         )
     return replayed
+
+
+def _fused_stop(
+    logged: TargetEstimate, where: dict[tuple[int, int], list[int]], k: int
+) -> int | None:
+    """How many arrivals the ground station had fused for this estimate (the first arrival
+    of its `fused_up_to` from k on, included), None if the log does not say."""
+    if logged.fused_up_to is None:
+        return None
+    if logged.fused_up_to == NONE_FUSED:
+        return k
+    indices = where.get(logged.fused_up_to, [])
+    j = bisect_left(indices, k - 1)
+    return indices[j] + 1 if j < len(indices) else None
 
 
 def compare(live: dict[str, Any], replayed: dict[str, Any]) -> dict[str, float]:

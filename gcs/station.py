@@ -65,6 +65,8 @@ MEMBER_STATUSES = ("staging", "flying", "holding")
 GUIDANCE_MODES = ("staging", "waiting", "tracking", "cued", "holding", "searching")
 EVENTS_KEPT = 50
 RATE_WINDOW = 20  # commands over which the command rate is measured
+#: An estimate's `fused_up_to` before the tracker took any observation (observer ids >= 1).
+NONE_FUSED = (0, 0)
 
 
 @dataclass(frozen=True)
@@ -155,6 +157,7 @@ class GroundStation:
         self._command_times: deque[float] = deque(maxlen=RATE_WINDOW)
         self._search: tuple[float, float] | None = None  # (start time s, start radius m)
         self._seq = 0
+        self._fused_up_to = NONE_FUSED  # (observer, seq) of the last observation submitted
         self._last_step: float | None = None
         self._wake = asyncio.Event()
         s = config.scenario
@@ -182,6 +185,7 @@ class GroundStation:
 
     def _on_observation(self, _key: str, obs: Observation) -> None:
         self.tracker.submit(track_observation(obs), now=self.clock())
+        self._fused_up_to = (obs.observer, obs.seq)
         self._wake.set()
 
     # --- the command -----------------------------------------------------------------------
@@ -251,6 +255,7 @@ class GroundStation:
                     x=_vec4(estimate.state),
                     cov=cov,
                     status=str(estimate.status.value),
+                    fused_up_to=self._fused_up_to,
                 ),
             )
         s = self.config.scenario

@@ -84,6 +84,9 @@ log = logging.getLogger(__name__)
 LAUNCH_ATTEMPTS = 5
 #: Seconds between attempts to open a MAVLink connection that refuses.
 RECONNECT_DELAY = 1.0
+#: s after which a vehicle's presence, alive when its agent started, is asked for again
+#: before the agent refuses: a killed agent's token leaves once its session is seen gone.
+PREVIOUS_AGENT_LEAVES = 2.0
 #: Status while flying to the start position, before the formation takes the vehicle in.
 STAGING = "staging"
 #: How the agent launches: on the first formation command, or on an arm-takeoff request.
@@ -852,10 +855,12 @@ class Agent:
         arm-takeoff request), fly the formation and act on operator requests until stop is
         set; reconnect and take the vehicle over again whenever its link is lost."""
         mission, vid = self.config.mission, self.config.vehicle_id
+        presence = keys.vehicle_presence(mission, vid)
+        await self._refuse_a_second_agent(presence)
         feed = self._feed or MissionFeed(self.bus, mission)
         self.neighbours = feed.states
         feed.agents[vid] = self
-        self.bus.declare_presence(keys.vehicle_presence(mission, vid))
+        self.bus.declare_presence(presence)
         try:
             async with asyncio.TaskGroup() as tasks:
                 tasks.create_task(self._loop(stop, feed))
@@ -865,6 +870,20 @@ class Agent:
             self._drop_log.flush()
             feed.drop_log.flush()
         self._set_status("stopped", "agent stopped")
+
+    async def _refuse_a_second_agent(self, presence: str) -> None:
+        """RuntimeError if another agent already flies this vehicle on the bus (its presence
+        token is alive). A previous agent that has just ended can take a moment to leave:
+        its token is asked for again after PREVIOUS_AGENT_LEAVES s."""
+        if not await self.bus.alive(presence):
+            return
+        await asyncio.sleep(PREVIOUS_AGENT_LEAVES)
+        if await self.bus.alive(presence):
+            vid = self.config.vehicle_id
+            raise RuntimeError(
+                f"another agent already flies vehicle {vid} on this bus (its presence "
+                f"{presence} is alive): stop it first, or check --vehicle"
+            )
 
     async def _supervise(self, stop: asyncio.Event) -> None:
         """Link sessions, one after the other: open the link, wait for the heartbeat, fly;

@@ -7,7 +7,11 @@ noisy cameras. The orbit error is therefore compared around what each run steere
 estimate, `orbit_radius_error_mean_vs_estimate`); the error around the truth adds the
 estimate's own error, reported as target_rmse. Both runs start alike: the networked agents
 fly to their start positions first and the formation and the target start once they are
-there. What remains is the transport and loop delay (bench/latency.py measures it)."""
+there. What remains is the transport and loop delay (bench/latency.py measures it).
+
+Each flight is also replayed (`swarm replay`): every metric equals the live one, and so do
+the metrics over the shorter windows of REPLAY_WINDOWS (what `--duration` of that many
+seconds measures)."""
 
 from __future__ import annotations
 
@@ -17,7 +21,9 @@ from pathlib import Path
 
 import pytest
 
+from gcs.flight import flight_metrics, read_flight, with_estimates
 from gcs.metrics import compute_metrics
+from gcs.replay import compare, replay_estimates
 from gcs.simulate import SimOptions, simulate
 from tests.procs import swarm
 from vehicle_link.mission.loader import load_scenario, scenario_source, with_defaults
@@ -27,7 +33,28 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 SEED = 3
 #: Seconds flown where the scenario's 60 s are more than the comparison needs (both runs
 #: settle within 10 s without obstacles; CI time is counted).
-DURATION = {"paper-1": 30.0, "paper-2": 30.0}
+DURATION = {"paper-1": 30.0, "paper-2": 40.0}
+#: Windows (s) over which replay and live metrics are compared, where a flight lasts them.
+REPLAY_WINDOWS = (25.0, 40.0, 60.0)
+
+
+def _replay_equals_live(folder: Path, flown: float) -> None:
+    """`swarm replay` gives the run's own metrics, to the last digit, over its window and
+    over every shorter one of REPLAY_WINDOWS."""
+    result = subprocess.run(
+        swarm("replay", str(folder)), check=False, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    replayed = json.loads(result.stdout)
+    assert replayed["estimate_replay_identical_fraction"] == 1.0
+    differ = {k: v for k, v in replayed["relative_difference_to_run"].items() if v != 0.0}
+    assert not differ, differ
+    flight = read_flight(folder)
+    again = with_estimates(flight, replay_estimates(flight))
+    for window in (w for w in REPLAY_WINDOWS if w < flown):
+        live, replay = flight_metrics(flight, window)[0], flight_metrics(again, window)[0]
+        differ = {k: v for k, v in compare(live, replay).items() if v != 0.0}
+        assert not differ, (window, differ)
 
 
 @pytest.mark.parametrize("name", ["paper-1", "paper-2", "paper-3", "paper-4"])
@@ -44,6 +71,8 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     flown = json.loads(result.stdout)
+    (folder,) = tmp_path.iterdir()
+    _replay_equals_live(folder, duration)
     headless["orbit_radius_error_mean_vs_estimate"] = headless["orbit_radius_error_mean"]
     table = {
         key: (headless[key], flown[key])

@@ -18,6 +18,7 @@ from pymavlink import mavutil
 from gcs.flight import read_flight
 from gcs.up_command import DEGRADED
 from tests.procs import Child, swarm
+from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(240)
@@ -62,6 +63,38 @@ def _flight_folder(child: Child) -> Path:
     return Path(line.split("flight folder ", 1)[1].split(";", 1)[0])
 
 
+def _recomputed(folder: Path) -> dict[str, float | None]:
+    """The headline of a flight folder recomputed from its trajectories.npz by the
+    documented rule, written out sample by sample (not gcs.metrics' vectorised code)."""
+    data = np.load(folder / "trajectories.npz")
+    t, p, p_c, p_t = data["t"], data["p"], data["p_c"], data["p_t"]
+    members = p[:, data["sphere"]]
+    tol = load_scenario(folder / "scenario.toml").metrics
+    orbit = np.abs(np.hypot(*(p_c[:, :2] - p_t[:, :2]).T) - float(data["r_d"]))
+    sphere = np.abs(np.linalg.norm(members - p_c[:, None], axis=-1) - float(data["r_a"]))
+    ratio = thomson_ratio(members, p_c)
+    assert ratio is not None  # four members: tabulated
+    inside = []
+    for i in range(t.size):
+        near = np.abs(t - t[i]) <= 0.5 + 1e-6  # the 1 s running mean
+        inside.append(
+            orbit[near].mean() <= tol.orbit_tol
+            and (sphere[near].mean(axis=0) <= tol.sphere_tol).all()
+            and ratio[near].mean() <= tol.ratio_tol
+        )
+    first = next(i for i in range(t.size + 1) if all(inside[i:]))
+    settled = first < t.size and t[-1] - t[first] >= 0.2 * (t[-1] - t[0])
+    start = first if settled else int(np.searchsorted(t, t[-1] - 0.2 * (t[-1] - t[0])))
+    return {
+        "settle_time": float(t[first]) if settled else None,
+        "settled_part_start": float(t[start]),
+        "orbit_radius_error_mean": float(orbit[start:].mean()),
+        "orbit_radius_error_max": float(orbit[start:].max()),
+        "sphere_radius_error_max": float(sphere[start:].max()),
+        "thomson_energy_ratio": float(ratio[-1]),
+    }
+
+
 def test_up_flies_records_and_replays(tmp_path: Path) -> None:
     result = _run(
         "up", "paper-1", "--duration", "25", "--out", str(tmp_path), "--allow-degraded", timeout=200
@@ -75,6 +108,8 @@ def test_up_flies_records_and_replays(tmp_path: Path) -> None:
     (folder,) = tmp_path.iterdir()
     assert "figure: " in result.stderr and (folder / "figure.png").stat().st_size > 10_000
     assert json.loads((folder / "metrics.json").read_text()) == metrics
+    for key, value in _recomputed(folder).items():  # the headline, from the run's own data
+        assert metrics[key] == (None if value is None else pytest.approx(value, abs=1e-9)), key
 
     # the flight folder: bus log, ground truth, one tlog per vehicle, each process's log
     flight = read_flight(folder)

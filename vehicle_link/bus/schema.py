@@ -204,13 +204,17 @@ class FormationCommand:
 
 @dataclass(frozen=True)
 class TargetEstimate:
-    """The fused target track: state x = (x, y, vx, vy) and its 4x4 covariance, row-major."""
+    """The fused target track: state x = (x, y, vx, vy) and its 4x4 covariance, row-major;
+    fused_up_to: (observer, seq) of the last observation the tracker had taken when it
+    computed the estimate ((0, 0) before any; None from a ground station that did not
+    say), so that a replay fuses exactly those."""
 
     t: float
     seq: int
     x: tuple[float, float, float, float]
     cov: tuple[float, ...]
     status: str
+    fused_up_to: tuple[int, int] | None = None
 
     TYPE: typing.ClassVar[str] = "target-estimate"
 

@@ -283,6 +283,16 @@ class Bus:
         """Declare a liveliness token on key for the life of the session."""
         self._declared.append(self.session.liveliness().declare_token(key))
 
+    async def alive(self, key: str, timeout: float = 1.0) -> list[str]:
+        """The keys of the liveliness tokens matching key alive on the bus now (a query
+        answered within timeout s)."""
+
+        def query() -> list[str]:
+            replies = self.session.liveliness().get(key, timeout=timeout)
+            return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+        return await asyncio.to_thread(query)
+
     def watch_presence(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Call on_change(token_key, alive) on the loop for tokens matching key, starting
         with the ones already alive."""

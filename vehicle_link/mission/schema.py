@@ -252,8 +252,9 @@ class ObstacleConfig:
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    """Settling tolerances: the run is settled from the first time after which the orbit
-    error (m), every sphere-radius error (m) and the Thomson ratio stay within them."""
+    """Settling tolerances: the run is settled from the first time after which the 1 s
+    running means of the orbit error (m), of every sphere-radius error (m) and of the
+    Thomson ratio stay within them, if they do so over at least the run's last 20 %."""
 
     orbit_tol: float = 0.1
     sphere_tol: float = 0.1
