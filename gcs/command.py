@@ -1,5 +1,9 @@
 """`swarm gcs --mission S [--headless]`: the ground station on the bus, with the live
-terminal view (and its action keys) unless --headless, where it logs instead."""
+terminal view (and its action keys) unless --headless, where it logs instead.
+
+The bus session opens first and the station (with its tracker: filterpy and scipy, about a
+second to import) is imported once it listens, so that a restarted ground station is back
+on the bus for its agents at once (`python -m bench.startup` measures it)."""
 
 from __future__ import annotations
 
@@ -13,12 +17,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.logging import RichHandler
 
-from gcs.live_view import run_live_view
 from gcs.recording import BusRecorder, start_flight_folder
-from gcs.station import GroundStation, StationConfig
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
+from vehicle_link.laws.checks import require_positive
 from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -45,16 +50,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="write the flight folder here: the scenario and every bus message (bus.jsonl)",
     )
     add_bus_arguments(p)
+    add_clock_arguments(p)
 
 
 async def _main(
-    config: StationConfig,
+    scenario: Scenario,
+    rate: float,
     bus_config: BusConfig,
     console: Console | None,
     recorder: BusRecorder | None = None,
 ) -> None:
-    """Run the station, and the view when given a console, until SIGINT or SIGTERM (or q in
-    the view)."""
+    """Run the station (rate: Hz), and the view when given a console, until SIGINT or
+    SIGTERM (or q in the view)."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -63,7 +70,10 @@ async def _main(
         log.info("on the bus, listening on %s", ", ".join(bus_config.listen) or "no endpoint")
         if recorder is not None:
             recorder.attach(bus)
-        station = GroundStation(config, bus)
+        from gcs.live_view import run_live_view  # the station and its tracker (module doc)
+        from gcs.station import GroundStation, StationConfig
+
+        station = GroundStation(StationConfig(scenario=scenario, rate=rate), bus)
         async with asyncio.TaskGroup() as tasks:
             tasks.create_task(station.run(stop))
             if console is not None:
@@ -73,7 +83,8 @@ async def _main(
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     try:
-        config = StationConfig(scenario=scenario, rate=args.rate)
+        require_positive(args, "rate")  # as StationConfig does, before the bus opens
+        use_clock(clock_of(args))
         bus_config = bus_config_of(args)
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None
@@ -89,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         start_flight_folder(args.record, args.mission)
         recorder = BusRecorder(args.record, scenario.name)
     try:
-        asyncio.run(_main(config, bus_config, console, recorder))
+        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder))
     finally:
         if recorder is not None:
             recorder.close()

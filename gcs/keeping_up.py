@@ -9,18 +9,24 @@ their times. Over the metrics window [start, end] (bus UTC s):
 - missed_fraction: deadlines missed (the advance of `missed`, across an agent's restart)
   over the deadlines of the window (length × rate);
 - lost_fraction: messages the agent published (its seq advanced) but the ground station
-  never received, over those published;
+  never received, over those published, counted per life of the agent (a restarted agent
+  numbers from 1 again: its states' seq falls);
+- hold_max (per vehicle): the longest time between two of its states across which its
+  `missed` advanced, i.e. its loop held the setpoints because its process did not run (a
+  gap without missed deadlines is a bus loss, counted in lost_fraction);
 - command_gap_max: the longest time between two formation commands (s).
 
 A run is degraded when any vehicle steps under RATE_FLOOR of the setpoint rate, misses
-over MISSED_LIMIT of its deadlines or loses over LOST_LIMIT of its messages on the bus, or
-when the commands stop for COMMAND_GAP s or more. A missed deadline is the agent's own
-lateness (its process did not run in time), not a MAVLink or bus loss.
+over MISSED_LIMIT of its deadlines, holds its setpoints HOLD_LIMIT s or more or loses over
+LOST_LIMIT of its messages on the bus, or when the commands stop for COMMAND_GAP s or
+more. A missed deadline is the agent's own lateness (its process did not run in time), not
+a MAVLink or bus loss.
 """
 
 from __future__ import annotations
 
 import itertools
+from bisect import bisect_right
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,6 +38,9 @@ RATE_FLOOR = 0.9
 MISSED_LIMIT = 0.05
 LOST_LIMIT = 0.05
 COMMAND_GAP = 0.5
+#: The longest hold of an agent's setpoints a run may have (s): PX4's offboard loss timeout
+#: by default (COM_OF_LOSS_T), and the stall the agent itself reports.
+HOLD_LIMIT = 0.5
 
 
 def vehicle_timing(
@@ -48,13 +57,28 @@ def vehicle_timing(
     window = [s for s in states if start <= s.t <= end]
     if len(window) < 2 or end <= start:
         return None
-    seqs = {seq for t, seq in published if start <= t <= end}
-    sent = max(seqs) - min(seqs) + 1
+    pairs = list(itertools.pairwise(window))
+    restarts = [b.t for a, b in pairs if b.seq < a.seq]
+    holds = [b.t - a.t for a, b in pairs if b.missed > a.missed and b.seq > a.seq]
+    sent = received = 0
+    for life in _lives([(t, seq) for t, seq in published if start <= t <= end], restarts):
+        sent += max(life) - min(life) + 1
+        received += len(life)
     return {
         "steps_per_s": (len(window) - 1) / max(window[-1].t - window[0].t, 1e-9),
         "missed_fraction": _advance([s.missed for s in window]) / ((end - start) * rate),
-        "lost_fraction": (sent - len(seqs)) / sent,
+        "lost_fraction": (sent - received) / sent if sent else 0.0,
+        "hold_max": max(holds, default=0.0),
     }
+
+
+def _lives(published: Sequence[tuple[float, int]], restarts: Sequence[float]) -> list[set[int]]:
+    """The seqs received of each life of an agent: its messages (t, seq) split at the
+    times its restarted lives began (the first state of each, ascending)."""
+    lives: list[set[int]] = [set() for _ in range(len(restarts) + 1)]
+    for t, seq in published:
+        lives[bisect_right(restarts, t)].add(seq)
+    return [life for life in lives if life]
 
 
 def _advance(counts: Sequence[int]) -> int:
@@ -89,7 +113,7 @@ def timing_metrics(
     }
     gap = command_gap_max(commands, start, end)
     worst: dict[str, float | None] = dict.fromkeys(
-        ("steps_per_s_min", "missed_fraction_max", "lost_fraction_max")
+        ("steps_per_s_min", "missed_fraction_max", "lost_fraction_max", "hold_max")
     )
     reasons: list[str] = []
     if per_vehicle:
@@ -97,10 +121,12 @@ def timing_metrics(
         slowest = min(rows, key=lambda r: r[1]["steps_per_s"])
         latest = max(rows, key=lambda r: r[1]["missed_fraction"])
         lossiest = max(rows, key=lambda r: r[1]["lost_fraction"])
+        held = max(rows, key=lambda r: r[1]["hold_max"])
         worst = {
             "steps_per_s_min": slowest[1]["steps_per_s"],
             "missed_fraction_max": latest[1]["missed_fraction"],
             "lost_fraction_max": lossiest[1]["lost_fraction"],
+            "hold_max": held[1]["hold_max"],
         }
         if slowest[1]["steps_per_s"] < RATE_FLOOR * rate:
             reasons.append(
@@ -111,6 +137,11 @@ def timing_metrics(
             reasons.append(
                 f"vehicle {latest[0]}'s agent missed {latest[1]['missed_fraction']:.1%} of "
                 f"its control deadlines (its process did not run in time)"
+            )
+        if held[1]["hold_max"] >= HOLD_LIMIT:
+            reasons.append(
+                f"vehicle {held[0]}'s agent held its setpoints for {held[1]['hold_max']:.2f} s "
+                "(its process did not run in time)"
             )
         if lossiest[1]["lost_fraction"] > LOST_LIMIT:
             reasons.append(

@@ -29,6 +29,7 @@ from rich.table import Table
 from rich.text import Text
 
 from gcs.actions import ACTION_KEYS, ActionPublisher, KeyPrompt, on_key, question
+from gcs.keeping_up import RATE_FLOOR
 from gcs.station import GroundStation, StationSnapshot
 from vehicle_link.bus.schema import VehicleState
 
@@ -129,12 +130,25 @@ def target_panel(snap: StationSnapshot) -> Panel:
     return Panel(grid, title="target", title_align="left")
 
 
+def keeping_up_text(snap: StationSnapshot) -> Text:
+    """The command rate and what is sent, then whether the system keeps up: the rate under
+    RATE_FLOOR of the configured one (the station itself fell behind), and the control
+    steps the agents have missed so far (their `missed`: late loops, not lost messages)."""
+    text = Text(f"{snap.command_rate:.1f} Hz, {snap.commands_sent} sent")
+    if snap.command_rate < RATE_FLOOR * snap.rate:
+        text.append(f" · behind: under {RATE_FLOOR:.0%} of {snap.rate:g} Hz", style="bold red")
+    late = sum(state.missed for state in snap.states)
+    if late:
+        text.append(f" · {late} agent steps late", style="yellow")
+    return text
+
+
 def formation_panel(snap: StationSnapshot) -> Panel:
     grid = Table.grid(padding=(0, 2))
     members = " ".join(str(m) for m in snap.members) or "none"
     grid.add_row("members", f"N = {len(snap.members)} ({members})")
     grid.add_row("centre", f"{_fmt(snap.centre)} m")
-    grid.add_row("commands", f"{snap.command_rate:.1f} Hz, {snap.commands_sent} sent")
+    grid.add_row("commands", keeping_up_text(snap))
     dropped = sum(n for _, n in snap.drops)
     grid.add_row("bus drops", Text(str(dropped), style="red" if dropped else ""))
     for (key, reason), n in sorted(snap.drops, key=lambda d: -d[1])[:DROPS_SHOWN]:

@@ -47,6 +47,7 @@ from vehicle_link.bus.schema import (
     bus_clock,
 )
 from vehicle_link.bus.zenoh_io import Bus
+from vehicle_link.clock import clock
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.guidance import CentreStep, centre_step
 from vehicle_link.laws.staging import held_motion, staged
@@ -75,7 +76,8 @@ class StationSnapshot:
     state of every vehicle heard from, by id; present: ids with a live presence token;
     estimate: the track at the last step (None before the first step); guidance: one of
     GUIDANCE_MODES; search_radius: the search circle's radius now (m), None unless
-    searching; command_rate: Hz over the last RATE_WINDOW commands; drops: bus payloads
+    searching; command_rate: Hz over the last RATE_WINDOW commands, rate: the one the
+    station is configured for (Hz); drops: bus payloads
     dropped, ((key, reason), count) sorted by key; events: the latest status events, oldest
     first."""
 
@@ -93,6 +95,7 @@ class StationSnapshot:
     search_radius: float | None
     commands_sent: int
     command_rate: float
+    rate: float
     drops: tuple[tuple[tuple[str, str], int], ...]
     events: tuple[StatusEvent, ...]
 
@@ -357,6 +360,7 @@ class GroundStation:
             search_radius=radius,
             commands_sent=self.commands_sent,
             command_rate=self.command_rate(),
+            rate=self.config.rate,
             drops=tuple(sorted(self.bus.drops.items())),
             events=tuple(self.events),
         )
@@ -375,7 +379,7 @@ class GroundStation:
             self._wake.clear()
             self.step()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), period)
+                await clock().wait_for(self._wake.wait(), period)
 
 
 def _vec3(x: np.ndarray) -> tuple[float, float, float]:

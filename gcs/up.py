@@ -37,6 +37,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import signal
 import sys
 import time
@@ -74,9 +75,10 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import LAYOUTS
+from vehicle_link.clock import Clock, clock, use_clock
 from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
 from vehicle_link.laws.checks import require_nonnegative
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.loopback import free_port, free_port_block
 from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
@@ -119,6 +121,7 @@ class UpOptions:
     join_timeout: float | None = None
     keys: Path | None = None
     vehicles: str = "emulator"
+    speedup: float = 1.0
 
     def __post_init__(self) -> None:
         if self.duration is not None and not self.duration > 0:
@@ -130,6 +133,10 @@ class UpOptions:
             raise ValueError(f"vehicles: one of {', '.join(VEHICLES)}, got {self.vehicles!r}")
         if self.vehicles != "emulator" and self.keys is not None:
             raise ValueError("keys: signing is for emulated vehicles (SITL links are unsigned)")
+        if not (math.isfinite(self.speedup) and self.speedup > 0):
+            raise ValueError(f"speedup: must be a finite number > 0, got {self.speedup}")
+        if self.speedup != 1.0 and self.vehicles != "emulator":
+            raise ValueError("speedup: flies emulated vehicles only (a SITL runs at its own rate)")
         if self.join_timeout is not None and not self.join_timeout > 0:
             raise ValueError(f"join-timeout: must be > 0 s, got {self.join_timeout}")
         if self.keys is not None:  # every key the children will read, before any starts
@@ -190,16 +197,20 @@ def child_commands(
                 "--truth-log", str(folder / TRUTH_LOG), "--targets-wait-signal",
             ],
         }  # fmt: skip
+    timing: list[str] = []
+    if options.speedup != 1.0:  # one clock for every process (vehicle_link.clock)
+        timing = ["--speedup", repr(options.speedup), "--clock-epoch", repr(clock().epoch)]
+        vehicles["emulator"] += timing
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",
-            "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys,
+            "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys, *timing,
         ],
         **vehicles,
         "agents": [
             "agent", "--all", "--mission", mission, "--layout", autopilot,
             "--base-port", str(base_port), "--zenoh-connect", endpoint,
-            "--tlog-dir", str(folder / TLOG_DIR), *keys,
+            "--tlog-dir", str(folder / TLOG_DIR), *keys, *timing,
         ],
     }  # fmt: skip
 
@@ -322,13 +333,13 @@ async def fly(options: UpOptions, folder: Path) -> float:
     flight = Flight(scenario=scenario)
     progress = LazyProgress(duration, f"up {scenario.name}", unit="s flown")
     try:
-        await supervisor.start("gcs", commands["gcs"])
-        await _wait_listening(endpoint, supervisor)
+        await supervisor.start("gcs", commands["gcs"])  # the vehicles start alongside it,
+        vehicles = [name for name in commands if name not in ("gcs", "agents")]
+        started_vehicles = [await supervisor.start(name, commands[name]) for name in vehicles]
+        truth_writer = started_vehicles[-1]  # the emulator, or the SITL's camera
+        await _wait_listening(endpoint, supervisor)  # the agents once it listens (their bus
         async with Bus(BusConfig(mode="client", connect=(endpoint,), security=security)) as bus:
-            vehicles = [name for name in commands if name not in ("gcs", "agents")]
-            started_vehicles = [await supervisor.start(name, commands[name]) for name in vehicles]
-            truth_writer = started_vehicles[-1]  # the emulator, or the SITL's camera
-            await supervisor.start("agents", commands["agents"])
+            await supervisor.start("agents", commands["agents"])  # client fails without it)
             commanded, formed, started, finished = (asyncio.Event() for _ in range(4))
 
             async def follow() -> None:
@@ -397,6 +408,8 @@ def flight_folder(options: UpOptions) -> Path:
 def up(options: UpOptions) -> tuple[dict[str, Any], Path]:
     """Fly the scenario; its metrics and the flight folder (metrics.json, figure.png,
     trajectories.npz written there)."""
+    if options.speedup != 1.0:
+        use_clock(Clock(options.speedup, time.time()))
     folder = flight_folder(options)
     started = time.perf_counter()
     duration = asyncio.run(fly(options, folder))

@@ -45,6 +45,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="s allowed to take off and join (default 90; 240 on SITL, whose EKF needs GPS first)",
     )
     p.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="run the whole system K times faster than real time (emulated vehicles; default "
+        "1): every process's clock, rate and timeout",
+    )
+    p.add_argument(
         "--allow-degraded",
         action="store_true",
         help="exit 0 even when the run fell behind its clock (metrics.json `degraded`)",
@@ -69,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
             join_timeout=args.join_timeout,
             keys=args.keys,
             vehicles=args.vehicles,
+            speedup=args.speedup,
         )
     except ValueError as exc:
         raise ScenarioError(f"--{exc}") from None

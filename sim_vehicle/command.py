@@ -9,10 +9,12 @@ import signal
 import sys
 from pathlib import Path
 
-from sim_vehicle.emulator import DEFAULT_BASE_PORT, Emulator, EmulatorConfig
+from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.vehicle import VehicleOptions
+from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
 from vehicle_link.command import add_keys_arguments, signing_keys
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 
 
@@ -29,11 +31,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--base-port",
         type=int,
-        help=f"first port (default {DEFAULT_BASE_PORT['ardupilot']} TCP, vehicle i at +10 i, "
-        f"or {DEFAULT_BASE_PORT['px4']} UDP for px4, vehicle i at +i)",
+        help=f"first port (default {LAYOUTS['ardupilot'].base_port} TCP, vehicle i at "
+        f"+{LAYOUTS['ardupilot'].stride} i, or {LAYOUTS['px4'].base_port} UDP for px4, "
+        f"vehicle i at +{LAYOUTS['px4'].stride} i)",
     )
     p.add_argument("--bind", default="127.0.0.1", help="local address (default 127.0.0.1)")
-    p.add_argument("--speedup", type=float, default=1.0, help="simulated clock rate (default 1)")
+    p.add_argument(
+        "--speedup", type=float, default=1.0,
+        help="simulated clock rate (default 1); with --clock-epoch the bus clock's too",
+    )  # fmt: skip
+    add_clock_arguments(p, speedup=False)
     p.add_argument("--ready-delay", type=float, default=3.0, help="s until arming is possible")
     p.add_argument(
         "--refuse-message-interval",
@@ -160,6 +167,11 @@ async def _main(config: EmulatorConfig, record: str | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    if args.clock_epoch is not None:  # a sped-up run's process (vehicle_link.clock)
+        try:
+            use_clock(clock_of(args))
+        except ValueError as exc:
+            raise ScenarioError(f"--{exc}") from None
     try:
         asyncio.run(_main(config, args.record))
     except OSError as exc:

@@ -24,9 +24,9 @@ from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
 from sim_vehicle.world import CameraConfig, World
 from vehicle_link.laws.checks import require_nonnegative
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
 
-DEFAULT_BASE_PORT = {"ardupilot": 5760, "px4": 14540}
 DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
 #: Spacing (m) of the default parking grid, 10 vehicles per row.
 GRID_SPACING = 5.0
@@ -96,11 +96,11 @@ class EmulatorConfig:
 
     def ports(self, i: int) -> tuple[int, int | None]:
         """Vehicle i's local port (0: ephemeral) and, for PX4, the remote (agent) port."""
-        c = self.port
+        c, layout = self.port, LAYOUTS[self.flavour]
         if self.flavour == "ardupilot":
-            return (c + 10 * i if c else 0), None
+            return (layout.port(i, c) if c else 0), None
         local = c + 40 if self.px4_local_base is None else self.px4_local_base
-        return (local + i if local else 0), c + i
+        return (layout.port(i, local) if local else 0), layout.port(i, c)
 
     def key_of(self, i: int) -> bytes | None:
         """The signing key of vehicle i (0-based; None: unsigned)."""
@@ -108,7 +108,7 @@ class EmulatorConfig:
 
     @property
     def port(self) -> int:
-        return DEFAULT_BASE_PORT[self.flavour] if self.base_port is None else self.base_port
+        return LAYOUTS[self.flavour].base_port if self.base_port is None else self.base_port
 
 
 def parking(config: EmulatorConfig) -> tuple[Origin, np.ndarray, float, VehicleModel]:

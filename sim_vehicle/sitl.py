@@ -31,8 +31,8 @@ from types import TracebackType
 from typing import NamedTuple, Self
 
 from sim_vehicle.emulator import EmulatorConfig, parking
-from vehicle_link.command import LAYOUTS
 from vehicle_link.frames import enu_to_geodetic
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mavlink_io import LinkConfig
 from vehicle_link.mission.profiles import FITTED
 from vehicle_link.mission.schema import Scenario

@@ -31,7 +31,7 @@ from gcs import cli
 from tests.netns import Host
 from tests.netutil import free_port, free_port_block
 from tests.procs import Child, Group, swarm
-from vehicle_link.command import LAYOUTS
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -111,6 +111,13 @@ def test_bad_option_is_exit_2(tmp_path: Path) -> None:
         (["emulate", "--seed", "-1"], "--seed: must be a finite number >= 0"),
         (["sim", "paper-1", "--seed", "-1"], "--seed: must be a finite number >= 0"),
         (["up", "paper-1", "--seed", "-1"], "--seed: must be a finite number >= 0"),
+        (["up", "paper-1", "--speedup", "0"], "--speedup: must be a finite number > 0, got 0"),
+        (["up", "paper-1", "--speedup", "2", "--vehicles", "px4-sitl"],
+         "--speedup: flies emulated vehicles only"),
+        (["gcs", "--mission", "paper-1", "--speedup", "nan"],
+         "--speedup: must be a finite number > 0, got nan"),
+        (["agent", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1", "--speedup", "2",
+          "--clock-epoch", "-5"], "--clock-epoch: must be a UTC time >= 0 s, got -5"),
     ],
 )  # fmt: skip
 def test_bad_options_of_emulate_response_sim_and_up_are_one_line(

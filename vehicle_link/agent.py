@@ -27,7 +27,6 @@ import asyncio
 import contextlib
 import logging
 import math
-import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -53,6 +52,7 @@ from vehicle_link.bus.schema import (
     decode,
 )
 from vehicle_link.bus.zenoh_io import Bus
+from vehicle_link.clock import clock
 from vehicle_link.control import (
     ControlParams,
     OwnState,
@@ -394,7 +394,7 @@ class Agent:
             return
         severity = mavlink.enums["MAV_SEVERITY"].get(msg.severity)
         name = severity.name.removeprefix("MAV_SEVERITY_") if severity else str(msg.severity)
-        now = time.monotonic()
+        now = clock().monotonic()
         repeat = any(t > now - TEXT_REPEAT and said == text for t, said in self._texts)
         self._texts.append((now, text))
         if not repeat:
@@ -436,19 +436,19 @@ class Agent:
         s the first time (then TimeoutError with the reason), without end after a link loss
         (a restarting autopilot); None if stopped."""
         link, url = MavlinkLink(self.config.link), self.config.link.url
-        give_up = time.monotonic() + self.config.connect_timeout if self._link is None else None
+        give_up = clock().monotonic() + self.config.connect_timeout if self._link is None else None
         while not stop.is_set():
             try:
                 await link.open()
             except OSError as exc:
                 reason = exc.strerror or str(exc)
-                if give_up is not None and time.monotonic() >= give_up:
+                if give_up is not None and clock().monotonic() >= give_up:
                     wait = f"{self.config.connect_timeout:g} s"
                     raise TimeoutError(f"no autopilot on {url} in {wait}: {reason}") from None
                 if self.status != "link-lost":
                     self._set_status("connecting", f"{url}: {reason}")
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), RECONNECT_DELAY)
+                    await clock().wait_for(stop.wait(), RECONNECT_DELAY)
                 continue
             link.subscribe("GLOBAL_POSITION_INT", self._on_position)
             link.subscribe("CAMERA_TRACKING_GEO_STATUS", self._on_camera)
@@ -497,12 +497,12 @@ class Agent:
         kind, wanted = "GLOBAL_POSITION_INT", self._position_rate()
         watch = RateWatch(wanted)
         while True:
-            await asyncio.sleep(watch.window)
+            await clock().sleep(watch.window)
             autopilot = self._autopilot
             if autopilot is None:  # not taken over (yet): its streams not asked for
                 watch.restart()
                 continue
-            verdict = watch.measure(time.monotonic(), link.received[kind])
+            verdict = watch.measure(clock().monotonic(), link.received[kind])
             if verdict is None:
                 continue
             rate = f"{kind} at {watch.rate:.1f} Hz, wanted {wanted:g}"
@@ -512,7 +512,7 @@ class Agent:
             if verdict is Verdict.FELL:
                 self._event(self.status, f"{rate}: asked again")
             await autopilot.request_streams(self._streams(autopilot))
-            watch.restart(time.monotonic(), link.received[kind])
+            watch.restart(clock().monotonic(), link.received[kind])
 
     async def _session(self, link: MavlinkLink, heartbeat: Message, stop: asyncio.Event) -> bool:
         """Fly over a link from a heartbeat until stop (False) or until the heartbeat is lost
@@ -573,11 +573,11 @@ class Agent:
             self._event("flying", f"vehicle back, {state}: resuming")
             result = MAV_RESULT_ACCEPTED
             if not autopilot.in_offboard(heartbeat):
-                await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+                await clock().wait_for(self._prestreamed.wait(), self.config.connect_timeout)
                 result = await autopilot.enter_offboard()
                 self._event(self.status, f"back into setpoint flight: {result_name(result)}")
             if result == MAV_RESULT_ACCEPTED:
-                self._obeyed_since = time.monotonic()
+                self._obeyed_since = clock().monotonic()
         else:
             self._event("landing", f"vehicle back, {state}: the autopilot goes on landing")
         return plan
@@ -586,14 +586,14 @@ class Agent:
         """Arm, then the autopilot's own way into setpoint flight, while setpoints stream.
         Returns the first refusing MAV_RESULT (back on the ground) or MAV_RESULT_ACCEPTED."""
         self.phase, self._auto_launch, self._obeyed_since = Phase.LAUNCHING, False, None
-        started = time.monotonic()
+        started = clock().monotonic()
         self._set_status("taking-off", f"{why}: arming")
         result = await autopilot.arm_when_ready(self.config.arm_timeout)
         stage = "arming"
         if result == MAV_RESULT_ACCEPTED:
             stage = "launch"
             if autopilot.idle_stream:
-                await asyncio.wait_for(self._prestreamed.wait(), self.config.connect_timeout)
+                await clock().wait_for(self._prestreamed.wait(), self.config.connect_timeout)
             for _ in range(LAUNCH_ATTEMPTS):
                 result = await autopilot.launch(self.config.takeoff_altitude)
                 if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
@@ -605,7 +605,7 @@ class Agent:
             self._event("ready", f"{why}: {stage} refused, {reason}")
             return result
         self.phase, self._launched = Phase.FLYING, self.clock()
-        self._obeyed_since = time.monotonic()
+        self._obeyed_since = clock().monotonic()
         self._event(self.status, f"{why}: launched, {result_name(result)}")
         return result
 
@@ -733,8 +733,8 @@ class Agent:
         autopilot.send_velocity(v, a, at)
         self.setpoints_sent += 1
         if self._streaming_since is None:
-            self._streaming_since = time.monotonic()
-        if time.monotonic() - self._streaming_since >= autopilot.prestream:
+            self._streaming_since = clock().monotonic()
+        if clock().monotonic() - self._streaming_since >= autopilot.prestream:
             self._prestreamed.set()
         self._publish_state(autopilot, link)
 
@@ -806,16 +806,16 @@ class Agent:
         one step per period plus one per command. The deadlines passed by a late step are
         counted in `drops` as late setpoints; a step STALL s or more after the one before
         is reported (`_stalled`). Looks at the drop counters now and then."""
-        clock = asyncio.get_running_loop().time
+        now_s = clock().monotonic
         period = 1.0 / self.config.rate
-        due = began = clock()
+        due = began = now_s()
         while not stop.is_set():
-            if (gap := clock() - began) >= STALL:
+            if (gap := now_s() - began) >= STALL:
                 await self._stalled(gap)
             self._wake.clear()
-            began = clock()
+            began = now_s()
             await self.step()
-            now = clock()
+            now = now_s()
             late = now - due
             if 0.0 <= late < period:
                 due += period
@@ -826,7 +826,7 @@ class Agent:
             self._drop_log.tick(now)
             feed.drop_log.tick(now)
             with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout_at(due):
+                async with clock().timeout(due - now_s()):
                     await self._wake.wait()
 
     async def _stalled(self, gap: float) -> None:
@@ -877,7 +877,7 @@ class Agent:
         its token is asked for again after PREVIOUS_AGENT_LEAVES s."""
         if not await self.bus.alive(presence):
             return
-        await asyncio.sleep(PREVIOUS_AGENT_LEAVES)
+        await clock().sleep(PREVIOUS_AGENT_LEAVES)
         if await self.bus.alive(presence):
             vid = self.config.vehicle_id
             raise RuntimeError(

@@ -7,9 +7,7 @@ MAV_FRAME_LOCAL_NED (velocity, optionally acceleration), converted here.
 
 from __future__ import annotations
 
-import asyncio
 import math
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -18,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_link.clock import clock
 from vehicle_link.frames import ned_of
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, RESULT_TIMEOUT, MavlinkLink, Message
 
@@ -145,12 +144,12 @@ class Autopilot(ABC):
     async def arm_when_ready(self, timeout: float) -> int:
         """`prepare_arming`, then arm, retrying both while the autopilot refuses because its
         estimate is not ready (retries are paced by its SYS_STATUS); the last MAV_RESULT."""
-        deadline = asyncio.get_running_loop().time() + timeout
+        deadline = clock().monotonic() + timeout
         while True:
             result = await self.prepare_arming()
             if result == MAV_RESULT_ACCEPTED:
                 result = await self.arm()
-            if result == MAV_RESULT_ACCEPTED or asyncio.get_running_loop().time() > deadline:
+            if result == MAV_RESULT_ACCEPTED or clock().monotonic() > deadline:
                 return result
             await self.link.wait_message("SYS_STATUS", 2.0)
 
@@ -294,9 +293,9 @@ class ArduPilot(Autopilot):
         """Until the vehicle reports `height` m above home (GLOBAL_POSITION_INT relative_alt);
         RESULT_NO_CLIMB if it is disarmed first, or still on the ground (below AIRBORNE_HEIGHT m)
         after `timeout` s (a slow climb in the air is left to the setpoints)."""
-        deadline = asyncio.get_running_loop().time() + timeout
-        since, position = time.monotonic(), None
-        while (left := deadline - asyncio.get_running_loop().time()) > 0:
+        deadline = clock().monotonic() + timeout
+        since, position = clock().monotonic(), None
+        while (left := deadline - clock().monotonic()) > 0:
             fresh = await self.link.wait_message("GLOBAL_POSITION_INT", min(left, 1.0))
             position = fresh or position
             heard = self.link.last_heartbeat

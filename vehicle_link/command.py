@@ -22,22 +22,19 @@ from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
 from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
 from vehicle_link.keys import fleet_keys, vehicle_identity
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mavlink_io import LinkConfig, read_key_file
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
 
+
 #: The SITL layouts `swarm emulate` reproduces: vehicle i's connection string.
-LAYOUTS = {
-    "ardupilot": ("tcp:127.0.0.1:{port}", 5760, 10),
-    "px4": ("udpin:127.0.0.1:{port}", 14540, 1),
-}
-
-
 def add_layout_arguments(p: argparse.ArgumentParser, when: str) -> None:
     """--layout, --base-port, --first, --count: the mission's vehicles on a SITL layout;
     `when` says when they apply (e.g. "with --all")."""
@@ -113,6 +110,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--autopilot", choices=("auto", *sorted(Autopilot.registry)), default="auto")
     add_layout_arguments(p, "with --all")
     add_bus_arguments(p)
+    add_clock_arguments(p)
     p.add_argument(
         "--rate",
         type=float,
@@ -274,6 +272,7 @@ def _leaves(group: BaseExceptionGroup[Exception]) -> list[Exception]:
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     try:
+        use_clock(clock_of(args))
         agents = agents_of(args, scenario)
     except (ValueError, OSError) as exc:
         raise ScenarioError(f"--{exc}") from None

@@ -35,6 +35,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_link.clock import clock
 from vehicle_link.signing import SignatureCheck, frame_timestamp
 
 Message = Any  # pymavlink messages are untyped
@@ -288,7 +289,7 @@ class MavlinkLink:
                 self.target_system = msg.get_srcSystem()
             if msg.get_srcSystem() == self.target_system:
                 self.heartbeat = msg
-                self.last_heartbeat = time.monotonic()
+                self.last_heartbeat = clock().monotonic()
         if self.target_system is not None and msg.get_srcSystem() != self.target_system:
             self.received["other-system"] += 1
             return
@@ -336,9 +337,9 @@ class MavlinkLink:
 
     def _write(self) -> None:
         """The one writer: queued messages, and a HEARTBEAT every HEARTBEAT_PERIOD s."""
-        next_heartbeat = time.monotonic()
+        next_heartbeat = clock().monotonic()
         while not self._stop.is_set():
-            now = time.monotonic()
+            now = clock().monotonic()
             if now >= next_heartbeat:
                 next_heartbeat = now + HEARTBEAT_PERIOD
                 msg = self._heartbeat()
@@ -360,7 +361,7 @@ class MavlinkLink:
         """Seconds since the autopilot's last heartbeat (inf before the first)."""
         if self.last_heartbeat is None:
             return float("inf")
-        return time.monotonic() - self.last_heartbeat
+        return clock().monotonic() - self.last_heartbeat
 
     async def wait_message(
         self, kind: str, timeout: float, predicate: Callable[[Message], bool] = lambda m: True
@@ -382,7 +383,7 @@ class MavlinkLink:
         self, waiter: tuple[str, Callable[[Message], bool], asyncio.Future[Message]], timeout: float
     ) -> Message | None:
         try:
-            return await asyncio.wait_for(waiter[2], timeout)
+            return await clock().wait_for(waiter[2], timeout)
         except TimeoutError:
             return None
         finally:

@@ -26,8 +26,8 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, M, StatusEvent, bus_clock
 from vehicle_link.bus.schema import Message as BusMessage  # not a MAVLink one
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import LAYOUTS
 from vehicle_link.control import ControlParams
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mavlink_io import LinkConfig, Message
 from vehicle_link.mission.schema import Scenario
 

@@ -27,7 +27,6 @@ from vehicle_link import doctor
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import VehicleState, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import LAYOUTS
 from vehicle_link.doctor import (
     BUS,
     BusProbe,
@@ -40,6 +39,7 @@ from vehicle_link.doctor import (
     vehicle_checks,
 )
 from vehicle_link.doctor_command import Target, diagnose, needs_of
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig
 from vehicle_link.mission.loader import (
     load_scenario,

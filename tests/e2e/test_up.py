@@ -96,9 +96,10 @@ def _recomputed(folder: Path) -> dict[str, float | None]:
 
 
 def test_up_flies_records_and_replays(tmp_path: Path) -> None:
-    result = _run(
-        "up", "paper-1", "--duration", "25", "--out", str(tmp_path), "--allow-degraded", timeout=200
-    )
+    result = _run(  # at twice real time: the flight's numbers are the point, not its pace
+        "up", "paper-1", "--duration", "25", "--speedup", "2", "--out", str(tmp_path),
+        "--allow-degraded", timeout=200,
+    )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads(result.stdout)
     assert SIM_KEYS | {"target_rmse"} <= set(metrics)

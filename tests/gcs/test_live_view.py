@@ -52,6 +52,7 @@ def _snapshot(**kw: object) -> StationSnapshot:
         "search_radius": None,
         "commands_sent": 1234,
         "command_rate": 10.04,
+        "rate": 10.0,
         "drops": ((("swarm/paper-1/vehicle/9/state", "not msgpack"), 3),),
         "events": tuple(
             StatusEvent(id=1, t=T - 10 + i, seq=i + 1, status="flying", detail=f"event {i}")
@@ -87,6 +88,17 @@ def test_view_shows_vehicles_target_formation_and_events() -> None:
     assert re.search(r"bus drops +3 ", text) and "not msgpack" in text
     assert "event 9" in text and "event 2" in text and "event 1 " not in text  # the last 8
     assert "t arm-takeoff" in text and "l land" in text
+
+
+def test_view_says_when_the_system_falls_behind() -> None:
+    """A command rate under 90 % of the configured one, and agents' late control steps."""
+    assert "behind" not in _text(_snapshot()) and "late" not in _text(_snapshot())
+    late = (
+        _state(1, (12.5, 0.0, 10.0), 0.2, missed=40),
+        _state(2, (0.0, 2.0, 10.0), 0.1, missed=2),
+    )
+    text = _text(_snapshot(command_rate=4.4, states=late))
+    assert "4.4 Hz, 1234 sent · behind: under 90% of 10 Hz · 42 agent steps" in text
 
 
 def test_view_without_estimate_and_while_searching() -> None:

@@ -16,7 +16,7 @@ import pytest
 from tests.netns import Host
 from tests.procs import processes, swarm
 from tests.sitl.support import free_px4_offset, sitl_binaries, sitl_host, swarm_sitl
-from vehicle_link.command import LAYOUTS
+from vehicle_link.layouts import LAYOUTS
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 MISSION = "paper-1"

@@ -19,8 +19,8 @@ from sim_vehicle.sitl import (
     plan,
     prepare,
 )
-from vehicle_link.command import LAYOUTS
 from vehicle_link.frames import enu_to_geodetic
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import load_scenario
 
 SCENARIO = load_scenario("paper-1")

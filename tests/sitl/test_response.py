@@ -20,7 +20,7 @@ from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.sitl import SITL_MISSION, mission_params
 from tests.procs import swarm
 from tests.sitl.support import run_in, sitl_host, swarm_sitl
-from vehicle_link.command import LAYOUTS
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import scenario_source, with_defaults
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]

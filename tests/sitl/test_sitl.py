@@ -33,8 +33,8 @@ from sim_vehicle.sitl import (
 from tests.netns import Host
 from tests.procs import Child, processes
 from tests.sitl.support import free_px4_offset, sitl_binaries, sitl_host, swarm_sitl
-from vehicle_link.command import LAYOUTS
 from vehicle_link.frames import enu_to_geodetic
+from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.processes import ChildFailedError
 

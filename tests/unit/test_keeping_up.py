@@ -118,3 +118,30 @@ def test_a_restarted_agent_counts_its_misses_again_from_zero() -> None:
     restarted = [*before, *(replace(st, t=st.t + shift) for st in after)]
     timing = vehicle_timing(restarted, [(st.t, st.seq) for st in before], 0.0, 2 * SPAN, RATE)
     assert timing is not None and timing["missed_fraction"] == pytest.approx(0.2, rel=0.02)
+
+
+def test_a_restarted_agent_counts_its_losses_per_life() -> None:
+    """Its seq starts again from 1: the second life's messages must not fill the first
+    one's gaps (one in ten of the first life's lost, none of the second's: 5 %)."""
+    before, after = _states(1, lose=10), _states(1)
+    shift = SPAN + 1.0 / RATE
+    restarted = [*before, *(replace(st, t=st.t + shift) for st in after)]
+    sent = [(st.t, st.seq) for st in restarted]
+    timing = vehicle_timing(restarted, sent, 0.0, 2 * SPAN + 1.0, RATE)
+    assert timing is not None and timing["lost_fraction"] == pytest.approx(0.05, abs=0.002)
+
+
+def test_a_hold_of_the_process_is_told_from_a_loss_on_the_bus() -> None:
+    """0.6 s between two states: a hold when the agent's missed deadlines advanced across it
+    (its loop did not run), a bus loss when they did not."""
+    trail = _states(1)
+    gap = [st for st in trail if not 10.0 < st.t < 10.6]
+    held = [replace(st, missed=30) if st.t >= 10.6 else st for st in gap]
+    timing = _timing({1: held}, _commands())
+    assert timing["hold_max"] == pytest.approx(0.6)
+    assert timing["degraded"] == [
+        "vehicle 1's agent held its setpoints for 0.60 s (its process did not run in time)"
+    ]
+    sent = [(st.t, st.seq) for st in trail]  # published, not received
+    lost = timing_metrics({1: gap}, {1: sent}, _commands(), 0.0, SPAN, RATE)
+    assert lost["hold_max"] == 0.0

@@ -19,13 +19,13 @@ schema validation of `decode` costs more than the codec itself (about 80 µs a s
 from __future__ import annotations
 
 import math
-import time
 import typing
 from dataclasses import dataclass, fields
 from typing import Any, Final, TypeVar
 
 import msgpack
 
+from vehicle_link.clock import clock
 from vehicle_link.records import RecordError, build_record
 
 SCHEMA_VERSION: Final = 1
@@ -65,8 +65,8 @@ Box = tuple[float, float, float, float, float, float]
 
 
 def bus_clock() -> float:
-    """The bus clock: UTC seconds (every `t` on the bus)."""
-    return time.time()
+    """The bus clock: UTC seconds (every `t` on the bus), the process's clock's."""
+    return clock().now()
 
 
 class BusDecodeError(ValueError):
