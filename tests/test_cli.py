@@ -139,7 +139,7 @@ def test_the_agent_and_the_ground_station_never_assume_a_mission(argv: list[str]
     assert "the following arguments are required: --mission" in result.stderr
 
 
-def test_a_bus_endpoint_that_does_not_open_is_one_line() -> None:
+def test_a_bus_endpoint_that_does_not_open_is_one_line(tmp_path: Path) -> None:
     def station(endpoint: str) -> subprocess.CompletedProcess[str]:
         return _swarm("gcs", "--mission", "paper-1", "--headless", "--zenoh-listen", endpoint)
 
@@ -147,15 +147,25 @@ def test_a_bus_endpoint_that_does_not_open_is_one_line() -> None:
     with socket.create_server(("127.0.0.1", port)):  # busy
         busy = station(f"tcp/127.0.0.1:{port}")
     invalid = station("tcp/127.0.0.1:99999")
+    soon = tmp_path / "zenoh.json5"  # a client that waits 1 s for its endpoint, not 30
+    soon.write_text('{"mode": "client", "connect": {"timeout_ms": 1000}}', encoding="utf-8")
+    nobody = _swarm(
+        "agent", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1",
+        "--zenoh-connect", f"tcp/127.0.0.1:{free_port()}", "--zenoh-config", str(soon),
+    )  # fmt: skip
     for result, says in (
         (busy, f"--zenoh-listen: tcp/127.0.0.1:{port}: "),
         (invalid, "--zenoh-listen: tcp/127.0.0.1:99999: invalid port value"),
+        (nobody, "--zenoh-connect: tcp/127.0.0.1:"),
     ):
         assert result.returncode == 2, result.stderr
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(f"swarm: error: {says}"), result.stderr
         assert ".rs:" not in lines[0]  # no source location of Zenoh's own
     assert "Address already in use" in busy.stderr
+    assert "nothing answered there (is the ground station or router listening on it?)" in (
+        nobody.stderr
+    )
 
 
 def test_version() -> None:

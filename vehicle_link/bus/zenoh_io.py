@@ -70,6 +70,8 @@ def _open_failure(config: BusConfig, error: zenoh.ZError) -> str:
     if config.listen and ("listener" in reason or "port" in reason):
         return f"--zenoh-listen: {' '.join(config.listen)}: {reason}"
     if config.connect:
+        if reason.startswith("Unable to connect"):  # no session answered there in time
+            reason = "nothing answered there (is the ground station or router listening on it?)"
         return f"--zenoh-connect: {' '.join(config.connect)}: {reason}"
     return f"zenoh: the bus session did not open: {reason}"
 
