@@ -11,16 +11,19 @@ their times. Over the metrics window [start, end] (bus UTC s):
 - lost_fraction: messages the agent published (its seq advanced) but the ground station
   never received, over those published, counted per life of the agent (a restarted agent
   numbers from 1 again: its states' seq falls);
+- mavlink_lost_fraction (per vehicle): the messages its agent's MAVLink link missed, by
+  the gaps in the senders' sequence numbers (`mavlink_lost`), over those sent (missed and
+  `mavlink_received`), advanced over the window, across reconnections;
 - hold_max (per vehicle): the longest time between two of its states across which its
   `missed` advanced, i.e. its loop held the setpoints because its process did not run (a
   gap without missed deadlines is a bus loss, counted in lost_fraction);
 - command_gap_max: the longest time between two formation commands (s).
 
 A run is degraded when any vehicle steps under RATE_FLOOR of the setpoint rate, misses
-over MISSED_LIMIT of its deadlines, holds its setpoints HOLD_LIMIT s or more or loses over
-LOST_LIMIT of its messages on the bus, or when the commands stop for COMMAND_GAP s or
-more. A missed deadline is the agent's own lateness (its process did not run in time), not
-a MAVLink or bus loss.
+over MISSED_LIMIT of its deadlines, holds its setpoints HOLD_LIMIT s or more, or loses over
+LOST_LIMIT of its messages on the bus or of its autopilot's on MAVLink; or when the
+commands stop for COMMAND_GAP s or more. A missed deadline is the agent's own lateness (its
+process did not run in time), not a MAVLink or bus loss.
 """
 
 from __future__ import annotations
@@ -69,7 +72,16 @@ def vehicle_timing(
         "missed_fraction": _advance([s.missed for s in window]) / ((end - start) * rate),
         "lost_fraction": (sent - received) / sent if sent else 0.0,
         "hold_max": max(holds, default=0.0),
+        "mavlink_lost_fraction": _share(
+            _advance([s.mavlink_lost for s in window]),
+            _advance([s.mavlink_received for s in window]),
+        ),
     }
+
+
+def _share(lost: int, received: int) -> float:
+    """lost over lost + received (0 when nothing was sent)."""
+    return lost / (lost + received) if lost + received else 0.0
 
 
 def _lives(published: Sequence[tuple[float, int]], restarts: Sequence[float]) -> list[set[int]]:
@@ -113,7 +125,13 @@ def timing_metrics(
     }
     gap = command_gap_max(commands, start, end)
     worst: dict[str, float | None] = dict.fromkeys(
-        ("steps_per_s_min", "missed_fraction_max", "lost_fraction_max", "hold_max")
+        (
+            "steps_per_s_min",
+            "missed_fraction_max",
+            "lost_fraction_max",
+            "hold_max",
+            "mavlink_lost_fraction_max",
+        )
     )
     reasons: list[str] = []
     if per_vehicle:
@@ -122,11 +140,13 @@ def timing_metrics(
         latest = max(rows, key=lambda r: r[1]["missed_fraction"])
         lossiest = max(rows, key=lambda r: r[1]["lost_fraction"])
         held = max(rows, key=lambda r: r[1]["hold_max"])
+        unheard = max(rows, key=lambda r: r[1]["mavlink_lost_fraction"])
         worst = {
             "steps_per_s_min": slowest[1]["steps_per_s"],
             "missed_fraction_max": latest[1]["missed_fraction"],
             "lost_fraction_max": lossiest[1]["lost_fraction"],
             "hold_max": held[1]["hold_max"],
+            "mavlink_lost_fraction_max": unheard[1]["mavlink_lost_fraction"],
         }
         if slowest[1]["steps_per_s"] < RATE_FLOOR * rate:
             reasons.append(
@@ -147,6 +167,11 @@ def timing_metrics(
             reasons.append(
                 f"{lossiest[1]['lost_fraction']:.1%} of vehicle {lossiest[0]}'s messages "
                 "were lost on the bus"
+            )
+        if unheard[1]["mavlink_lost_fraction"] > LOST_LIMIT:
+            reasons.append(
+                f"{unheard[1]['mavlink_lost_fraction']:.1%} of the MAVLink messages to vehicle "
+                f"{unheard[0]}'s agent were lost on its link"
             )
     if gap >= COMMAND_GAP:
         reasons.append(f"no formation command for {gap:.2f} s")

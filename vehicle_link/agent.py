@@ -408,6 +408,7 @@ class Agent:
     def _publish_state(self, autopilot: Autopilot, link: MavlinkLink) -> None:
         if self.own is None or link.heartbeat is None:
             return
+        lost, received = link.sequence_counts()
         battery = link.last.get("SYS_STATUS")
         remaining = (
             None
@@ -426,6 +427,8 @@ class Agent:
             status=self.status,
             battery=remaining,
             missed=self.drops[(SETPOINT, "late")],
+            mavlink_lost=lost,
+            mavlink_received=received,
         )
         self.neighbours[state.id] = state  # the process's own agents see it at once
         self.bus.publish(keys.vehicle(self.config.mission, self.config.vehicle_id, "state"), state)

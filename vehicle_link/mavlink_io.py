@@ -357,6 +357,13 @@ class MavlinkLink:
             if tlog is not None:
                 tlog.write(msg)
 
+    def sequence_counts(self) -> tuple[int, int]:
+        """(lost, received): the messages this connection missed, by the gaps in each
+        sender's MAVLink sequence numbers, and those it received (pymavlink's counts; a new
+        connection counts from 0)."""
+        conn = self._conn
+        return (0, 0) if conn is None else (int(conn.mav_loss), int(conn.mav_count))
+
     def heartbeat_age(self) -> float:
         """Seconds since the autopilot's last heartbeat (inf before the first)."""
         if self.last_heartbeat is None:

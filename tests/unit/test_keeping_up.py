@@ -145,3 +145,22 @@ def test_a_hold_of_the_process_is_told_from_a_loss_on_the_bus() -> None:
     sent = [(st.t, st.seq) for st in trail]  # published, not received
     lost = timing_metrics({1: gap}, {1: sent}, _commands(), 0.0, SPAN, RATE)
     assert lost["hold_max"] == 0.0
+
+
+def test_mavlink_losses_on_an_agents_link_degrade_the_run() -> None:
+    """Its states count the link's sequence gaps: 10 % lost over the window, across a
+    reconnection (the counts start again from 0)."""
+    trail = _states(1)
+    half = len(trail) // 2
+    counted = [
+        replace(st, mavlink_lost=(k % half) // 9, mavlink_received=k % half)
+        for k, st in enumerate(trail)
+    ]
+    timing = _timing({1: counted}, _commands())
+    assert timing["mavlink_lost_fraction_max"] == pytest.approx(0.1, abs=0.01)
+    assert timing["degraded"] == [
+        f"{timing['mavlink_lost_fraction_max']:.1%} of the MAVLink messages to vehicle 1's "
+        "agent were lost on its link"
+    ]
+    clean = _timing({1: _states(1)}, _commands())
+    assert clean["mavlink_lost_fraction_max"] == 0.0 and not clean["degraded"]

@@ -105,6 +105,8 @@ class VehicleState:
     status: str
     battery: float | None = None  # remaining fraction 0..1
     missed: int = 0  # control deadlines the agent's loop passed without a step, so far
+    mavlink_lost: int = 0  # messages its MAVLink link missed (sequence gaps), this link
+    mavlink_received: int = 0  # and those it received
 
     TYPE: typing.ClassVar[str] = "state"
 
@@ -117,8 +119,9 @@ class VehicleState:
             raise ValueError(f"status: unknown status {self.status!r}")
         if self.battery is not None and not 0.0 <= self.battery <= 1.0:
             raise ValueError(f"battery: must be a fraction 0..1, got {self.battery!r}")
-        if not 0 <= self.missed < 2**63:
-            raise ValueError(f"missed: must be a count >= 0, got {self.missed!r}")
+        for name in ("missed", "mavlink_lost", "mavlink_received"):
+            if not 0 <= getattr(self, name) < 2**63:
+                raise ValueError(f"{name}: must be a count >= 0, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
