@@ -48,7 +48,7 @@ def config_from_args(args: argparse.Namespace) -> CameraLinkConfig:
     scenario = load_scenario(args.mission)
     count = args.count or max(scenario.n_vehicles - args.first, 1)
     try:
-        urls = sitl_camera_urls(scenario, args.autopilot, count, args.first, args.instance_offset)
+        urls = sitl_camera_urls(args.autopilot, count, args.instance_offset)
         return CameraLinkConfig(
             scenario=scenario,
             autopilot=args.autopilot,

@@ -22,7 +22,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicle.dynamics import Array
-from sim_vehicle.sitl import AUTOPILOTS, SitlBinaries, SitlOptions, plan
+from sim_vehicle.sitl import AUTOPILOTS, instance_urls
 from sim_vehicle.telemetry import camera_tracking_geo_status
 from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.world import CameraConfig, World
@@ -41,14 +41,10 @@ RETRY_DELAY = 1.0
 REASK_AFTER = 5.0
 
 
-def sitl_camera_urls(
-    scenario: Scenario, autopilot: str, count: int, first: int, offset: int
-) -> tuple[str, ...]:
-    """The camera connection strings of the SITL instances `swarm sitl` runs for vehicles
-    first .. first + count - 1 from instance number `offset` on (`sim_vehicle.sitl.plan`)."""
-    options = SitlOptions(autopilot, count=count, first=first, offset=offset)
-    build = SitlBinaries(autopilot, Path(autopilot))  # the plan's ports need no build
-    return tuple(instance.camera_url for instance in plan(scenario, options, build))
+def sitl_camera_urls(autopilot: str, count: int, offset: int) -> tuple[str, ...]:
+    """The camera connection strings of the `count` SITL instances `swarm sitl` runs from
+    instance number `offset` on (`sim_vehicle.sitl.instance_urls`)."""
+    return tuple(instance_urls(autopilot, offset + k)[1] for k in range(count))
 
 
 @dataclass(frozen=True)
@@ -91,15 +87,6 @@ class CameraLinkConfig:
         return len(self.urls)
 
 
-class CameraLink(MavlinkLink):
-    """A MAVLink link that announces itself as a camera component."""
-
-    def _heartbeat(self) -> Message:
-        return self.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-        )
-
-
 class Cameras:
     """Every vehicle's camera. `run(stop)` until the stop event; `start_targets` releases
     waiting targets. drops counts the positions dropped, by (sysid, reason); sent the
@@ -111,12 +98,13 @@ class Cameras:
         self.world = World(s.targets, s.terrain_height, config.camera, config.seed, recording=False)
         self.sysids = [config.first + k + 1 for k in range(config.count)]
         self.links = [
-            CameraLink(
+            MavlinkLink(
                 LinkConfig(
                     config.urls[k],
                     source_system=sysid,
                     source_component=mavlink.MAV_COMP_ID_CAMERA,
                     target_system=sysid,
+                    heartbeat_type=mavlink.MAV_TYPE_CAMERA,
                 )
             )
             for k, sysid in enumerate(self.sysids)

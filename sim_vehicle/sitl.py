@@ -258,6 +258,16 @@ def _number(value: float) -> str:
     return f"{value:.10g}"
 
 
+def instance_urls(autopilot: str, instance: int) -> tuple[str, str]:
+    """The connection strings of SITL instance `instance` of an autopilot: the agent's, and
+    a camera component's (ArduPilot's SERIAL1, PX4's payload link)."""
+    layout = LAYOUTS[autopilot]
+    port = layout.port(instance)
+    if autopilot == "ardupilot":
+        return layout.url.format(port=port), layout.url.format(port=port + ARDUPILOT_SERIAL1)
+    return layout.url.format(port=port), f"udpout:127.0.0.1:{PX4_PAYLOAD_PORT + instance}"
+
+
 def plan(
     scenario: Scenario,
     options: SitlOptions,
@@ -278,7 +288,7 @@ def plan(
         raise ValueError(f"first/count: system ids must stay below the agent's, {AGENT_SYSID}")
     if options.autopilot == "ardupilot" and "," in str(options.workdir.absolute()):
         raise ValueError(f"workdir: {options.workdir}: ArduPilot needs a path without commas")
-    template, base, stride = LAYOUTS[options.autopilot]
+    _, base, stride = LAYOUTS[options.autopilot]
     last = options.offset + count - 1
     if options.autopilot == "px4" and last >= PX4_MAX_INSTANCES:
         raise ValueError(f"instance-offset/count: PX4 runs instances 0..{PX4_MAX_INSTANCES - 1}")
@@ -294,8 +304,8 @@ def plan(
         name = f"vehicle-{vid}"
         cwd = (options.workdir / name).absolute()
         home = (float(lat[k]), float(lon[k]), float(alt[k]))
-        port = base + stride * number
-        run = make(binaries, options, _Place(number, vid, port, cwd, home), params, environ)
+        run = make(binaries, options, _Place(number, vid, cwd, home), params, environ)
+        agent_url, camera_url = instance_urls(options.autopilot, number)
         instances.append(
             SitlInstance(
                 name=name,
@@ -306,8 +316,8 @@ def plan(
                 env=run.env,
                 cwd=cwd,
                 log=cwd / "sitl.log",
-                agent_url=template.format(port=port),
-                camera_url=run.camera_url,
+                agent_url=agent_url,
+                camera_url=camera_url,
                 home=home,
                 params=params,
                 files=run.files,
@@ -321,7 +331,6 @@ def plan(
 class _Place(NamedTuple):
     instance: int
     sysid: int
-    port: int  # the agent's
     cwd: Path
     home: tuple[float, float, float]
 
@@ -329,7 +338,6 @@ class _Place(NamedTuple):
 class _Run(NamedTuple):
     argv: tuple[str, ...]
     env: dict[str, str]
-    camera_url: str
     files: tuple[tuple[str, str], ...] = ()
     links: tuple[tuple[str, str], ...] = ()
     stale: tuple[str, ...] = ()
@@ -350,8 +358,7 @@ def _ardupilot(
         "--defaults", f"{binaries.defaults},{place.cwd / ARDUPILOT_EXTRA}",
     )  # fmt: skip
     text = "".join(f"{name} {_number(value)}\n" for name, value in params.items())
-    camera = LAYOUTS["ardupilot"][0].format(port=place.port + ARDUPILOT_SERIAL1)
-    return _Run(argv, dict(environ), camera, files=((ARDUPILOT_EXTRA, text),))
+    return _Run(argv, dict(environ), files=((ARDUPILOT_EXTRA, text),))
 
 
 def _px4(
@@ -384,8 +391,7 @@ def _px4(
         "PX4_PARAM_MAV_SYS_ID": str(place.sysid),  # else instance + 1
     }
     argv = (str(bin_dir / "px4"), "-i", str(place.instance), "-d", str(binaries.rootfs))
-    camera = f"udpout:127.0.0.1:{PX4_PAYLOAD_PORT + place.instance}"
-    return _Run(argv, env, camera, links=links, stale=PX4_STALE)
+    return _Run(argv, env, links=links, stale=PX4_STALE)
 
 
 def prepare(instance: SitlInstance) -> None:

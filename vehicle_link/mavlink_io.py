@@ -60,7 +60,9 @@ class LinkConfig:
     """url: connection string; source_system/source_component: this agent's MAVLink ids
     (a companion computer, 191, by default); target_system: the autopilot's system id, None
     to take the first autopilot heard; signing_key: 32-byte MAVLink 2 signing key; tlog: a
-    telemetry log of every message received and sent on the link (appended, see `Tlog`)."""
+    telemetry log of every message received and sent on the link (appended, see `Tlog`);
+    heartbeat_type: the MAV_TYPE of the link's own 1 Hz HEARTBEAT (a ground station or
+    companion by default; a camera component's link says MAV_TYPE_CAMERA)."""
 
     url: str
     source_system: int = 250
@@ -68,6 +70,7 @@ class LinkConfig:
     target_system: int | None = None
     signing_key: bytes | None = field(default=None, repr=False)
     tlog: Path | None = None
+    heartbeat_type: int = mavlink.MAV_TYPE_GCS
 
     def __post_init__(self) -> None:
         parse_url(self.url)
@@ -330,10 +333,11 @@ class MavlinkLink:
             self.send_errors += 1
 
     def _heartbeat(self) -> Message:
-        """This link's own HEARTBEAT: a ground-control/companion node, no autopilot."""
+        """This link's own HEARTBEAT (its `heartbeat_type`), no autopilot."""
         return self._conn.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-        )
+            self.config.heartbeat_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink.MAV_STATE_ACTIVE,
+        )  # fmt: skip
 
     def _write(self) -> None:
         """The one writer: queued messages, and a HEARTBEAT every HEARTBEAT_PERIOD s."""

@@ -76,9 +76,9 @@ def _position(origin: Origin, enu: tuple[float, float, float]) -> object:
 def test_cameras_see_from_reported_positions_and_log_the_truth(tmp_path: Path) -> None:
     scenario = load_scenario("paper-1")  # target at (5, 5) on z = 0, four vehicles
     log = tmp_path / "truth.jsonl"
-    urls = sitl_camera_urls(scenario, "ardupilot", count=2, first=1, offset=3)
+    urls = sitl_camera_urls("ardupilot", count=2, offset=3)
     assert urls == ("tcp:127.0.0.1:5792", "tcp:127.0.0.1:5802")  # SERIAL1 of instances 3, 4
-    assert sitl_camera_urls(scenario, "px4", 1, 0, 2) == ("udpout:127.0.0.1:14282",)
+    assert sitl_camera_urls("px4", 1, 2) == ("udpout:127.0.0.1:14282",)
     config = CameraLinkConfig(
         scenario,
         "ardupilot",
