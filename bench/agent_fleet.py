@@ -33,7 +33,6 @@ import numpy as np
 from pymavlink import mavutil
 
 from bench.common import Children, CpuWindow, machine_line
-from tests.netutil import free_port_block, zenoh_endpoint
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     BusDecodeError,
@@ -43,6 +42,7 @@ from vehicle_link.bus.schema import (
     decode,
 )
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.loopback import free_port_block, zenoh_endpoint
 from vehicle_link.mission.loader import load_scenario, scenario_source
 
 MISSION = "agent-fleet"

@@ -25,10 +25,10 @@ import time
 import numpy as np
 
 from bench.common import Children, CpuWindow, machine_line, rss_kib
-from tests.netutil import zenoh_endpoint
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, Observation, VehicleState, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.loopback import zenoh_endpoint
 from vehicle_link.mission.loader import load_scenario
 
 SIZES = (5, 20, 50)

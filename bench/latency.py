@@ -60,8 +60,8 @@ import zenoh
 from pymavlink import mavutil
 
 from bench.common import Children, CpuWindow, machine_line, percentiles, write_scenario
-from tests.netutil import free_port, free_port_block, zenoh_endpoint
 from vehicle_link.bus.zenoh_io import BusConfig
+from vehicle_link.loopback import free_port, free_port_block, zenoh_endpoint
 from vehicle_link.mission.loader import load_scenario
 
 SIZES = (5, 20, 50)

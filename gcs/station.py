@@ -38,6 +38,7 @@ from estimator import Observation as TrackObservation
 from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
+    STAGING,
     FormationCommand,
     Observation,
     StatusEvent,
@@ -54,7 +55,6 @@ from vehicle_link.laws.staging import held_motion, staged
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
-STAGING = "staging"  # the agents' status while flying to their start positions
 #: Seconds of a vehicle's states whose mean says whether it holds its start position (a
 #: hovering autopilot's reported position and velocity wander by 0.1 m, 0.3 m/s sample to
 #: sample: PX4 SIH).

@@ -42,6 +42,7 @@ from vehicle_link.bus.schema import (
     MAX_COORD,
     MAX_ID,
     MAX_SPEED,
+    STAGING,
     ActionRequest,
     BusDecodeError,
     FormationCommand,
@@ -87,8 +88,6 @@ RECONNECT_DELAY = 1.0
 #: s after which a vehicle's presence, alive when its agent started, is asked for again
 #: before the agent refuses: a killed agent's token leaves once its session is seen gone.
 PREVIOUS_AGENT_LEAVES = 2.0
-#: Status while flying to the start position, before the formation takes the vehicle in.
-STAGING = "staging"
 #: How the agent launches: on the first formation command, or on an arm-takeoff request.
 LAUNCH_MODES = ("auto", "on-request")
 #: Connection strings of datagram links: kept open while the vehicle is away.

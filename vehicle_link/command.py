@@ -27,9 +27,10 @@ from vehicle_link.control import ControlParams
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
 from vehicle_link.keys import fleet_keys, vehicle_identity
 from vehicle_link.layouts import LAYOUTS
-from vehicle_link.mavlink_io import LinkConfig, read_key_file
+from vehicle_link.mavlink_io import LinkConfig
 from vehicle_link.mission.loader import ScenarioError, load_scenario
 from vehicle_link.mission.schema import Scenario
+from vehicle_link.signing import read_key_file
 
 log = logging.getLogger(__name__)
 

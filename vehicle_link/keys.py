@@ -30,7 +30,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from vehicle_link.mavlink_io import read_key
+from vehicle_link.signing import read_key
 
 MANIFEST = "manifest.json"
 FORMAT = 1

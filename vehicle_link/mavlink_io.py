@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hashlib
 import os
 import queue
-import stat
 import struct
 import threading
 import time
@@ -110,40 +108,6 @@ def check_signatures_strictly(mav: Any, key: bytes) -> None:
         return True
 
     mav.check_signature = check_signature
-
-
-def read_key_file(path: Path, option: str = "--signing-key") -> bytes:
-    """The signing key of a key file (see `read_key`). Like ssh, a file that group or others
-    may access (mode & 0o077) is refused; errors are one line naming the option, the file and
-    the reason, never the key."""
-    try:
-        with open(path, "rb") as file:
-            mode = stat.S_IMODE(os.fstat(file.fileno()).st_mode)
-            if os.name == "posix" and mode & 0o077:
-                who = "others" if mode & 0o004 else "group" if mode & 0o040 else "group or others"
-                how = "readable" if mode & 0o044 else "accessible"
-                raise ValueError(
-                    f"{option}: {path} is {how} by {who} (mode {mode:04o}); chmod 600 it"
-                )
-            data = file.read()
-    except OSError as exc:
-        raise ValueError(f"{option}: cannot read {path}: {exc.strerror or exc}") from None
-    return read_key(data)
-
-
-def read_key(data: bytes) -> bytes:
-    """A 32-byte signing key from a key file: raw 32 bytes, 64 hex digits, or a passphrase
-    (hashed with SHA-256, as MAVProxy's `signing setup` does)."""
-    text = data.strip()
-    if len(data) == 32:
-        return data
-    try:
-        raw = bytes.fromhex(text.decode("ascii"))
-        if len(raw) == 32:
-            return raw
-    except (UnicodeDecodeError, ValueError):
-        pass
-    return hashlib.sha256(text).digest()
 
 
 class Tlog:

@@ -6,14 +6,18 @@ SHA-256(key + the frame up to the signature)). A stream is (link id, system id, 
 id); its timestamps must grow, so a replayed frame is refused. Only a frame whose HMAC is
 right moves its stream's timestamp: pymavlink records the timestamp before it checks the
 HMAC, so a single forged frame with a far-future timestamp would lock the genuine sender out.
-Standard library only, so that both the agent and the emulator can use it.
+Standard library only, so that both the agent and the emulator can use it. Also the
+signing key files (`read_key_file`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
+import os
+import stat
 import time
+from pathlib import Path
 
 #: Unix time (s) of the signing epoch, 2015-01-01 00:00 UTC.
 EPOCH = 1420070400
@@ -57,3 +61,37 @@ class SignatureCheck:
             return False
         self.stamps[stream] = stamp
         return True
+
+
+def read_key_file(path: Path, option: str = "--signing-key") -> bytes:
+    """The signing key of a key file (see `read_key`). Like ssh, a file that group or others
+    may access (mode & 0o077) is refused; errors are one line naming the option, the file and
+    the reason, never the key."""
+    try:
+        with open(path, "rb") as file:
+            mode = stat.S_IMODE(os.fstat(file.fileno()).st_mode)
+            if os.name == "posix" and mode & 0o077:
+                who = "others" if mode & 0o004 else "group" if mode & 0o040 else "group or others"
+                how = "readable" if mode & 0o044 else "accessible"
+                raise ValueError(
+                    f"{option}: {path} is {how} by {who} (mode {mode:04o}); chmod 600 it"
+                )
+            data = file.read()
+    except OSError as exc:
+        raise ValueError(f"{option}: cannot read {path}: {exc.strerror or exc}") from None
+    return read_key(data)
+
+
+def read_key(data: bytes) -> bytes:
+    """A 32-byte signing key from a key file: raw 32 bytes, 64 hex digits, or a passphrase
+    (hashed with SHA-256, as MAVProxy's `signing setup` does)."""
+    text = data.strip()
+    if len(data) == 32:
+        return data
+    try:
+        raw = bytes.fromhex(text.decode("ascii"))
+        if len(raw) == 32:
+            return raw
+    except (UnicodeDecodeError, ValueError):
+        pass
+    return hashlib.sha256(text).digest()

@@ -26,7 +26,8 @@ from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import BusConfig
 from vehicle_link.keys import read_manifest
 from vehicle_link.loopback import free_port, free_port_block
-from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, MavlinkLink, read_key_file
+from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, MavlinkLink
+from vehicle_link.signing import read_key_file
 
 pytestmark = pytest.mark.timeout(90)
 MAV_RESULT_ACCEPTED = 0

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from gcs.cli import main
-from vehicle_link.mavlink_io import LinkConfig, read_key_file
+from vehicle_link.mavlink_io import LinkConfig
+from vehicle_link.signing import read_key_file
 
 PASSPHRASE = b"correct horse battery staple"
 KEY = hashlib.sha256(PASSPHRASE).digest()

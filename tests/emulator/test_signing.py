@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from sim_vehicle.emulator import EmulatorConfig
 from tests.emulator.support import running
-from vehicle_link.mavlink_io import read_key
+from vehicle_link.signing import read_key
 
 KEY = hashlib.sha256(b"swarm test key").digest()
 

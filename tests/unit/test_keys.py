@@ -22,8 +22,8 @@ from vehicle_link.bus.tls import access_control, bus_security
 from vehicle_link.bus.zenoh_io import BusConfig, ZenohConfigError
 from vehicle_link.command import agents_of
 from vehicle_link.keys import MANIFEST, fleet_keys, identity_names, init_keys, read_manifest
-from vehicle_link.mavlink_io import read_key_file
 from vehicle_link.mission.loader import load_scenario
+from vehicle_link.signing import read_key_file
 
 pytestmark = pytest.mark.timeout(60)
 MISSION = "keys-test"

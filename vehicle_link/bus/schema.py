@@ -52,6 +52,8 @@ STATUSES: Final = (
     "link-lost",
     "stopped",
 )
+#: The agents' status while they fly to their start positions (the formation waits).
+STAGING: Final = "staging"
 TRACK_STATUSES: Final = ("tentative", "confirmed", "coasting", "lost")
 #: Operator actions a ground station may request of agents (`ActionRequest.action`):
 #: arm and take off (then join the formation), start (fly the formation again after a
