@@ -27,7 +27,11 @@ from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bu
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = pytest.mark.timeout(420)
+#: Bounds (s) of the test's stages: generous, since under a full suite the emulated PX4
+#: took three times as long as alone (22 s for the whole test alone, over 60 s for the
+#: take-off stage once); the test is about what happens, not how fast.
+READY, AIRBORNE, HELD, RESUMED, LANDED = 60, 150, 40, 80, 120
 MISSION = "actions"
 SCENARIO = load_scenario("paper-1")
 CENTRE = Centre((0.0, 0.0, 10.0), v=(0.4, 0.0, 0.0))  # drifts east: a held vehicle shows
@@ -86,27 +90,27 @@ async def _actions(flavour: str) -> None:
                 tasks.create_task(Agent(config, agents_bus, feed=feed).run(stop))
             publisher = tasks.create_task(publish_formation(gcs, MISSION, IDS, CENTRE))
             try:
-                async with asyncio.timeout(30):
+                async with asyncio.timeout(READY):
                     await until_events("ready", IDS)
                 # commands flow, yet nobody takes off before arm-takeoff
                 assert all(not s.armed for s in latest.values())
                 request("arm-takeoff")
-                async with asyncio.timeout(60):
+                async with asyncio.timeout(AIRBORNE):
                     await until_events("taking-off", IDS, "launched, MAV_RESULT_ACCEPTED")
                     await until_states({vid: on_sphere for vid in IDS})
                 request("hold", 1)
-                async with asyncio.timeout(20):
+                async with asyncio.timeout(HELD):
                     await until_events("holding", (1,), "operator hold")
                     await until_states({
                         1: lambda s: s.status == "holding" and speed(s) < 0.1,
                         2: lambda s: s.status == "flying" and speed(s) > 0.3,
                     })  # fmt: skip
                 request("start", 1)
-                async with asyncio.timeout(40):
+                async with asyncio.timeout(RESUMED):
                     await until_events("flying", (1,))
                     await until_states({vid: on_sphere for vid in IDS})
                 request("land")
-                async with asyncio.timeout(60):
+                async with asyncio.timeout(LANDED):
                     await until_events("landing", IDS, "land from test: land MAV_RESULT_ACCEPTED")
                     await until_events("landed", IDS)
                 vehicles = fleet.emulator.fleet
