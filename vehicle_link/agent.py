@@ -884,7 +884,7 @@ class Agent:
             vid = self.config.vehicle_id
             raise RuntimeError(
                 f"another agent already flies vehicle {vid} on this bus (its presence "
-                f"{presence} is alive): stop it first, or check --vehicle"
+                f"{presence} is alive): stop it first, or check --id"
             )
 
     async def _supervise(self, stop: asyncio.Event) -> None:
