@@ -215,7 +215,10 @@ def test_target_leaves_every_view(tmp_path: Path) -> None:
             "re-acquired",
         )
         t_orbit = run.orbiting(ids, t_back, 60)
-        lost = [s for s in run.watcher.since(t_lost) if s.rx < t_back]
+        # the commands computed while lost: stamped from the switch (the log line's time is
+        # cut to the millisecond, the command stamped just before it), never one in flight
+        # from before it that a loaded machine delivered late
+        lost = [s for s in run.watcher.since(t_lost) if s.t >= t_lost - 0.005 and s.rx < t_back]
         published = [e.status for rx, e in estimates(t_lost) if rx < t_back]
         t_seen = next(rx for rx, e in estimates(t_start) if e.status == "confirmed")
         final = estimates(t_orbit)[-1][1].x[:2]
