@@ -1,8 +1,10 @@
 """Multi-drone target tracking: Kalman fusion of the drones' camera observations (SPEC §4).
 
-`cv_model` holds the constant-velocity maths (F, Q, H, R, NIS, gate; the IMM mixing),
+`cv_model` holds the constant-velocity Kalman maths (F, Q, H, R, predict, update, NIS, gate),
+`imm` the interacting multiple model of CV models (mode chain, mixing, predict, update),
 `datatypes` the observations, estimates, verdicts and config, `tracker` the stateful
-`TargetTracker` (sequential fusion, late-arrival re-filtering, track life cycle).
+`TargetTracker` (sequential fusion, late-arrival re-filtering, track life cycle). The
+package exports the public names of `datatypes` and `tracker`.
 Mission frame (local ENU, m, m/s), ground-station clock (s).
 
     tracker = TargetTracker(TrackerConfig(q=0.5))
@@ -10,29 +12,8 @@ Mission frame (local ENU, m, m/s), ground-station clock (s).
     estimate = tracker.estimate_at(clock())   # e.g. at 10 Hz; estimate.usable, .as_dict()
 """
 
-from estimator.datatypes import (
-    Estimate,
-    ManoeuvreModel,
-    Observation,
-    ObserverCounts,
-    Outcome,
-    Reject,
-    TrackerConfig,
-    TrackStatus,
-    Verdict,
-)
-from estimator.tracker import MALFORMED_OBSERVER, TargetTracker
+from estimator import datatypes, tracker
+from estimator.datatypes import *  # noqa: F403
+from estimator.tracker import *  # noqa: F403
 
-__all__ = [
-    "MALFORMED_OBSERVER",
-    "Estimate",
-    "ManoeuvreModel",
-    "Observation",
-    "ObserverCounts",
-    "Outcome",
-    "Reject",
-    "TargetTracker",
-    "TrackStatus",
-    "TrackerConfig",
-    "Verdict",
-]
+__all__ = datatypes.__all__ + tracker.__all__

@@ -1,4 +1,5 @@
-"""The constant-velocity (CV) target model and its Kalman-filter maths (SPEC §4).
+"""The constant-velocity (CV) target model and its Kalman-filter maths (SPEC §4): F, Q, H, R,
+the predict and update steps (filterpy's pure functions), the innovation, NIS and gate.
 
 State x = [x, y, vx, vy]: position (m) and velocity (m/s) in the mission frame (local ENU,
 x east, y north). Times in seconds. Process noise is continuous white noise acceleration
@@ -18,10 +19,10 @@ CWNA Q composes exactly: F(a) Q(b) F(a)ᵀ + Q(a) = Q(a + b).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
+from filterpy import kalman
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
@@ -73,15 +74,28 @@ def measurement_noise(h_acc: float, vel_acc: float | None = None) -> Array:
 
 
 def predict(x: Array, P: Array, dt: float, q: float) -> tuple[Array, Array]:
-    """CV prediction over dt s: (F x, F P Fᵀ + Q(dt)); x (4,), P (4, 4). Pure."""
-    F = transition_matrix(dt)
-    Q = process_noise(dt, q)
-    return F @ x, F @ P @ F.T + Q
+    """CV prediction of x (4,), P (4, 4) over dt s: the prior F x and F P Fᵀ + Q, with
+    F = transition_matrix(dt) and Q = process_noise(dt, q), q in m²/s³. Pure."""
+    F, Q = transition_matrix(dt), process_noise(dt, q)
+    x_prior: Array
+    P_prior: Array
+    x_prior, P_prior = kalman.predict(x, P, F, Q)
+    return x_prior, P_prior
 
 
 def innovation(x: Array, P: Array, z: Array, H: Array, R: Array) -> tuple[Array, Array]:
     """Innovation y = z - H x (m,) and its covariance S = H P Hᵀ + R (m, m)."""
     return z - H @ x, H @ P @ H.T + R
+
+
+def update(x: Array, P: Array, z: Array, H: Array, R: Array) -> tuple[Array, Array]:
+    """Kalman update of the prior x (4,), P (4, 4) by z (m,) = H x + v, v ~ N(0, R) (m, m/s):
+    with y, S as in `innovation`, K = P Hᵀ S⁻¹, the posterior x + K y and P in Joseph form
+    (I - K H) P (I - K H)ᵀ + K R Kᵀ. S must be invertible (gate with `nis` first). Pure."""
+    x_post: Array
+    P_post: Array
+    x_post, P_post = kalman.update(x, P, z, R, H)
+    return x_post, P_post
 
 
 def nis(y: Array, S: Array) -> float:
@@ -117,44 +131,3 @@ def ellipse_axes(P_pos: Array) -> tuple[float, float, float]:
     elif angle > math.pi / 2:
         angle -= math.pi
     return math.sqrt(float(w[1])), math.sqrt(float(w[0])), angle
-
-
-# --------------------------------------------------------------------------- IMM of CV models
-
-
-def markov_matrix(dt: float, sojourn: Sequence[float]) -> Array:
-    """Mode transition matrix M[i, j] = P(mode j at t + dt | mode i at t) for modes with mean
-    sojourn times `sojourn` (s): mode i is left with probability 1 - exp(-dt/τ_i), evenly
-    towards the other modes."""
-    n = len(sojourn)
-    leave = 1.0 - np.exp(-abs(dt) / np.asarray(sojourn, dtype=float))
-    M = np.repeat((leave / (n - 1))[:, None], n, axis=1)
-    np.fill_diagonal(M, 1.0 - leave)
-    return np.asarray(M)
-
-
-def combine(xs: Array, Ps: Array, w: Array) -> tuple[Array, Array]:
-    """Moment-matched Gaussian of a mixture: x = Σ w_i x_i, P = Σ w_i (P_i + (x_i - x)(x_i - x)ᵀ).
-
-    xs: (n, 4), Ps: (n, 4, 4), w: (n,) weights summing to 1."""
-    x = w @ xs
-    d = xs - x
-    return x, np.einsum("i,ijk->jk", w, Ps + d[:, :, None] * d[:, None, :])
-
-
-def imm_predict(
-    xs: Array, Ps: Array, mu: Array, dt: float, qs: Sequence[float], sojourn: Sequence[float]
-) -> tuple[Array, Array, Array]:
-    """IMM prediction of CV models with PSDs qs over dt s. Pure.
-
-    Mixing: c_j = Σ_i M_ij μ_i, ω_ij = M_ij μ_i / c_j, then each model j is predicted from
-    its mixed initial condition (x0_j, P0_j) = combine(xs, Ps, ω[:, j]).
-    Returns the predicted xs (n, 4), Ps (n, 4, 4) and mode probabilities c (n,)."""
-    M = markov_matrix(dt, sojourn)
-    c = mu @ M
-    omega = M * mu[:, None] / c[None, :]
-    out_x, out_P = np.empty_like(xs), np.empty_like(Ps)
-    for j, q in enumerate(qs):
-        x0, P0 = combine(xs, Ps, omega[:, j])
-        out_x[j], out_P[j] = predict(x0, P0, dt, q)
-    return out_x, out_P, c

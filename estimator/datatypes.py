@@ -13,10 +13,22 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.cv_model import ellipse_axes
+from estimator.cv_model import ellipse_axes, measurement_matrix, measurement_noise
 from vehicle_link.laws.checks import require_nonnegative, require_positive
 
 Array = NDArray[np.float64]
+
+__all__ = [
+    "Estimate",
+    "ManoeuvreModel",
+    "Observation",
+    "ObserverCounts",
+    "Outcome",
+    "Reject",
+    "TrackStatus",
+    "TrackerConfig",
+    "Verdict",
+]
 
 
 class TrackStatus(StrEnum):
@@ -112,6 +124,18 @@ class Observation:
             and _given(self.vel_acc)
             and math.isfinite(float(self.vel_acc))  # type: ignore[arg-type]
         )
+
+    def measurement(self) -> tuple[Array, Array, Array]:
+        """This observation as the Kalman measurement z = H x + v, v ~ N(0, R): z the position
+        (m, mission frame), with the velocity (m/s) when `has_velocity`; H and R as
+        `measurement_matrix` and `measurement_noise` give them."""
+        if self.has_velocity:
+            z = np.array([self.x, self.y, self.vx, self.vy], dtype=float)
+            R = measurement_noise(float(self.h_acc), float(self.vel_acc))  # type: ignore[arg-type]
+        else:
+            z = np.array([self.x, self.y], dtype=float)
+            R = measurement_noise(float(self.h_acc))
+        return z, measurement_matrix(self.has_velocity), R
 
 
 @dataclass(frozen=True)

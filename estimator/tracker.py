@@ -1,7 +1,8 @@
 """The stateful target tracker: sequential fusion, gating, late arrivals, track life cycle.
 
 Observations of every drone are fused one at a time in timestamp order (ties broken by
-observer id) with a filterpy `KalmanFilter` on the CV model of `estimator.cv_model`.
+observer id) with the pure Kalman steps of `estimator.cv_model` (or, with a manoeuvre
+model, of the IMM in `estimator.imm`).
 
 Late arrivals. Each processed observation is kept for `max_lag` s behind the filter time
 (the latest observation time seen) together with the track state after it. An observation
@@ -25,25 +26,11 @@ import math
 from bisect import bisect_left, bisect_right
 from collections import Counter
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
-from filterpy.kalman import IMMEstimator, KalmanFilter
 
-from estimator.cv_model import (
-    DIM_X,
-    Array,
-    combine,
-    gate_threshold,
-    imm_predict,
-    innovation,
-    markov_matrix,
-    measurement_matrix,
-    measurement_noise,
-    nis,
-    predict,
-    process_noise,
-    transition_matrix,
-)
+from estimator.cv_model import DIM_X, Array, gate_threshold, innovation, nis, predict, update
 from estimator.datatypes import (
     Estimate,
     Observation,
@@ -54,26 +41,35 @@ from estimator.datatypes import (
     TrackStatus,
     Verdict,
 )
+from estimator.imm import combine, imm_predict, imm_update
+
+__all__ = ["MALFORMED_OBSERVER", "TargetTracker"]
+
+
+class _Belief(NamedTuple):
+    """The filter's Gaussian of the target: x (4,), P (4, 4); with the IMM also each model's
+    xs (n, 4), Ps (n, 4, 4) and the mode probabilities mu (n,), x, P their combination."""
+
+    x: Array
+    P: Array
+    xs: Array | None = None
+    Ps: Array | None = None
+    mu: Array | None = None
 
 
 @dataclass(frozen=True)
 class _Track:
-    """Immutable track state: posterior x (4,), P (4, 4) at t (s, the latest fused
-    observation), initialisation time, fused count towards confirmation, confirmation flag,
-    the current run of consecutive gated observations and their observers; with the IMM
-    also each model's xs (n, 4), Ps (n, 4, 4) and mode probabilities mu (n,)."""
+    """Immutable track state: the posterior belief at t (s, the latest fused observation),
+    initialisation time, fused count towards confirmation, confirmation flag, the current
+    run of consecutive gated observations and their observers."""
 
-    x: Array
-    P: Array
+    belief: _Belief
     t: float
     t_init: float
     n_fused: int = 1
     confirmed: bool = False
     gated_run: int = 0
     gated_by: frozenset[int] = frozenset()
-    xs: Array | None = None
-    Ps: Array | None = None
-    mu: Array | None = None
 
 
 @dataclass
@@ -116,11 +112,9 @@ class TargetTracker:
 
     def __init__(self, config: TrackerConfig | None = None) -> None:
         self.config = config if config is not None else TrackerConfig()
-        self._kf = KalmanFilter(dim_x=DIM_X, dim_z=2)
         m = self.config.manoeuvre
         self._qs = (self.config.q, m.q_manoeuvre) if m is not None else ()
         self._sojourn = (m.sojourn_quiet, m.sojourn_manoeuvre) if m is not None else ()
-        self._imm_filters = [KalmanFilter(dim_x=DIM_X, dim_z=2) for _ in self._qs]
         self._tallies: dict[int, _Tally] = {}
         self.reset()
 
@@ -181,14 +175,9 @@ class TargetTracker:
         if track is None:
             nan4 = np.full(DIM_X, math.nan)
             return Estimate(t, nan4, np.full((DIM_X, DIM_X), math.nan), TrackStatus.NONE)
-        dt = t - track.t
-        if track.mu is None:
-            x, P = predict(track.x, track.P, dt, self.config.q)
-            return Estimate(t, x, P, self._status(track, t), track.t)
-        assert track.xs is not None and track.Ps is not None
-        xs, Ps, c = imm_predict(track.xs, track.Ps, track.mu, dt, self._qs, self._sojourn)
-        x, P = combine(xs, Ps, c)
-        return Estimate(t, x, P, self._status(track, t), track.t, float(c[1]))
+        prior = self._predict(track.belief, t - track.t)
+        p_manoeuvre = math.nan if prior.mu is None else float(prior.mu[1])
+        return Estimate(t, prior.x, prior.P, self._status(track, t), track.t, p_manoeuvre)
 
     def counts(self) -> dict[int, ObserverCounts]:
         """Per-observer tallies, by observer id."""
@@ -276,13 +265,12 @@ class TargetTracker:
             v, v2 = (0.0, 0.0), cfg.init_vel_std**2
         x = np.array([float(obs.x), float(obs.y), *v])
         P = np.diag([h2, h2, v2, v2])
-        t = float(obs.t)
-        track = _Track(x, P, t, t, confirmed=cfg.confirm_count <= 1)
+        belief = _Belief(x, P)
         if cfg.manoeuvre is not None:
             p = cfg.manoeuvre.p_initial
-            mu = np.array([1.0 - p, p])
-            track = replace(track, xs=np.stack([x, x]), Ps=np.stack([P, P]), mu=mu)
-        return track
+            belief = _Belief(x, P, np.stack([x, x]), np.stack([P, P]), np.array([1.0 - p, p]))
+        t = float(obs.t)
+        return _Track(belief, t, t, confirmed=cfg.confirm_count <= 1)
 
     def _fuse(self, track: _Track | None, obs: Observation) -> tuple[_Track, Outcome, str, float]:
         """One sequential step: (track after, outcome, detail, NIS). Observations reach it
@@ -296,17 +284,11 @@ class TargetTracker:
         ):
             return self._initialise(obs), Outcome.ACCEPTED, "initialised", math.nan
 
-        if obs.has_velocity:
-            z = np.array([obs.x, obs.y, obs.vx, obs.vy], dtype=float)
-            R = measurement_noise(float(obs.h_acc), float(obs.vel_acc))  # type: ignore[arg-type]
-        else:
-            z = np.array([obs.x, obs.y], dtype=float)
-            R = measurement_noise(float(obs.h_acc))
-        H = measurement_matrix(obs.has_velocity)
+        z, H, R = obs.measurement()
         limit = gate_threshold(len(z), cfg.gate_probability)
-        step = self._step_cv if cfg.manoeuvre is None else self._step_imm
-        new, value = step(track, t - track.t, z, H, R, limit)
-        if new is None:
+        prior = self._predict(track.belief, t - track.t)
+        value = nis(*innovation(prior.x, prior.P, z, H, R))
+        if not value <= limit:
             run, by = track.gated_run + 1, track.gated_by | {obs.observer}
             if cfg.diverged_after and run >= cfg.diverged_after and len(by) >= 2:
                 return self._initialise(obs), Outcome.ACCEPTED, "re-initialised", value
@@ -315,59 +297,28 @@ class TargetTracker:
 
         fused = track.n_fused + 1 if t - track.t_init <= cfg.confirm_window else track.n_fused
         confirmed = track.confirmed or fused >= cfg.confirm_count
-        new = replace(
-            new, t=t, n_fused=fused, confirmed=confirmed, gated_run=0, gated_by=frozenset()
+        new = _Track(
+            self._update(prior, z, H, R), t, track.t_init, n_fused=fused, confirmed=confirmed
         )
         return new, Outcome.ACCEPTED, "", value
 
-    def _step_cv(
-        self, track: _Track, dt: float, z: Array, H: Array, R: Array, limit: float
-    ) -> tuple[_Track | None, float]:
-        """Kalman predict over dt, gate, update: (track with the posterior, or None when
-        gated; NIS)."""
-        kf = self._kf
-        kf.x = track.x.reshape(DIM_X, 1).copy()
-        kf.P = track.P.copy()
-        kf.predict(F=transition_matrix(dt), Q=process_noise(dt, self.config.q))
-        y, S = innovation(kf.x.ravel(), kf.P, z, H, R)
-        value = nis(y, S)
-        if not value <= limit:
-            return None, value
-        kf.update(z.reshape(-1, 1), R=R, H=H)
-        return replace(track, x=kf.x.ravel().copy(), P=kf.P.copy()), value
+    def _predict(self, belief: _Belief, dt: float) -> _Belief:
+        """The belief predicted over dt s; with the IMM, the models' priors and their
+        predicted probabilities c̄, by which x, P combine them."""
+        if belief.mu is None:
+            return _Belief(*predict(belief.x, belief.P, dt, self.config.q))
+        assert belief.xs is not None and belief.Ps is not None
+        xs, Ps, c = imm_predict(belief.xs, belief.Ps, belief.mu, dt, self._qs, self._sojourn)
+        return _Belief(*combine(xs, Ps, c), xs, Ps, c)
 
-    def _step_imm(
-        self, track: _Track, dt: float, z: Array, H: Array, R: Array, limit: float
-    ) -> tuple[_Track | None, float]:
-        """IMM predict over dt (filterpy's IMMEstimator), gate on the combined prior,
-        update: (track with the posterior, or None when gated; NIS). The mode probabilities
-        are floored at _MU_FLOOR."""
-        assert track.xs is not None and track.Ps is not None and track.mu is not None
-        F = transition_matrix(dt)
-        for f, x, P, q in zip(self._imm_filters, track.xs, track.Ps, self._qs, strict=True):
-            f.x = x.reshape(DIM_X, 1).copy()
-            f.P = P.copy()
-            f.F = F
-            f.Q = process_noise(dt, q)
-        imm = IMMEstimator(self._imm_filters, track.mu, markov_matrix(dt, self._sojourn))
-        imm.predict()
-        # the combined prior with the predicted mode probabilities c̄ (IMMEstimator's own
-        # x_prior weights by the previous μ)
-        x_prior, P_prior = combine(
-            np.stack([f.x.ravel() for f in self._imm_filters]),
-            np.stack([f.P for f in self._imm_filters]),
-            np.asarray(imm.cbar, dtype=float),
-        )
-        y, S = innovation(x_prior, P_prior, z, H, R)
-        value = nis(y, S)
-        if not value <= limit:
-            return None, value
-        for f in self._imm_filters:
-            f.H, f.R, f.dim_z = H, R, len(z)
-        imm.update(z.reshape(-1, 1))
-        mu = np.maximum(np.asarray(imm.mu, dtype=float), _MU_FLOOR)
+    def _update(self, prior: _Belief, z: Array, H: Array, R: Array) -> _Belief:
+        """The Kalman update of a predicted belief by z = H x + v, v ~ N(0, R); with the IMM,
+        of each model, the mode probabilities floored at _MU_FLOOR and x, P the models
+        combined with them."""
+        if prior.mu is None:
+            return _Belief(*update(prior.x, prior.P, z, H, R))
+        assert prior.xs is not None and prior.Ps is not None
+        xs, Ps, mu = imm_update(prior.xs, prior.Ps, prior.mu, z, H, R)
+        mu = np.maximum(mu, _MU_FLOOR)
         mu /= mu.sum()
-        xs = np.stack([f.x.ravel() for f in self._imm_filters])
-        Ps = np.stack([f.P for f in self._imm_filters])
-        x, P = combine(xs, Ps, mu)
-        return replace(track, x=x, P=P, xs=xs, Ps=Ps, mu=mu), value
+        return _Belief(*combine(xs, Ps, mu), xs, Ps, mu)

@@ -1,4 +1,5 @@
-"""The CV model's maths: F, the CWNA Q (against its defining integral), H, R, NIS, gate."""
+"""The CV model's maths: F, the CWNA Q (against its defining integral), H, R, the predict and
+update steps, NIS, gate."""
 
 from __future__ import annotations
 
@@ -6,25 +7,22 @@ import math
 
 import numpy as np
 import pytest
-from filterpy.kalman import IMMEstimator, KalmanFilter
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import quad_vec
 from scipy.stats import chi2
 
 from estimator.cv_model import (
-    combine,
     ellipse_axes,
     gate_threshold,
-    imm_predict,
     innovation,
-    markov_matrix,
     measurement_matrix,
     measurement_noise,
     nis,
     predict,
     process_noise,
     transition_matrix,
+    update,
 )
 from tests.strategies import SETTINGS
 
@@ -73,6 +71,23 @@ def test_predict_moves_at_constant_velocity():
     np.testing.assert_allclose(P[0, 0], 1.0 + 0.25)  # var(x) + dt² var(vx)
 
 
+@pytest.mark.parametrize("with_velocity", [False, True])
+def test_update_is_the_information_form(with_velocity):
+    """The Joseph-form update equals the information form P⁺ = (P⁻¹ + Hᵀ R⁻¹ H)⁻¹,
+    x⁺ = P⁺ (P⁻¹ x + Hᵀ R⁻¹ z)."""
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(4, 4))
+    x, P = rng.normal(size=4), A @ A.T + np.eye(4)
+    H = measurement_matrix(with_velocity)
+    R = measurement_noise(1.5, 0.4 if with_velocity else None)
+    z = H @ x + rng.normal(size=len(H))
+    x_post, P_post = update(x, P, z, H, R)
+    Ri = np.linalg.inv(R)
+    P_info = np.linalg.inv(np.linalg.inv(P) + H.T @ Ri @ H)
+    np.testing.assert_allclose(P_post, P_info, atol=1e-12)
+    np.testing.assert_allclose(x_post, P_info @ (np.linalg.solve(P, x) + H.T @ Ri @ z), atol=1e-12)
+
+
 def test_measurement_matrices_and_noise():
     np.testing.assert_array_equal(measurement_matrix(False), [[1, 0, 0, 0], [0, 1, 0, 0]])
     np.testing.assert_array_equal(measurement_matrix(True), np.eye(4))
@@ -101,45 +116,3 @@ def test_ellipse_axes(angle):
     major, minor, orientation = ellipse_axes(P)
     assert (major, minor) == pytest.approx((3.0, 1.0))
     assert orientation == pytest.approx(angle, abs=1e-9)
-
-
-def test_markov_matrix():
-    M = markov_matrix(2.0, (20.0, 5.0))
-    np.testing.assert_allclose(M.sum(axis=1), 1.0)
-    assert M[0, 1] == pytest.approx(1 - math.exp(-0.1))
-    assert M[1, 0] == pytest.approx(1 - math.exp(-0.4))
-    np.testing.assert_array_equal(markov_matrix(0.0, (20.0, 5.0)), np.eye(2))
-
-
-def test_combine_is_the_mixture_moments():
-    xs = np.array([[0.0, 0.0, 1.0, 0.0], [2.0, 0.0, 1.0, 0.0]])
-    Ps = np.stack([np.eye(4), 3 * np.eye(4)])
-    x, P = combine(xs, Ps, np.array([0.5, 0.5]))
-    np.testing.assert_allclose(x, [1.0, 0.0, 1.0, 0.0])
-    np.testing.assert_allclose(P, np.diag([2.0 + 1.0, 2.0, 2.0, 2.0]))
-
-
-@pytest.mark.parametrize("dt", [0.0, 0.1, 1.5])
-def test_imm_predict_matches_filterpy(dt):
-    """The pure IMM prediction (used between observations) equals IMMEstimator.predict per
-    model and in the predicted mode probabilities. (IMMEstimator's own combined prior
-    weights the models by the previous μ, not the predicted c̄; the tracker combines with
-    c̄, as in the textbook.)"""
-    rng = np.random.default_rng(4)
-    xs = rng.normal(size=(2, 4))
-    A = rng.normal(size=(2, 4, 4))
-    Ps = A @ A.transpose(0, 2, 1) + np.eye(4)
-    mu, qs, sojourn = np.array([0.7, 0.3]), (0.05, 3.0), (20.0, 5.0)
-    filters = []
-    for x, P, q in zip(xs, Ps, qs, strict=True):
-        f = KalmanFilter(dim_x=4, dim_z=2)
-        f.x, f.P = x.reshape(4, 1).copy(), P.copy()
-        f.F, f.Q = transition_matrix(dt), process_noise(dt, q)
-        filters.append(f)
-    imm = IMMEstimator(filters, mu, markov_matrix(dt, sojourn))
-    imm.predict()
-    pxs, pPs, c = imm_predict(xs, Ps, mu, dt, qs, sojourn)
-    for f, x, P in zip(filters, pxs, pPs, strict=True):
-        np.testing.assert_allclose(f.x.ravel(), x, atol=1e-12)
-        np.testing.assert_allclose(f.P, P, atol=1e-12)
-    np.testing.assert_allclose(c, imm.cbar, atol=1e-15)
