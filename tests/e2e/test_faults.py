@@ -215,10 +215,13 @@ def test_target_leaves_every_view(tmp_path: Path) -> None:
             "re-acquired",
         )
         t_orbit = run.orbiting(ids, t_back, 60)
-        # the commands computed while lost: stamped from the switch (the log line's time is
-        # cut to the millisecond, the command stamped just before it), never one in flight
-        # from before it that a loaded machine delivered late
-        lost = [s for s in run.watcher.since(t_lost) if s.t >= t_lost - 0.005 and s.rx < t_back]
+        # the commands computed while lost, told by their own stamps (never by when the
+        # watcher heard them: a loaded machine delivers late, and not in order across keys):
+        # from the switch to holding (its log line's time is cut to the millisecond, the
+        # command is stamped just before it) to the step that re-acquired, whose estimate and
+        # command share one stamp
+        t_found = next(e.t for rx, e in estimates(t_lost) if e.status == "confirmed")
+        lost = [s for s in run.watcher.since(t_lost - 1.0) if t_lost - 0.005 <= s.t < t_found]
         published = [e.status for rx, e in estimates(t_lost) if rx < t_back]
         t_seen = next(rx for rx, e in estimates(t_start) if e.status == "confirmed")
         final = estimates(t_orbit)[-1][1].x[:2]
