@@ -23,11 +23,11 @@ import argparse
 import asyncio
 import contextlib
 import os
-import re
 import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pymavlink import mavutil
@@ -43,7 +43,7 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.loopback import free_port_block, zenoh_endpoint
-from vehicle_link.mission.loader import load_scenario, scenario_source
+from vehicle_link.mission.derive import derive_scenario
 
 MISSION = "agent-fleet"
 COMMAND_HZ = 10.0
@@ -54,19 +54,15 @@ R_A = 7.0  # m: room on the sphere for 50 drones (about 3 m apart)
 
 def write_scenario(folder: Path, count: int, rate: float) -> Path:
     """paper-1 with `count` vehicles on a 5 m grid, the given setpoint rate, renamed."""
-    text = scenario_source("paper-1")[0]
-    head, rest = text.split("[[vehicles]]", 1)
-    tail = rest[rest.index("[[targets]]") :]
-    head = re.sub(r'(?m)^name = ".*"', f'name = "{MISSION}"', head)
-    head = re.sub(r"(?m)^setpoint_rate = [0-9.]+", f"setpoint_rate = {rate}", head)
-    vehicles = "".join(
-        f"[[vehicles]]\nposition = [{5.0 * (i % 10) - 22.5}, {5.0 * (i // 10) - 10.0}, 10.0]\n"
-        for i in range(count)
-    )
-    path = folder / f"{MISSION}.toml"
-    path.write_text(head + vehicles + "\n" + tail)
-    load_scenario(path)  # a file the commands accept
-    return path
+
+    def edit(data: dict[str, Any]) -> None:
+        data["formation"]["setpoint_rate"] = rate
+        data["vehicles"] = [
+            {"position": [5.0 * (i % 10) - 22.5, 5.0 * (i // 10) - 10.0, 10.0]}
+            for i in range(count)
+        ]
+
+    return derive_scenario(folder, MISSION, edit)[0]
 
 
 async def _publish(bus: Bus, members: tuple[int, ...]) -> None:

@@ -8,24 +8,23 @@ The benchmarks that use it run as modules from the repository root
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from bench.emulator_sockets import _proc_cpu_seconds as cpu_seconds
 from bench.emulator_sockets import _proc_rss_kib as rss_kib
 from bench.run import machine
-from vehicle_link.mission.loader import load_scenario, scenario_source
+from vehicle_link.mission.derive import derive_scenario
 
 __all__ = [
     "Children",
@@ -162,38 +161,6 @@ class CpuWindow:
         return out
 
 
-def _toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, int):
-        return str(int(value))
-    if isinstance(value, float):
-        return repr(float(value))  # numpy floats too
-    raise TypeError(f"no TOML form for {value!r}")
-
-
-def _toml(data: dict[str, object]) -> str:
-    """TOML text of a scenario-shaped dict: keys, then tables, then arrays of tables."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not _is_table(v)]
-    for key, value in data.items():
-        if isinstance(value, dict):
-            lines += [f"[{key}]", *(f"{k} = {_toml_value(v)}" for k, v in value.items())]
-        elif _is_table(value):
-            for table in value:  # type: ignore[attr-defined]
-                lines += [f"[[{key}]]", *(f"{k} = {_toml_value(v)}" for k, v in table.items())]
-    return "\n".join(lines) + "\n"
-
-
-def _is_table(value: object) -> bool:
-    return isinstance(value, dict) or (
-        isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
-    )
-
-
 def write_scenario(
     folder: Path,
     name: str,
@@ -204,12 +171,10 @@ def write_scenario(
     """`folder/name.toml`: scenario `base` renamed, with one vehicle per start position
     (x, y, z, m, mission frame) and the given keys of its tables replaced (e.g.
     laws={"r_a": 3.0}); checked by the loader, as the commands will read it."""
-    data = tomllib.loads(scenario_source(base)[0])
-    data["name"] = name
-    data["vehicles"] = [{"position": [float(c) for c in p]} for p in positions]
-    for table, values in tables.items():
-        data[table] = {**data[table], **values}
-    path = folder / f"{name}.toml"
-    path.write_text(_toml(data), encoding="utf-8")
-    load_scenario(path)
-    return path
+
+    def edit(data: dict[str, Any]) -> None:
+        data["vehicles"] = [{"position": list(p)} for p in positions]
+        for table, values in tables.items():
+            data[table] = {**data[table], **values}
+
+    return derive_scenario(folder, name, edit, base)[0]

@@ -22,7 +22,8 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.schema import ACTIONS, MAX_ID, ActionRequest, StatusEvent
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.errors import OptionError
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
 
 ORIGIN = "swarm action"
@@ -56,17 +57,17 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     bad = [i for i in args.ids if not 1 <= i <= MAX_ID]
     if bad:
-        raise ScenarioError(f"--id: vehicle ids are 1..{MAX_ID}, got {bad[0]}")
+        raise OptionError(f"--id: vehicle ids are 1..{MAX_ID}, got {bad[0]}")
     if not args.wait > 0:
-        raise ScenarioError(f"--wait: must be > 0 s, got {args.wait}")
+        raise OptionError(f"--wait: must be > 0 s, got {args.wait}")
     try:
         bus_config = bus_config_of(args)
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     ask = question(args.action, args.ids, scenario.n_vehicles, scenario.name)
     if not args.yes:
         if not sys.stdin.isatty():
-            raise ScenarioError(
+            raise OptionError(
                 f"{args.action} changes how aircraft move: confirm it on a terminal, or pass --yes"
             )
         if input(f"{ask} ").strip().lower() not in ("y", "yes"):

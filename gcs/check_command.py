@@ -23,7 +23,8 @@ import argparse
 import json
 import re
 
-from vehicle_link.mission.loader import ScenarioError, parse_scenario, scenario_source
+from vehicle_link.errors import FileError
+from vehicle_link.mission.loader import parse_scenario, scenario_source
 from vehicle_link.mission.preflight import Finding, check, errors, summary_line, warnings
 
 EXIT_OK = 0
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         text, source = scenario_source(spec)
         scenario = parse_scenario(text, source)
-    except ScenarioError as exc:
+    except FileError as exc:
         if args.json:
             print(
                 json.dumps(report(spec, source, None, [schema_finding(str(exc), source)]), indent=2)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import signal
 import sys
 from pathlib import Path
 
@@ -21,9 +20,11 @@ from gcs.recording import BusRecorder, start_flight_folder
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
+from vehicle_link.errors import OptionError
 from vehicle_link.laws.checks import require_positive
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
+from vehicle_link.stop_signals import stop_event
 
 log = logging.getLogger(__name__)
 
@@ -62,10 +63,7 @@ async def _main(
 ) -> None:
     """Run the station (rate: Hz), and the view when given a console, until SIGINT or
     SIGTERM (or q in the view)."""
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
+    stop = stop_event()
     async with Bus(bus_config) as bus:
         log.info("on the bus, listening on %s", ", ".join(bus_config.listen) or "no endpoint")
         if recorder is not None:
@@ -87,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         use_clock(clock_of(args))
         bus_config = bus_config_of(args)
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     console = None if args.headless or not sys.stdout.isatty() else Console()
     if console is None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")

@@ -37,7 +37,7 @@ from matplotlib.patches import Circle, Ellipse, Rectangle
 
 from gcs.metrics import error_traces
 from gcs.trajectories import Array, Trajectory
-from vehicle_link.laws.avoidance import Obstacles, box_signed_distance, obstacle_ellipse
+from vehicle_link.laws.avoidance import Obstacles, box_clearance, obstacle_ellipse
 
 SIZE_IN = (16.0, 10.0)
 DPI = 120
@@ -203,7 +203,7 @@ def _distances(traj: Trajectory) -> tuple[Array | None, Array | None]:
         sep = np.min(np.linalg.norm(traj.p[:, i] - traj.p[:, j], axis=-1), axis=1)
     if traj.obstacle_centres.shape[0] > 0:
         obs = Obstacles(traj.obstacle_centres, traj.obstacle_half_extents)
-        clear = box_signed_distance(traj.p.reshape(-1, 3), obs).reshape(t_len, -1).min(axis=1)
+        clear = box_clearance(traj.p.reshape(-1, 3), obs).reshape(t_len, -1).min(axis=1)
     known = [x if x is not None and _known(x) else None for x in (sep, clear)]
     return known[0], known[1]
 

@@ -155,7 +155,7 @@ def read_truth(path: Path) -> Truth | None:
 
 
 def read_flight(folder: Path) -> Flight:
-    """A flight folder's scenario, bus log and truth (FlightLogError / ScenarioError)."""
+    """A flight folder's scenario, bus log and truth (FlightLogError / FileError)."""
     if not (folder / BUS_LOG).exists():
         raise FlightLogError(f"{folder}: not a flight folder (no {BUS_LOG})")
     flight = Flight(scenario=load_scenario(folder / SCENARIO_FILE))
@@ -335,7 +335,12 @@ def _causes(flight: Flight, formed: bool, estimated: bool) -> list[tuple[str, tu
     if target_source(flight) is None:
         causes.append(("no target position: no truth log and no usable estimate", _ORBIT_KEYS))
     if not formed:
-        keys = (*_ORBIT_KEYS, *_SPHERE_KEYS, *_VS_ESTIMATE_KEYS, "formation_start_utc")
+        keys: tuple[str, ...] = (
+            *_ORBIT_KEYS,
+            *_SPHERE_KEYS,
+            *_VS_ESTIMATE_KEYS,
+            "formation_start_utc",
+        )
         causes.append((_why_not_formed(flight), keys))
     s = flight.scenario
     silent = [vid for vid in range(1, s.n_vehicles + 1) if not flight.states.get(vid)]

@@ -12,8 +12,9 @@ import json
 from pathlib import Path
 
 from vehicle_link.bus.tls import bus_security, zenoh_document
+from vehicle_link.errors import FileError
 from vehicle_link.keys import MANIFEST, ROUTER, init_keys
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.loader import load_scenario
 
 ROUTER_CONFIG = "router.json5"
 
@@ -55,7 +56,7 @@ def run_init(args: argparse.Namespace) -> int:
     try:
         manifest = init_keys(args.folder, scenario.name, vehicles, args.signing, args.host)
     except ValueError as exc:
-        raise ScenarioError(str(exc)) from None
+        raise FileError(str(exc)) from None
     router = manifest.folder / ROUTER_CONFIG
     document = zenoh_document(bus_security(manifest.folder.resolve(), ROUTER))
     router.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")

@@ -35,12 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.trajectories import Trajectory
-from vehicle_link.laws.avoidance import (
-    Obstacles,
-    box_signed_distance,
-    ellipse_radius,
-    obstacle_ellipse,
-)
+from vehicle_link.laws.avoidance import Obstacles, box_signed_distance, in_band, obstacle_radius
 from vehicle_link.laws.envelope import Clip
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mission.schema import MetricsConfig
@@ -147,12 +142,8 @@ def _obstacle_metrics(traj: Trajectory) -> dict[str, float | None]:
         return {"min_obstacle_clearance": None, "min_ellipse_radius": None}
     obstacles = Obstacles(traj.obstacle_centres, traj.obstacle_half_extents)
     clearance = float(np.min(box_signed_distance(flat, obstacles)))
-    ab = obstacle_ellipse(obstacles.half_extents, traj.margin)
-    rel = flat[:, None, :2] - obstacles.centres[None, :, :2]
-    band = np.abs(flat[:, None, 2] - obstacles.centres[None, :, 2]) <= (
-        obstacles.half_extents[None, :, 2] + traj.margin
-    )
-    radius = np.where(band, ellipse_radius(rel, ab[None]), np.inf)
+    band = in_band(flat, obstacles, traj.margin)
+    radius = np.where(band, obstacle_radius(flat, obstacles, traj.margin), np.inf)
     return {"min_obstacle_clearance": clearance, "min_ellipse_radius": float(np.min(radius))}
 
 

@@ -15,8 +15,8 @@ from gcs.figures import render_run_figure
 from gcs.flight import flight_metrics, read_flight
 from gcs.recording import BUS_LOG
 from gcs.trajectories import Trajectory
+from vehicle_link.errors import FileError
 from vehicle_link.flight_log import FlightLogError
-from vehicle_link.mission.loader import ScenarioError
 
 
 def load_run(folder: Path) -> tuple[Trajectory, dict[str, Any]]:
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         trajectory, metrics = load_run(folder)
     except (FlightLogError, ValueError) as exc:
-        raise ScenarioError(str(exc)) from None
+        raise FileError(str(exc)) from None
     render_run_figure(trajectory, metrics, out)
     print(out)
     return 0

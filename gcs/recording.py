@@ -34,8 +34,9 @@ from vehicle_link.bus.schema import (
     decode_any,
 )
 from vehicle_link.bus.zenoh_io import Bus
+from vehicle_link.errors import FileError
 from vehicle_link.flight_log import JsonlWriter
-from vehicle_link.mission.loader import ScenarioError, scenario_source
+from vehicle_link.mission.loader import scenario_source
 
 BUS_LOG = "bus.jsonl"
 TRUTH_LOG = "truth.jsonl"
@@ -53,7 +54,7 @@ def start_flight_folder(folder: Path, scenario: str | Path) -> None:
         if not target.exists():
             target.write_text(scenario_source(scenario)[0], encoding="utf-8")
     except OSError as exc:
-        raise ScenarioError(f"{folder}: cannot write the flight folder: {exc.strerror}") from None
+        raise FileError(f"{folder}: cannot write the flight folder: {exc.strerror}") from None
 
 
 class BusRecorder:

@@ -27,8 +27,8 @@ from estimator import TargetTracker, TrackerConfig
 from gcs.flight import Flight, flight_metrics, read_flight, with_estimates
 from gcs.station import NONE_FUSED, track_observation, tracker_config
 from vehicle_link.bus.schema import TargetEstimate
+from vehicle_link.errors import FileError
 from vehicle_link.flight_log import FlightLogError
-from vehicle_link.mission.loader import ScenarioError
 
 #: An observation that arrived this close (s) after an estimate was published counts as
 #: fused by it: the ground station publishes right after each observation, while the log
@@ -133,6 +133,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         metrics = replay(Path(args.folder))
     except (FlightLogError, ValueError) as exc:
-        raise ScenarioError(str(exc)) from None
+        raise FileError(str(exc)) from None
     print(json.dumps(metrics, indent=2))
     return 0

@@ -13,7 +13,8 @@ from gcs.figures import render_run_figure
 from gcs.metrics import compute_metrics
 from gcs.progress import LazyProgress
 from gcs.simulate import SimOptions, simulate
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.errors import OptionError
+from vehicle_link.mission.loader import load_scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         options = SimOptions(duration=args.duration, dt=args.dt, seed=args.seed)
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     out.mkdir(parents=True, exist_ok=True)
 

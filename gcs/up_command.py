@@ -14,7 +14,7 @@ from rich.table import Table
 
 from gcs.up import UpOptions, up
 from sim_vehicle.sitl import VEHICLES
-from vehicle_link.mission.loader import ScenarioError
+from vehicle_link.errors import OptionError
 from vehicle_link.processes import ChildFailedError
 
 #: Exit status of a run that fell behind its clock (without --allow-degraded).
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             speedup=args.speedup,
         )
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     try:
         metrics, folder = up(options)
     except (ChildFailedError, TimeoutError, ValueError) as exc:

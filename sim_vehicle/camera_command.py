@@ -12,7 +12,9 @@ from pathlib import Path
 
 from sim_vehicle.camera_link import CameraLinkConfig, Cameras, sitl_camera_urls
 from sim_vehicle.sitl import AUTOPILOTS
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.errors import OptionError
+from vehicle_link.mission.loader import load_scenario
+from vehicle_link.stop_signals import stop_event
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,16 +61,13 @@ def config_from_args(args: argparse.Namespace) -> CameraLinkConfig:
             targets_wait=args.targets_wait_signal,
         )
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
 
 
 async def _main(config: CameraLinkConfig) -> None:
     cameras = Cameras(config)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    loop.add_signal_handler(signal.SIGUSR1, cameras.start_targets)
+    stop = stop_event()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGUSR1, cameras.start_targets)
     for k, sysid in enumerate(cameras.sysids):
         print(f"camera {sysid}: {config.urls[k]} ({config.autopilot})")
     print("cameras running; Ctrl-C stops", flush=True)

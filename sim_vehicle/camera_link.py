@@ -25,10 +25,12 @@ from sim_vehicle.dynamics import Array
 from sim_vehicle.sitl import AUTOPILOTS, instance_urls
 from sim_vehicle.telemetry import camera_tracking_geo_status
 from sim_vehicle.truth_log import TruthLog
-from sim_vehicle.world import CameraConfig, World
+from sim_vehicle.world import World
 from vehicle_link.agent import mission_position
 from vehicle_link.autopilot import Autopilot
+from vehicle_link.laws.camera import CameraConfig
 from vehicle_link.mavlink_io import LinkConfig, MavlinkLink, Message
+from vehicle_link.mavlink_units import GlobalPosition
 from vehicle_link.mission.schema import Scenario
 
 log = logging.getLogger(__name__)
@@ -143,9 +145,10 @@ class Cameras:
 
     def on_position(self, k: int, msg: Message) -> None:
         """GLOBAL_POSITION_INT of vehicle k; an implausible one is dropped and counted."""
+        fix = GlobalPosition.from_message(msg)
         try:
             p = mission_position(
-                msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.config.scenario.origin
+                fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, self.config.scenario.origin
             )
         except ValueError as exc:
             self.drops[(self.sysids[k], str(exc))] += 1

@@ -13,9 +13,11 @@ from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.vehicle import VehicleOptions
 from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
-from vehicle_link.command import add_keys_arguments, signing_keys
+from vehicle_link.errors import OptionError
+from vehicle_link.fleet_options import add_keys_arguments, signing_keys
 from vehicle_link.layouts import LAYOUTS
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.loader import load_scenario
+from vehicle_link.stop_signals import stop_event
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -77,19 +79,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def boot_params(flavour: str, settings: list[str]) -> dict[str, float]:
     """--param NAME=VALUE settings: each a parameter of the flavour, with a finite value
-    (ScenarioError naming the setting otherwise)."""
+    (OptionError naming the setting otherwise)."""
     known = FLAVOURS[flavour].params
     params: dict[str, float] = {}
     for setting in settings:
         name, _, text = setting.partition("=")
         if name not in known:
-            raise ScenarioError(f"--param: {setting!r}: {flavour} has no parameter {name!r}")
+            raise OptionError(f"--param: {setting!r}: {flavour} has no parameter {name!r}")
         try:
             value = float(text)
         except ValueError:
             value = math.nan
         if not math.isfinite(value):
-            raise ScenarioError(f"--param: {setting!r}: the value must be a finite number")
+            raise OptionError(f"--param: {setting!r}: the value must be a finite number")
         params[name] = value
     return params
 
@@ -102,9 +104,9 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
         else (max(scenario.n_vehicles - args.first, 1) if scenario else 1)
     )
     if count < 1:
-        raise ScenarioError(f"--count: must be >= 1, got {count}")
+        raise OptionError(f"--count: must be >= 1, got {count}")
     if scenario is not None and not 0 <= args.first < args.first + count <= scenario.n_vehicles:
-        raise ScenarioError(
+        raise OptionError(
             f"--first {args.first} --count {count}: the vehicles must be within "
             f"{scenario.name}'s {scenario.n_vehicles} (0..{scenario.n_vehicles - 1})"
         )
@@ -132,16 +134,13 @@ def config_from_args(args: argparse.Namespace) -> EmulatorConfig:
             targets_wait=args.targets_wait_signal,
         )
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
 
 
 async def _main(config: EmulatorConfig, record: str | None) -> None:
     emulator = Emulator(config)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    loop.add_signal_handler(signal.SIGUSR1, emulator.start_targets)
+    stop = stop_event()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGUSR1, emulator.start_targets)
     await emulator.start()
     try:
         print(f"{'sysid':>5}  {'mode':<12} endpoint  ({config.flavour}, x{config.speedup:g})")
@@ -171,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             use_clock(clock_of(args))
         except ValueError as exc:
-            raise ScenarioError(f"--{exc}") from None
+            raise OptionError.of(exc) from None
     try:
         asyncio.run(_main(config, args.record))
     except OSError as exc:

@@ -22,7 +22,8 @@ from sim_vehicle.telemetry import Geo, camera_tracking_geo_status
 from sim_vehicle.transport import Endpoint, Link, TcpEndpoint, UdpEndpoint
 from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.vehicle import Vehicle, VehicleOptions
-from sim_vehicle.world import CameraConfig, World
+from sim_vehicle.world import World
+from vehicle_link.laws.camera import CameraConfig
 from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.schema import Origin, Scenario, VehicleModel
@@ -289,7 +290,7 @@ class Emulator:
                 self.truth.event("targets-start", t)
         if self.truth is not None:
             self.truth.tick(t, self.fleet.p, self.world)
-        if self.world.targets or len(self.world.box_centres):
+        if self.world.targets or len(self.world.obstacles):
             sigma_vel = self.config.camera.sigma_vel
             for obs in self.world.observe(t, self.fleet.p):
                 msg = camera_tracking_geo_status(obs, self.origin, sigma_vel)

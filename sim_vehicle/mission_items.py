@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim_vehicle.codec import MAV, Message
+from vehicle_link.mavlink_units import degrees_e7_rounded
 
 # MAV_MISSION_TYPE
 MISSION, FENCE, RALLY = 0, 1, 2
@@ -107,7 +108,7 @@ class MissionItems:
     def _home_item(self) -> Item:
         lat, lon, alt = self._home()
         return Item(FRAME_GLOBAL, CMD_NAV_WAYPOINT, 1, (0.0, 0.0, 0.0, 0.0),
-                    round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
+                    degrees_e7_rounded(lat), degrees_e7_rounded(lon), alt)  # fmt: skip
 
     def _item(self, src: tuple[int, int], seq: int, kind: int) -> list[Message]:
         items = self.lists[kind]

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from vehicle_link.frames import Array, body_to_ned, geodetic_to_enu, ned_to_enu
+from vehicle_link.mavlink_units import degrees_of_e7
 from vehicle_link.mission.schema import Origin
 
 # type_mask bits (POSITION_TARGET_TYPEMASK).
@@ -129,7 +130,7 @@ def decode(
     pos = vel = acc = None
     if use_pos:
         if is_global:
-            lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+            lat, lon = degrees_of_e7(msg.lat_int), degrees_of_e7(msg.lon_int)
             alt = float(msg.alt)
             if frame in (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT):
                 alt += float(home[2]) + origin.alt

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 import sys
 from collections.abc import Awaitable
 from pathlib import Path
@@ -19,8 +18,10 @@ from sim_vehicle.sitl import (
     find_binaries,
     plan,
 )
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.errors import FileError, OptionError
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.processes import ChildFailedError
+from vehicle_link.stop_signals import stop_event
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -71,10 +72,7 @@ async def _first(*waits: Awaitable[object]) -> None:
 
 async def _main(fleet: SitlFleet) -> int:
 
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
+    stop = stop_event()
     async with fleet:
         ready = asyncio.ensure_future(fleet.wait_ready(READY_TIMEOUT))
         await _first(ready, stop.wait())
@@ -110,13 +108,13 @@ def run(args: argparse.Namespace) -> int:
             offset=args.instance_offset,
         )
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     try:
         binaries = find_binaries(args.autopilot)
     except ValueError as exc:  # names the environment variable
-        raise ScenarioError(str(exc)) from None
+        raise FileError(str(exc)) from None
     try:
         instances = plan(scenario, options, binaries)
     except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     return asyncio.run(_main(SitlFleet(instances)))

@@ -18,6 +18,17 @@ from sim_vehicle.codec import MAV, Message
 from sim_vehicle.fleet import CTL_ACC, CTL_IDLE, CTL_LAND, CTL_POS, CTL_VEL, Fleet
 from sim_vehicle.world import Observation
 from vehicle_link.frames import enu_to_geodetic, ned_of
+from vehicle_link.mavlink_units import (
+    UINT16_MAX,
+    centiamps,
+    centidegrees,
+    centimetres_per_s,
+    compass_degrees,
+    degrees_e7,
+    millimetres,
+    millivolts,
+    percent,
+)
 from vehicle_link.mission.schema import Origin
 
 if TYPE_CHECKING:
@@ -49,7 +60,6 @@ CAPABILITIES = (
 CAP_BYTEWISE, CAP_C_CAST = 16, 131072
 
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
-UINT16_MAX = 65535
 
 
 class Geo:
@@ -102,11 +112,11 @@ def sys_status(v: Vehicle, t: float) -> Message:
         SENSORS,
         health,
         100,
-        int(f.battery_volts()[v.i] * 1000),
-        int(f.current_amps()[v.i] * 100),
-        int(f.battery_fraction()[v.i] * 100),
+        millivolts(f.battery_volts()[v.i]),
+        centiamps(f.current_amps()[v.i]),
+        percent(f.battery_fraction()[v.i]),
         0,  # drop_rate_comm
-        min(v.counters.bad + v.counters.unknown + v.counters.unsigned, 65535),  # errors_comm
+        min(v.counters.bad + v.counters.unknown + v.counters.unsigned, UINT16_MAX),  # errors_comm
         0,
         0,
         0,
@@ -117,17 +127,17 @@ def sys_status(v: Vehicle, t: float) -> Message:
 def battery_status(v: Vehicle, t: float) -> Message:
     f, i = v.fleet, v.i
     volts = [UINT16_MAX] * 10
-    volts[0] = int(f.battery_volts()[i] * 1000)
+    volts[0] = millivolts(f.battery_volts()[i])
     return MAV.battery_status_encode(
         0,
         0,  # MAV_BATTERY_FUNCTION_UNKNOWN
         1,  # MAV_BATTERY_TYPE_LIPO
         32767,  # temperature unknown
         volts,
-        int(f.current_amps()[i] * 100),
+        centiamps(f.current_amps()[i]),
         int(f.consumed_mah[i]),
         -1,
-        int(f.battery_fraction()[i] * 100),
+        percent(f.battery_fraction()[i]),
     )
 
 
@@ -135,18 +145,17 @@ def gps_raw_int(v: Vehicle, t: float) -> Message:
     lat, lon, alt = v.geo.at(v.i)
     vel = v.fleet.v[v.i]
     ground = math.hypot(vel[0], vel[1])
-    cog = math.degrees(math.atan2(vel[0], vel[1])) % 360.0
     ready = v.ready(t)
     return MAV.gps_raw_int_encode(
         int(t * 1e6),
         3 if ready else 1,
-        int(lat * 1e7),
-        int(lon * 1e7),
-        int(alt * 1000),
+        degrees_e7(lat),
+        degrees_e7(lon),
+        millimetres(alt),
         80 if ready else UINT16_MAX,
         120 if ready else UINT16_MAX,
-        int(ground * 100),
-        int(cog * 100),
+        centimetres_per_s(ground),
+        centidegrees(math.atan2(vel[0], vel[1])),  # course over ground
         12 if ready else 0,
     )
 
@@ -156,14 +165,14 @@ def global_position_int(v: Vehicle, t: float) -> Message:
     ned = ned_of(v.fleet.v[v.i])
     return MAV.global_position_int_encode(
         _ms(t),
-        int(lat * 1e7),
-        int(lon * 1e7),
-        int(alt * 1000),
-        int(v.fleet.height(v.i) * 1000),
-        int(ned[0] * 100),
-        int(ned[1] * 100),
-        int(ned[2] * 100),
-        int(math.degrees(v.fleet.heading[v.i]) % 360.0 * 100),
+        degrees_e7(lat),
+        degrees_e7(lon),
+        millimetres(alt),
+        millimetres(v.fleet.height(v.i)),
+        centimetres_per_s(ned[0]),
+        centimetres_per_s(ned[1]),
+        centimetres_per_s(ned[2]),
+        centidegrees(v.fleet.heading[v.i]),
     )
 
 
@@ -180,7 +189,7 @@ def vfr_hud(v: Vehicle, t: float) -> Message:
     f, i = v.fleet, v.i
     speed = float(math.hypot(f.v[i, 0], f.v[i, 1]))
     _, _, alt = v.geo.at(i)
-    hdg = int(math.degrees(f.heading[i]) % 360.0)
+    hdg = int(compass_degrees(f.heading[i]))
     return MAV.vfr_hud_encode(speed, speed, hdg, 50 if v.armed else 0, alt, float(f.v[i, 2]))
 
 
@@ -193,9 +202,9 @@ def home_position(v: Vehicle, t: float) -> Message | None:
         return None
     g = v.geo
     return MAV.home_position_encode(
-        int(g.home_lat[v.i] * 1e7),
-        int(g.home_lon[v.i] * 1e7),
-        int(g.home_alt[v.i] * 1000),
+        degrees_e7(g.home_lat[v.i]),
+        degrees_e7(g.home_lon[v.i]),
+        millimetres(g.home_alt[v.i]),
         0.0,
         0.0,
         0.0,
@@ -212,9 +221,9 @@ def gps_global_origin(v: Vehicle, t: float) -> Message | None:
         return None
     g = v.geo
     return MAV.gps_global_origin_encode(
-        int(g.home_lat[v.i] * 1e7),
-        int(g.home_lon[v.i] * 1e7),
-        int(g.home_alt[v.i] * 1000),
+        degrees_e7(g.home_lat[v.i]),
+        degrees_e7(g.home_lon[v.i]),
+        millimetres(g.home_alt[v.i]),
         int(t * 1e6),
     )
 
@@ -281,8 +290,8 @@ def camera_tracking_geo_status(obs: Observation, origin: Origin, sigma_vel: floa
     hdg = math.atan2(vel[1], vel[0]) if speed > 0.1 else math.nan
     return MAV.camera_tracking_geo_status_encode(
         1,  # CAMERA_TRACKING_STATUS_FLAGS_ACTIVE
-        int(lat[0] * 1e7),
-        int(lon[0] * 1e7),
+        degrees_e7(lat[0]),
+        degrees_e7(lon[0]),
         float(alt[0]),
         obs.sigma,
         math.nan,

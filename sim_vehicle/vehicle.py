@@ -1,8 +1,9 @@
 """One emulated autopilot's protocol state machine.
 
 `Vehicle.handle` takes a decoded message (and the simulated time, s) and returns the replies
-for the sender; physics events and telemetry come in through `on_*` and `due`. The vehicle
-commands its row of the shared `Fleet`; it never moves itself.
+for the sender; physics events and telemetry come in through `on_*` and `due`, which return
+the messages they make the vehicle send. The vehicle commands its row of the shared `Fleet`;
+it never moves itself. Where autopilots differ, its `Flavour` decides.
 """
 
 from __future__ import annotations
@@ -19,7 +20,18 @@ from sim_vehicle import flavours as fl
 from sim_vehicle import mission_items
 from sim_vehicle import setpoints as sp
 from sim_vehicle.codec import MAV, Counters, Message
-from sim_vehicle.flavours import Behaviour, Flavour
+from sim_vehicle.flavours import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    MIN_SPEED,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    UNSUPPORTED_FRAME,
+    Answer,
+    Behaviour,
+    Flavour,
+)
 from sim_vehicle.fleet import CTL_LAND, Fleet
 from sim_vehicle.mission_items import MissionItems
 from sim_vehicle.telemetry import (
@@ -31,11 +43,9 @@ from sim_vehicle.telemetry import (
     Geo,
 )
 from vehicle_link.frames import geodetic_to_enu
+from vehicle_link.mavlink_units import degrees_of_e7
 from vehicle_link.mission.schema import Origin
 
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-UNSUPPORTED_FRAME = 9  # MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME
 # MAV_CMD
 CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
 CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED, CMD_DO_REPOSITION = 176, 178, 192
@@ -44,15 +54,12 @@ CMD_ARM_DISARM = 400
 CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 FORCE_MAGIC = 21196
-#: DO_REPOSITION's param2 bit: switch to the mode that flies it (MAV_DO_REPOSITION_FLAGS).
-REPOSITION_CHANGE_MODE = 1
 #: MISSION_ITEM_INT.current = 2: ArduPilot's "fly here" in GUIDED (MAVProxy's `guided`).
 GUIDED_ITEM = 2
-RELATIVE_ALT_FRAMES = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
-AMSL_FRAMES = (0, 5)  # MAV_FRAME_GLOBAL(_INT)
-#: Height above home (m) below which an ArduCopter take-off has not left the ground yet
-#: (its land detector still says landed while the motors spool up and the climb begins).
-LIFTOFF_HEIGHT = 0.3
+RELATIVE_ALT_FRAMES = (sp.FRAME_GLOBAL_RELATIVE_ALT, sp.FRAME_GLOBAL_RELATIVE_ALT_INT)
+AMSL_FRAMES = (sp.FRAME_GLOBAL, sp.FRAME_GLOBAL_INT)
+#: Take-off altitude (m above home) without a MIS_TAKEOFF_ALT parameter or a valid param7.
+DEFAULT_TAKEOFF_ALT = 2.5
 #: Default interval (s) of a stream switched on with "default rate" (interval 0).
 DEFAULT_INTERVAL = 0.25
 #: PX4 OFFBOARD needs setpoints faster than 2 Hz: every gap shorter than this (s).
@@ -63,8 +70,6 @@ MISSION_PROTOCOL = frozenset(
     ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
      "MISSION_ITEM_INT", "MISSION_CLEAR_ALL", "MISSION_ACK")
 )  # fmt: skip
-#: Speed parameters are floored at this (m/s).
-MIN_SPEED = 0.1
 
 
 @dataclass(frozen=True)
@@ -119,7 +124,7 @@ class Vehicle:
         self.statustext: list[str] = []
         self.mission = MissionItems(flavour.mission, self._home)
         self._apply_params()
-        self._commands: dict[int, Callable[[list[float], float, Any], int]] = {
+        self._commands: dict[int, Callable[[list[float], float, Any], Answer]] = {
             CMD_ARM_DISARM: self._cmd_arm,
             CMD_TAKEOFF: self._cmd_takeoff,
             CMD_LAND: self._cmd_land,
@@ -135,7 +140,6 @@ class Vehicle:
         }
         if options.refuse_message_interval:
             del self._commands[CMD_SET_MESSAGE_INTERVAL], self._commands[CMD_GET_MESSAGE_INTERVAL]
-        self._pending: list[Message] = []
 
     # -- state -------------------------------------------------------------------------------
 
@@ -152,8 +156,9 @@ class Vehicle:
         return self.flavour.mode_name(self.mode)
 
     @property
-    def ardupilot(self) -> bool:
-        return self.flavour is fl.ARDUPILOT
+    def takeoff_altitude(self) -> float:
+        """MIS_TAKEOFF_ALT (m above home), DEFAULT_TAKEOFF_ALT without the parameter."""
+        return self.params.get("MIS_TAKEOFF_ALT", DEFAULT_TAKEOFF_ALT)
 
     def ready(self, t: float) -> bool:
         return t >= self.options.ready_delay
@@ -172,30 +177,24 @@ class Vehicle:
             return LANDED_LANDING
         return LANDED_IN_AIR
 
-    def _text(self, text: str, severity: int = SEVERITY_WARNING) -> None:
+    def landed(self) -> bool:
+        """Whether the land detector says on the ground (LANDED_ON_GROUND)."""
+        return self.landed_state() == LANDED_ON_GROUND
+
+    def say(self, text: str, severity: int = SEVERITY_WARNING) -> Message:
+        """The STATUSTEXT announcing text (kept in `statustext` too)."""
         self.statustext.append(text)
-        self._pending.append(MAV.statustext_encode(severity, text.encode()[:50]))
+        return MAV.statustext_encode(severity, text.encode()[:50])
 
     # -- parameters --------------------------------------------------------------------------
 
     def _apply_params(self) -> None:
         f, i, p = self.fleet, self.i, self.params
-
-        def speed(name: str, scale: float = 1.0) -> float:
-            return max(p[name] * scale, MIN_SPEED)  # a non-positive limit would reverse
-
-        if self.ardupilot:
-            f.speed_h[i] = speed("WPNAV_SPEED", 0.01)
-            f.speed_up[i] = speed("WPNAV_SPEED_UP", 0.01)
-            f.speed_dn[i] = speed("WPNAV_SPEED_DN", 0.01)
-            f.land_speed[i] = speed("LAND_SPEED", 0.01)
-            f.capacity_mah[i] = max(p["BATT_CAPACITY"], 1.0)
-        else:
-            f.speed_h[i] = speed("MPC_XY_VEL_MAX")
-            f.speed_up[i] = speed("MPC_Z_VEL_MAX_UP")
-            f.speed_dn[i] = speed("MPC_Z_VEL_MAX_DN")
-            f.land_speed[i] = speed("MPC_LAND_SPEED")
-            f.capacity_mah[i] = max(p["BAT1_CAPACITY"], 1.0)
+        flavour = self.flavour
+        limits = (f.speed_h, f.speed_up, f.speed_dn, f.land_speed)
+        for limit, name in zip(limits, flavour.speed_params, strict=True):
+            limit[i] = max(p[name] * flavour.speed_scale, MIN_SPEED)  # a limit <= 0 reverses
+        f.capacity_mah[i] = max(p[flavour.capacity_param], 1.0)
         f.accel_v[i] = f.model.max_accel_v
 
     def _param_value(self, name: str) -> Message:
@@ -241,17 +240,16 @@ class Vehicle:
         """Replies to one decoded message received at simulated time t (s)."""
         kind = msg.get_type()
         out: list[Message] = []
-        self._pending = out
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_me(msg.target_system, msg.target_component):
-                out.append(self._command(msg, t))
+                out.extend(self._command(msg, t))
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             if self._for_me(msg.target_system):
                 self._setpoint(msg, t)
         elif kind == "SET_MODE":
             if self._for_me(msg.target_system):
-                result = self._change_mode(int(msg.custom_mode), t)
-                out.append(self._ack(11, result, msg))
+                result, said = self.change_mode(int(msg.custom_mode), t)
+                out.extend((*said, self._ack(11, result, msg)))
         elif kind == "REQUEST_DATA_STREAM":
             if self._for_me(msg.target_system, msg.target_component):
                 self._data_stream(int(msg.req_stream_id), msg.req_message_rate, msg.start_stop)
@@ -271,7 +269,11 @@ class Vehicle:
         elif kind in MISSION_PROTOCOL:
             if not self._for_me(msg.target_system, msg.target_component):
                 pass
-            elif kind == "MISSION_ITEM_INT" and msg.current == GUIDED_ITEM and self.ardupilot:
+            elif (
+                kind == "MISSION_ITEM_INT"
+                and msg.current == GUIDED_ITEM
+                and self.flavour.flies_guided_items
+            ):
                 out.append(self._guided_item(msg, t))
             else:
                 out.extend(self.mission.handle(msg))
@@ -305,47 +307,46 @@ class Vehicle:
 
     # -- commands ----------------------------------------------------------------------------
 
-    def _command(self, msg: Any, t: float) -> Message:
+    def _command(self, msg: Any, t: float) -> list[Message]:
+        """What the command makes the vehicle say, then its COMMAND_ACK."""
         if msg.get_type() == "COMMAND_INT":
             params = [msg.param1, msg.param2, msg.param3, msg.param4]
-            params += [msg.x * 1e-7, msg.y * 1e-7, msg.z]
+            params += [degrees_of_e7(msg.x), degrees_of_e7(msg.y), msg.z]
         else:
             params = [getattr(msg, f"param{k}") for k in range(1, 8)]
         handler = self._commands.get(int(msg.command))
+        said: list[Message] = []
         if handler is None:
             self.counters.unsupported += 1
             result = UNSUPPORTED
         else:
             try:
-                result = handler([float(x) for x in params], t, msg)
+                result, said = handler([float(x) for x in params], t, msg)
             except (ValueError, OverflowError):  # a NaN/inf/out-of-range parameter
                 result = DENIED
-        return self._ack(int(msg.command), result, msg)
+        return [*said, self._ack(int(msg.command), result, msg)]
 
-    def _cmd_arm(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_arm(self, p: list[float], t: float, msg: Any) -> Answer:
         force = p[1] == FORCE_MAGIC
-        f, i = self.fleet, self.i
+        f, i, refusal = self.fleet, self.i, self.flavour.refusal
         if p[0] == 1.0:
             if self.armed:
-                return ACCEPTED
+                return ACCEPTED, []
             if not self.ready(t) and not force:
-                self._text("PreArm: Need Position Estimate" if self.ardupilot else "Arming denied")
-                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+                return refusal, [self.say(self.flavour.not_ready_text)]
             if self.behaviour in (Behaviour.LAND, Behaviour.RTL) and not force:
-                self._text("Arm: Mode not armable")
-                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+                return refusal, [self.say("Arm: Mode not armable")]
             f.armed[i] = True
             self._enter(self.behaviour, t)
-            return ACCEPTED
+            return ACCEPTED, []
         if p[0] == 0.0:
             if not self.armed:
-                return ACCEPTED
-            if self.landed_state() != LANDED_ON_GROUND and not force:
-                self._text("Disarm: not landed")
-                return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+                return ACCEPTED, []
+            if not self.landed() and not force:
+                return refusal, [self.say("Disarm: not landed")]
             self._disarm()
-            return ACCEPTED
-        return DENIED
+            return ACCEPTED, []
+        return DENIED, []
 
     def _disarm(self) -> None:
         self.fleet.armed[self.i] = False
@@ -354,25 +355,18 @@ class Vehicle:
         self.taking_off = False
         self.rtl_phase = 0
 
-    def _cmd_takeoff(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_takeoff(self, p: list[float], t: float, msg: Any) -> Answer:
         alt = p[6]
-        if msg.get_type() == "COMMAND_INT" and msg.frame in (0, 5):  # AMSL
+        if msg.get_type() == "COMMAND_INT" and msg.frame in AMSL_FRAMES:
             alt -= self.origin.alt + float(self.fleet.home[self.i, 2])
         if not math.isfinite(alt) or alt <= 0.0:
-            alt = self.params.get("MIS_TAKEOFF_ALT", 2.5)
+            alt = self.takeoff_altitude
         if not self.armed:
-            self._text("Takeoff: vehicle not armed")
-            return FAILED if self.ardupilot else TEMPORARILY_REJECTED
-        if self.ardupilot:
-            if self.behaviour != Behaviour.GUIDED:
-                return FAILED
-            if not self.fleet.on_ground(self.i):
-                return FAILED
-        else:
-            self.params["MIS_TAKEOFF_ALT"] = alt
-            self.mode = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_TAKEOFF)
+            return self.flavour.refusal, [self.say("Takeoff: vehicle not armed")]
+        if result := self.flavour.accept_takeoff(self, alt):
+            return result, []
         self._takeoff(alt)
-        return ACCEPTED
+        return ACCEPTED, []
 
     def _takeoff(self, alt: float) -> None:
         f, i = self.fleet, self.i
@@ -382,38 +376,25 @@ class Vehicle:
         f.watch[i] = True
         f.deadline[i] = np.inf
         f.spool_up(i)
-        if self.ardupilot:  # ArduCopter's take-off accelerates at WPNAV_ACCEL_Z
-            accel = self.params["WPNAV_ACCEL_Z"] * 0.01
-        else:  # PX4's ramps up to its take-off speed over MPC_TKO_RAMP_T
-            f.speed_up[i] = min(self.params["MPC_TKO_SPEED"], f.speed_up[i])
-            accel = f.speed_up[i] / max(self.params["MPC_TKO_RAMP_T"], 1e-3)
+        f.speed_up[i], accel = self.flavour.takeoff_climb(self.params, float(f.speed_up[i]))
         f.accel_v[i] = min(max(accel, MIN_SPEED), f.accel_v[i])
         self.taking_off = True
 
-    def _cmd_land(self, p: list[float], t: float, msg: Any) -> int:
-        name = "LAND" if self.ardupilot else "AUTO.LAND"
-        return self._change_mode(self.flavour.mode_number(name), t)
+    def _cmd_land(self, p: list[float], t: float, msg: Any) -> Answer:
+        return self.change_mode(self.flavour.mode_number(self.flavour.land_mode), t)
 
-    def _cmd_rtl(self, p: list[float], t: float, msg: Any) -> int:
-        name = "RTL" if self.ardupilot else "AUTO.RTL"
-        return self._change_mode(self.flavour.mode_number(name), t)
+    def _cmd_rtl(self, p: list[float], t: float, msg: Any) -> Answer:
+        return self.change_mode(self.flavour.mode_number(self.flavour.rtl_mode), t)
 
-    def _cmd_set_mode(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_set_mode(self, p: list[float], t: float, msg: Any) -> Answer:
         if not int(p[0]) & fl.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return DENIED
-        if self.ardupilot:
-            custom = int(p[1])
-        else:
-            main, sub = int(p[1]), int(p[2])
-            if main == fl.PX4_MAIN_AUTO and sub == 0:
-                sub = fl.PX4_AUTO_LOITER
-            custom = fl.px4_mode(main, sub if main == fl.PX4_MAIN_AUTO else 0)
-        return self._change_mode(custom, t)
+            return DENIED, []
+        return self.change_mode(self.flavour.custom_mode(p), t)
 
-    def _cmd_change_speed(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_change_speed(self, p: list[float], t: float, msg: Any) -> Answer:
         if p[1] > 0.0 and math.isfinite(p[1]):
             self.fleet.speed_h[self.i] = min(p[1], self.fleet.model.max_speed_h)
-        return ACCEPTED
+        return ACCEPTED, []
 
     def _location(self, lat: float, lon: float, alt: float, relative: bool) -> np.ndarray:
         """A commanded location (deg, deg, m AMSL or above home) in the mission frame."""
@@ -430,32 +411,20 @@ class Vehicle:
             f.set_position(i, target)
             f.deadline[i] = np.inf
 
-    def _cmd_reposition(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_reposition(self, p: list[float], t: float, msg: Any) -> Answer:
         """MAV_CMD_DO_REPOSITION (MAVSDK's goto_location): fly to lat, lon (p[4], p[5] deg)
-        at p[6] m (AMSL; above home in a relative frame). ArduCopter flies it in GUIDED,
-        switching to GUIDED with the change-mode flag (param2) and DENIED without it; PX4
-        needs the flag (UNSUPPORTED without it), switches to AUTO.LOITER and holds there,
-        and refuses a COMMAND_INT in another frame than MAV_FRAME_GLOBAL(_INT)."""
+        at p[6] m (AMSL; above home in a relative frame), in the mode the flavour's
+        `reposition_mode` switches to (param2: MAV_DO_REPOSITION_FLAGS)."""
         command_int = msg.get_type() == "COMMAND_INT"
-        if command_int and not self.ardupilot and msg.frame not in AMSL_FRAMES:
-            return UNSUPPORTED_FRAME  # PX4 takes a reposition in MAV_FRAME_GLOBAL(_INT) only
+        if command_int and self.flavour.reposition_amsl_only and msg.frame not in AMSL_FRAMES:
+            return UNSUPPORTED_FRAME, []
         target = self._location(p[4], p[5], p[6], command_int and msg.frame in RELATIVE_ALT_FRAMES)
-        change = math.isfinite(p[1]) and int(p[1]) & REPOSITION_CHANGE_MODE
-        if self.ardupilot:
-            guided = self.behaviour == Behaviour.GUIDED
-            if not guided and not change:
-                return DENIED
-            if not guided and (result := self._change_mode(self.flavour.mode_number("GUIDED"), t)):
-                return result
-        else:
-            if not change or int(p[1]) & ~REPOSITION_CHANGE_MODE:
-                return UNSUPPORTED  # PX4 1.17 takes a reposition with the mode switch only
-            loiter = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
-            if result := self._change_mode(loiter, t):
-                return result
+        result, said = self.flavour.reposition_mode(self, p[1], t)
+        if result:
+            return result, said
         if self.behaviour in (Behaviour.GUIDED, Behaviour.HOLD):
             self._fly_to(target)
-        return ACCEPTED
+        return ACCEPTED, said
 
     def _guided_item(self, msg: Any, t: float) -> Message:
         """ArduCopter's MISSION_ITEM_INT with current = 2: fly there, in GUIDED only."""
@@ -463,7 +432,10 @@ class Vehicle:
         if self.behaviour == Behaviour.GUIDED:
             try:
                 target = self._location(
-                    msg.x * 1e-7, msg.y * 1e-7, float(msg.z), msg.frame in RELATIVE_ALT_FRAMES
+                    degrees_of_e7(msg.x),
+                    degrees_of_e7(msg.y),
+                    float(msg.z),
+                    msg.frame in RELATIVE_ALT_FRAMES,
                 )
             except ValueError:
                 target = None
@@ -474,12 +446,12 @@ class Vehicle:
             msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
         )
 
-    def _cmd_set_interval(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_set_interval(self, p: list[float], t: float, msg: Any) -> Answer:
         if not (math.isfinite(p[0]) and math.isfinite(p[1])):
-            return DENIED
+            return DENIED, []
         msg_id, interval_us = int(p[0]), p[1]
         if msg_id not in BUILDERS:
-            return FAILED
+            return FAILED, []
         if interval_us < 0:
             self.streams.pop(msg_id, None)
         else:
@@ -487,32 +459,27 @@ class Vehicle:
             self.streams[msg_id] = default if interval_us == 0 else interval_us * 1e-6
             self.next_due[msg_id] = t
             self.next_any = min(self.next_any, t)
-        return ACCEPTED
+        return ACCEPTED, []
 
-    def _cmd_get_interval(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_get_interval(self, p: list[float], t: float, msg: Any) -> Answer:
         if not 0 <= p[0] <= 65535:
-            return DENIED
+            return DENIED, []
         msg_id = int(p[0])
         interval = self.streams.get(msg_id)
         us = -1 if interval is None else int(interval * 1e6)
-        self._pending.append(MAV.message_interval_encode(msg_id, us))
-        return ACCEPTED
+        return ACCEPTED, [MAV.message_interval_encode(msg_id, us)]
 
-    def _cmd_request_message(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_request_message(self, p: list[float], t: float, msg: Any) -> Answer:
         builder = BUILDERS.get(int(p[0])) if math.isfinite(p[0]) else None
-        if builder is None:
-            return FAILED
-        reply = builder(self, t)
+        reply = None if builder is None else builder(self, t)
         if reply is None:
-            return FAILED
-        self._pending.append(reply)
-        return ACCEPTED
+            return FAILED, []
+        return ACCEPTED, [reply]
 
-    def _cmd_capabilities(self, p: list[float], t: float, msg: Any) -> int:
-        self._pending.append(BUILDERS[fl.AUTOPILOT_VERSION](self, t))
-        return ACCEPTED
+    def _cmd_capabilities(self, p: list[float], t: float, msg: Any) -> Answer:
+        return ACCEPTED, [BUILDERS[fl.AUTOPILOT_VERSION](self, t)]
 
-    def _cmd_home(self, p: list[float], t: float, msg: Any) -> int:
+    def _cmd_home(self, p: list[float], t: float, msg: Any) -> Answer:
         return self._cmd_request_message([float(fl.HOME_POSITION)], t, msg)
 
     def _data_stream(self, stream: int, rate_hz: float, start: int) -> None:
@@ -526,22 +493,26 @@ class Vehicle:
 
     # -- modes -------------------------------------------------------------------------------
 
-    def _change_mode(self, custom: int, t: float) -> int:
+    def change_mode(self, custom: int, t: float) -> Answer:
+        """A client's switch to custom_mode at t (s), refused as the flavour refuses."""
         if custom not in self.flavour.modes:
-            return FAILED if self.ardupilot else DENIED
+            return self.flavour.unknown_mode, []
         behaviour = self.flavour.behaviour(custom)
         if behaviour in (Behaviour.GUIDED, Behaviour.RTL) and not self.ready(t):
-            self._text("Mode change failed: requires position")
-            return FAILED if self.ardupilot else TEMPORARILY_REJECTED
+            return self.flavour.refusal, [self.say("Mode change failed: requires position")]
         if behaviour == Behaviour.OFFBOARD and not self._streaming(t):
-            self._text("Offboard: no setpoint stream")
-            return TEMPORARILY_REJECTED
+            return TEMPORARILY_REJECTED, [self.say("Offboard: no setpoint stream")]
         if behaviour == Behaviour.TAKEOFF and not self.armed:
             self.mode = custom
-            return ACCEPTED
+            return ACCEPTED, []
         self.mode = custom
         self._enter(behaviour, t)
-        return ACCEPTED
+        return ACCEPTED, []
+
+    def switch_mode(self, name: str, t: float) -> None:
+        """The autopilot's own switch to mode `name` of the flavour at t (s): no checks."""
+        self.mode = self.flavour.mode_number(name)
+        self._enter(self.behaviour, t)
 
     def _enter(self, behaviour: Behaviour, t: float) -> None:
         """Start flying the behaviour of the mode just entered."""
@@ -552,17 +523,15 @@ class Vehicle:
         f.deadline[i] = np.inf
         airborne = not f.on_ground(i)
         if behaviour == Behaviour.OFFBOARD and self.last_setpoint is not None:
-            self._apply(self.last_setpoint)
+            self.apply_setpoint(self.last_setpoint)
             f.deadline[i] = self.sp_times[-1] + self.params["COM_OF_LOSS_T"]
         elif behaviour == Behaviour.TAKEOFF:
-            self._takeoff(self.params.get("MIS_TAKEOFF_ALT", 2.5))
+            self._takeoff(self.takeoff_altitude)
         elif behaviour == Behaviour.LAND and airborne:
             f.land(i)
         elif behaviour == Behaviour.RTL and airborne:
-            alt_param = self.params["RTL_ALT"] / 100.0 if self.ardupilot else None
-            rtl_alt = alt_param if alt_param is not None else self.params["RTL_RETURN_ALT"]
             target = f.p[i].copy()
-            target[2] = max(target[2], f.home[i, 2] + rtl_alt)
+            target[2] = max(target[2], f.home[i, 2] + self.flavour.rtl_altitude(self.params))
             f.set_position(i, target)
             f.watch[i] = True
             self.rtl_phase = 1
@@ -584,37 +553,10 @@ class Vehicle:
         decoded = sp.decode(msg, f.home[i], f.p[i], float(f.heading[i]), self.origin)
         if self.on_setpoint is not None:
             self.on_setpoint(t, decoded)
-        if self.ardupilot and self.taking_off and f.height(i) < LIFTOFF_HEIGHT:
-            # ArduCopter: a setpoint cancels the take-off, and velocity control leaves a
-            # vehicle that has not lifted off on the ground (it disarms after DISARM_DELAY)
-            self.taking_off = False
-            f.hold(i)
-        if self.ardupilot and (
-            self.behaviour != Behaviour.GUIDED or self.landed_state() == LANDED_ON_GROUND
-        ):  # ArduCopter: only in GUIDED, and not while landed (take off first)
-            self.setpoints_ignored += 1
-            return
-        if isinstance(decoded, sp.Rejected):
-            self.setpoints_rejected += 1
-            if self.ardupilot:
-                self.taking_off = False
-                f.brake(i)
-            return
-        self.sp_times = [*self.sp_times[-1:], t]
-        if self.ardupilot:
-            self.taking_off = False
-            self._apply(decoded)
-            if decoded.velocity is not None or decoded.acceleration is not None:
-                f.deadline[i] = t + self.params["GUID_TIMEOUT"]
-            else:
-                f.deadline[i] = np.inf
-        else:
-            self.last_setpoint = decoded
-            if self.behaviour == Behaviour.OFFBOARD:
-                self._apply(decoded)
-                f.deadline[i] = t + self.params["COM_OF_LOSS_T"]
+        self.flavour.setpoint(self, decoded, t)
 
-    def _apply(self, s: sp.Setpoint) -> None:
+    def apply_setpoint(self, s: sp.Setpoint) -> None:
+        """Fly the setpoint (position, else velocity, else acceleration; yaw if given)."""
         f, i = self.fleet, self.i
         if s.yaw is not None:
             f.heading[i] = s.yaw
@@ -628,14 +570,13 @@ class Vehicle:
     # -- physics events ----------------------------------------------------------------------
 
     def on_arrived(self, t: float) -> list[Message]:
-        out: list[Message] = []
-        self._pending = out
+        """At the target of a take-off or of a return's leg: its next step (says nothing)."""
         f, i = self.fleet, self.i
         if self.taking_off:
             self.taking_off = False
             self._apply_params()  # the climb speed back from the take-off's
-            if not self.ardupilot:
-                self.mode = fl.px4_mode(fl.PX4_MAIN_AUTO, fl.PX4_AUTO_LOITER)
+            if self.flavour.takeoff_done_mode is not None:
+                self.mode = self.flavour.takeoff_done_mode
         elif self.rtl_phase == 1:
             target = f.home[i].copy()
             target[2] = f.p[i, 2]
@@ -645,65 +586,36 @@ class Vehicle:
         elif self.rtl_phase == 2:
             self.rtl_phase = 0
             f.land(i)
-        return out
+        return []
 
     def auto_disarm_delay(self) -> float:
         """Seconds armed on the ground without a take-off before the autopilot disarms
-        (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT); <= 0: never."""
-        return float(self.params["DISARM_DELAY" if self.ardupilot else "COM_DISARM_PRFLT"])
+        (the flavour's `disarm_delay_param`); <= 0: never."""
+        return float(self.params[self.flavour.disarm_delay_param])
 
     def auto_disarm(self, t: float) -> list[Message]:
-        out: list[Message] = []
-        self._pending = out
         self._disarm()
-        self._text("Disarming: no take-off", SEVERITY_INFO)
-        return out
+        return [self.say("Disarming: no take-off", SEVERITY_INFO)]
 
     def on_touchdown(self, t: float) -> list[Message]:
         """On the ground while landing (each step): disarmed once the model's
         `land_detect` s have passed since the touch-down."""
-        out: list[Message] = []
-        self._pending = out
         f, i = self.fleet, self.i
         f.landed_at[i] = min(f.landed_at[i], t)
         if t - f.landed_at[i] < f.model.land_detect:
-            return out
+            return []
         self._disarm()
-        self._text("Landed, disarmed", SEVERITY_INFO)
-        return out
+        return [self.say("Landed, disarmed", SEVERITY_INFO)]
 
     def failsafe(self, mode: str, text: str, t: float) -> list[Message]:
         """The autopilot's own failsafe (battery, EKF, radio): switch to `mode` (a mode name
         of the flavour), fly it, and announce `text` in a STATUSTEXT (severity critical)."""
-        out: list[Message] = []
-        self._pending = out
-        self.mode = self.flavour.mode_number(mode)
-        self._enter(self.behaviour, t)
-        self._text(text, SEVERITY_CRITICAL)
-        return out
+        self.switch_mode(mode, t)
+        return [self.say(text, SEVERITY_CRITICAL)]
 
     def on_deadline(self, t: float) -> list[Message]:
-        """The setpoint watchdog fired: GUID_TIMEOUT (ArduPilot) or COM_OF_LOSS_T (PX4)."""
-        out: list[Message] = []
-        self._pending = out
-        f, i = self.fleet, self.i
-        if self.ardupilot:
-            if self.behaviour == Behaviour.GUIDED:
-                if f.ctl[i] == 2:  # position + feed-forward: keep the position target
-                    f.set_position(i, f.target[i].copy())
-                else:
-                    f.brake(i)
-        elif self.behaviour == Behaviour.OFFBOARD:
-            action = int(self.params["COM_OBL_RC_ACT"])
-            name = {3: "AUTO.RTL", 4: "AUTO.LAND"}.get(action, "AUTO.LOITER")
-            self._text(f"Failsafe: offboard lost, {name}")
-            self.mode = self.flavour.mode_number(name)
-            self._enter(self.behaviour, t)
-            if name == "AUTO.LOITER":  # PX4 brakes (MPC_ACC_HOR, MPC_JERK_AUTO), then holds
-                f.hold_stopping(
-                    i, self.params["MPC_ACC_HOR"], max(self.params["MPC_JERK_AUTO"], MIN_SPEED)
-                )
-        return out
+        """The setpoint watchdog fired (the flavour's `setpoint_timeout`)."""
+        return self.flavour.setpoint_timeout(self, t)
 
     # -- telemetry ---------------------------------------------------------------------------
 

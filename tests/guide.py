@@ -272,7 +272,7 @@ def agent_ids(words: list[str]) -> list[int]:
     args = cli.build_parser().parse_args(words[1:])
     if not args.all:
         return [args.id or 1]
-    n = load_scenario(args.scenario).n_vehicles
+    n = load_scenario(args.mission).n_vehicles
     count = n - args.first if args.count is None else args.count
     return list(range(args.first + 1, args.first + count + 1))
 

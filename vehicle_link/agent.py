@@ -76,6 +76,7 @@ from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope, apply_envelope_row
 from vehicle_link.laws.staging import station_integral
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
+from vehicle_link.mavlink_units import GlobalPosition, degrees_of_e7, is_armed, no_fix
 from vehicle_link.mission.schema import Origin
 from vehicle_link.stream_watch import RateWatch, Verdict
 
@@ -127,7 +128,7 @@ def mission_position(lat: float, lon: float, alt: float, origin: Origin) -> Arra
     ValueError with a short reason where no vehicle or target can be: "no fix" (0/0, what
     an autopilot reports before its first fix), "not a position" (lat/lon out of range),
     "not finite", "too far" (beyond the bus schema's MAX_COORD from the origin)."""
-    if lat == 0.0 and lon == 0.0:
+    if no_fix(lat, lon):
         raise ValueError("no fix")
     if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
         raise ValueError("not a position")
@@ -335,9 +336,10 @@ class Agent:
         at (`mission_position`) or a speed over the bus's MAX_SPEED is dropped and counted
         in `drops`: the agent goes on from its last good state (and holds once it is older
         than the failsafe's t_position)."""
-        v = enu_of(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)  # NED cm/s -> ENU m/s
+        fix = GlobalPosition.from_message(msg)
+        v = fix.velocity_enu
         try:
-            p = mission_position(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.config.origin)
+            p = mission_position(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, self.config.origin)
             if math.hypot(*v) > MAX_SPEED:
                 raise ValueError("too fast")
         except ValueError as exc:
@@ -359,7 +361,8 @@ class Agent:
         try:
             if msg.tracking_status != mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE:
                 raise ValueError("not active")
-            p = mission_position(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, self.config.origin)
+            lat, lon = degrees_of_e7(msg.lat), degrees_of_e7(msg.lon)
+            p = mission_position(lat, lon, msg.alt, self.config.origin)  # alt: m AMSL
             observation = Observation(
                 observer=self.config.vehicle_id,
                 t=self.clock(),
@@ -557,7 +560,8 @@ class Agent:
             self._lost.set()
             return None
         armed = autopilot.armed(heartbeat)
-        airborne = armed and position.relative_alt * 1e-3 > AIRBORNE_HEIGHT
+        height = GlobalPosition.from_message(position).relative_alt_m
+        airborne = armed and height > AIRBORNE_HEIGHT
         plan = after_reconnect(self.phase, armed, airborne)
         state = f"{autopilot.name} {autopilot.mode_name(heartbeat)}, " + (
             "in the air" if airborne else f"on the ground {'armed' if armed else 'disarmed'}"
@@ -683,8 +687,7 @@ class Agent:
             self._lost.set()
             return
         if self.phase is Phase.LANDING:
-            armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            if link.heartbeat is not None and not link.heartbeat.base_mode & armed:
+            if link.heartbeat is not None and not is_armed(link.heartbeat):
                 self.phase = Phase.GROUND
                 self._set_status("landed", f"{autopilot.mode_name(link.heartbeat)}, disarmed")
             self._publish_state(autopilot, link)

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_link.clock import clock
 from vehicle_link.frames import ned_of
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, RESULT_TIMEOUT, MavlinkLink, Message
+from vehicle_link.mavlink_units import GlobalPosition, degrees_e7_rounded, is_armed
 
 #: A take-off that did not climb: the vehicle stayed below CLIMBED of its take-off altitude
 #: for TAKEOFF_TIMEOUT s after the autopilot accepted it, or was disarmed meanwhile.
@@ -157,7 +158,7 @@ class Autopilot(ABC):
     def armed(self, heartbeat: Message | None = None) -> bool:
         """Whether a HEARTBEAT (default: the latest) says the vehicle is armed."""
         beat = self.link.heartbeat if heartbeat is None else heartbeat
-        return beat is not None and bool(beat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        return beat is not None and is_armed(beat)
 
     async def arm(self, arm: bool = True) -> int:
         return await self.link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
@@ -225,8 +226,8 @@ class Autopilot(ABC):
                 *target,
                 mavlink.MAV_FRAME_GLOBAL_INT,
                 mask & ~_IGNORE_POS,
-                round(lat_deg * 1e7),
-                round(lon_deg * 1e7),
+                degrees_e7_rounded(lat_deg),
+                degrees_e7_rounded(lon_deg),
                 alt_amsl_m,
                 *rest,
             )
@@ -297,13 +298,14 @@ class ArduPilot(Autopilot):
         since, position = clock().monotonic(), None
         while (left := deadline - clock().monotonic()) > 0:
             fresh = await self.link.wait_message("GLOBAL_POSITION_INT", min(left, 1.0))
-            position = fresh or position
+            if fresh is not None:
+                position = GlobalPosition.from_message(fresh)
             heard = self.link.last_heartbeat
             if heard is not None and heard > since and not self.armed():
                 return RESULT_NO_CLIMB  # disarmed (heartbeats before the take-off are stale)
-            if position is not None and position.relative_alt * 1e-3 >= height:
+            if position is not None and position.relative_alt_m >= height:
                 return int(MAV_RESULT_ACCEPTED)
-        lifted = position is not None and position.relative_alt * 1e-3 > AIRBORNE_HEIGHT
+        lifted = position is not None and position.relative_alt_m > AIRBORNE_HEIGHT
         return int(MAV_RESULT_ACCEPTED) if lifted else RESULT_NO_CLIMB
 
 

@@ -11,89 +11,32 @@ import argparse
 import asyncio
 import contextlib
 import logging
-import signal
 import sys
-from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from vehicle_link.agent import LAUNCH_MODES, Agent, AgentConfig, MissionFeed
 from vehicle_link.autopilot import Autopilot
-from vehicle_link.bus.options import add_bus_arguments, bus_config_of
-from vehicle_link.bus.tls import bus_security
+from vehicle_link.bus.options import add_bus_arguments
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
 from vehicle_link.control import ControlParams
+from vehicle_link.errors import OptionError
 from vehicle_link.failsafe import LOST_ACTIONS, FailsafeParams
-from vehicle_link.keys import fleet_keys, vehicle_identity
-from vehicle_link.layouts import LAYOUTS
+from vehicle_link.fleet_options import (
+    add_keys_arguments,
+    add_layout_arguments,
+    keyed_bus,
+    layout_urls,
+    signing_keys,
+)
+from vehicle_link.keys import vehicle_identity
 from vehicle_link.mavlink_io import LinkConfig
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
-from vehicle_link.signing import read_key_file
+from vehicle_link.stop_signals import stop_event
 
 log = logging.getLogger(__name__)
-
-
-#: The SITL layouts `swarm emulate` reproduces: vehicle i's connection string.
-def add_layout_arguments(p: argparse.ArgumentParser, when: str) -> None:
-    """--layout, --base-port, --first, --count: the mission's vehicles on a SITL layout;
-    `when` says when they apply (e.g. "with --all")."""
-    p.add_argument(
-        "--layout",
-        choices=tuple(LAYOUTS),
-        default="ardupilot",
-        help=f"{when}: the emulator/SITL port layout to connect to",
-    )
-    p.add_argument("--base-port", type=int, help=f"{when}: first port of the layout")
-    p.add_argument(
-        "--first", type=int, default=0, help=f"{when}: first vehicle, 0-based scenario index"
-    )
-    p.add_argument("--count", type=int, help=f"{when}: number of vehicles (default: the rest)")
-
-
-def add_keys_arguments(
-    p: argparse.ArgumentParser,
-    keys_help: str = "keys folder of `swarm keys init`: each vehicle's signing key, and the bus "
-    "over TLS (tls/ endpoints) with the vehicle's certificate",
-) -> None:
-    """--signing-key FILE (one key for every link) or --keys DIR (each vehicle's own)."""
-    signing = p.add_mutually_exclusive_group()
-    signing.add_argument(
-        "--signing-key", type=Path, help="MAVLink 2 signing key file (32 bytes, hex or text)"
-    )
-    signing.add_argument("--keys", type=Path, metavar="DIR", help=keys_help)
-
-
-def signing_keys(
-    args: argparse.Namespace, scenario: Scenario | None, vehicle_ids: Sequence[int]
-) -> dict[int, bytes | None]:
-    """Each vehicle's MAVLink signing key (None: unsigned) from add_keys_arguments' options
-    (ScenarioError naming the option and the file, never a key). --keys needs the scenario:
-    the mission its keys were made for."""
-    try:
-        if args.keys is not None:
-            if scenario is None:
-                raise ValueError("keys: needs --scenario, the mission the keys were made for")
-            return dict(fleet_keys(args.keys, scenario.name, vehicle_ids))
-        key = None if args.signing_key is None else read_key_file(args.signing_key, "signing-key")
-    except ValueError as exc:
-        raise ScenarioError(f"--{exc}") from None
-    return dict.fromkeys(vehicle_ids, key)
-
-
-def keyed_bus(args: argparse.Namespace, identity: str) -> BusConfig:
-    """The bus settings of the --zenoh-* options; with --keys, TLS with the certificate of
-    `identity` and the fleet's access control (ValueError "option: reason")."""
-    config = bus_config_of(args)
-    if args.keys is None:
-        return config
-    if config.security is not None:
-        raise ValueError("keys: gives the bus identity; leave out --zenoh-keys/--zenoh-identity")
-    try:
-        return replace(config, security=bus_security(args.keys, identity))
-    except ValueError as exc:
-        raise ValueError(f"keys: {exc}") from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -103,7 +46,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mission",
         "--scenario",
-        dest="scenario",
         required=True,
         help="mission file or built-in scenario (origin, geofence, envelope, bus name): "
         "required, never assumed, since it bounds where the vehicles may fly",
@@ -148,27 +90,9 @@ def station(scenario: Scenario, vid: int) -> tuple[float, float, float] | None:
     return (float(x), float(y), float(z))
 
 
-def layout_urls(args: argparse.Namespace, scenario: Scenario) -> list[tuple[int, str]]:
-    """(bus id, connection string) of the vehicles chosen by add_layout_arguments' options."""
-    template, default_port, stride = LAYOUTS[args.layout]
-    base = args.base_port or default_port
-    count = scenario.n_vehicles - args.first if args.count is None else args.count
-    if not (args.first >= 0 and count >= 1 and args.first + count <= scenario.n_vehicles):
-        raise ScenarioError(
-            f"--first/--count: vehicles {args.first}..{args.first + count - 1} are not "
-            f"within the scenario's 0..{scenario.n_vehicles - 1}"
-        )
-    if not 0 < base <= 65535 - stride * (count - 1):
-        raise ScenarioError(f"--base-port: no room for {count} vehicles from {base}")
-    return [
-        (vid, template.format(port=base + stride * k))
-        for k, vid in enumerate(range(args.first + 1, args.first + count + 1))
-    ]
-
-
 def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
     if not 0.0 < args.neighbour_max_age < float("inf"):
-        raise ScenarioError(f"--neighbour-max-age: must be > 0 s, got {args.neighbour_max_age}")
+        raise OptionError(f"--neighbour-max-age: must be > 0 s, got {args.neighbour_max_age}")
     control = ControlParams(
         envelope=scenario.envelope,
         avoidance=scenario.avoidance,
@@ -181,14 +105,14 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
         urls = layout_urls(args, scenario)
     else:
         if not args.mavlink:
-            raise ScenarioError("--mavlink: required without --all")
+            raise OptionError("--mavlink: required without --all")
         urls = [(1 if args.id is None else args.id, args.mavlink)]
     keys = signing_keys(args, scenario, [vid for vid, _ in urls])
     if args.tlog_dir:
         try:
             args.tlog_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ScenarioError(f"--tlog-dir: cannot create {args.tlog_dir}: {exc}") from None
+            raise OptionError(f"--tlog-dir: cannot create {args.tlog_dir}: {exc}") from None
 
     def link(url: str, vid: int) -> LinkConfig:
         tlog = args.tlog_dir / f"vehicle-{vid}.tlog" if args.tlog_dir else None
@@ -211,7 +135,7 @@ def _configs(args: argparse.Namespace, scenario: Scenario) -> list[AgentConfig]:
 
 
 def agents_of(args: argparse.Namespace, scenario: Scenario) -> list[tuple[AgentConfig, BusConfig]]:
-    """Each agent's configuration and bus settings (ValueError, ScenarioError on bad input)."""
+    """Each agent's configuration and bus settings (ValueError, OptionError on bad input)."""
     return [
         (config, keyed_bus(args, vehicle_identity(config.vehicle_id)))
         for config in _configs(args, scenario)
@@ -220,11 +144,7 @@ def agents_of(args: argparse.Namespace, scenario: Scenario) -> list[tuple[AgentC
 
 async def _main(agents: list[tuple[AgentConfig, BusConfig]]) -> list[Exception]:
     """`fly_agents` until SIGINT or SIGTERM."""
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    return await fly_agents(agents, stop)
+    return await fly_agents(agents, stop_event())
 
 
 async def fly_agents(
@@ -271,12 +191,12 @@ def _leaves(group: BaseExceptionGroup[Exception]) -> list[Exception]:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.mission)
     try:
         use_clock(clock_of(args))
         agents = agents_of(args, scenario)
     except (ValueError, OSError) as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     failures: list[BaseException] = []
     try:

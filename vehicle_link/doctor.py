@@ -35,6 +35,7 @@ from vehicle_link.autopilot import (
 from vehicle_link.control import AUTOPILOT_POSITION_GAIN
 from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, Message
+from vehicle_link.mavlink_units import has_custom_modes, hdop, is_armed
 from vehicle_link.mission.profiles import FITTED, PROFILES
 
 
@@ -287,7 +288,7 @@ def check_heartbeat(p: VehicleProbe) -> Check:
         if p.bad_frames:
             why += f" ({p.bad_frames} bad or unverifiable frames)"
         return Check(v, "heartbeat", Status.FAIL, why)
-    armed = bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    armed = is_armed(hb)
     mode = mavutil.mode_string_v10(hb)
     detail = (
         f"{p.url}: sysid {p.sysid}, {mav_type_name(hb.type)}, mode {mode}, "
@@ -374,7 +375,7 @@ def check_offboard_mode(p: VehicleProbe) -> Check:
     else:
         return Check(v, "offboard mode", Status.FAIL, "no profile for this autopilot")
     check = f"{mode_name} mode"
-    if not hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not has_custom_modes(hb):
         return Check(v, check, Status.WARN, "the heartbeat reports no custom modes")
     if not numbers:
         return Check(v, check, Status.FAIL, f"not a mode of a {mav_type_name(hb.type)}")
@@ -533,9 +534,10 @@ def check_gps(p: VehicleProbe) -> Check:
     fix = int(gps.fix_type)
     what = _FIX_NAMES.get(fix, f"fix_type {fix}")
     sats = "" if gps.satellites_visible == 255 else f", {gps.satellites_visible} satellites"
-    hdop = "" if gps.eph == 65535 else f", HDOP {gps.eph / 100:.2f}"
+    dop = hdop(gps.eph)
+    dop_text = "" if dop is None else f", HDOP {dop:.2f}"
     status = Status.PASS if fix >= 3 else Status.FAIL
-    return Check(v, "GPS fix", status, f"{what}{sats}{hdop}", float(fix))
+    return Check(v, "GPS fix", status, f"{what}{sats}{dop_text}", float(fix))
 
 
 def check_estimate(p: VehicleProbe) -> Check:

@@ -35,13 +35,6 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments
 from vehicle_link.bus.schema import MAX_ID, FormationCommand, VehicleState, bus_clock, decode
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import (
-    add_keys_arguments,
-    add_layout_arguments,
-    keyed_bus,
-    layout_urls,
-    signing_keys,
-)
 from vehicle_link.doctor import (
     ESTIMATOR_MESSAGE,
     FAILSAFE_PARAMS,
@@ -59,7 +52,15 @@ from vehicle_link.doctor import (
     report,
     vehicle_checks,
 )
+from vehicle_link.errors import OptionError
 from vehicle_link.failsafe import FailsafeParams
+from vehicle_link.fleet_options import (
+    add_keys_arguments,
+    add_layout_arguments,
+    keyed_bus,
+    layout_urls,
+    signing_keys,
+)
 from vehicle_link.keys import vehicle_identity
 from vehicle_link.mavlink_io import (
     MAV_RESULT_ACCEPTED,
@@ -68,7 +69,7 @@ from vehicle_link.mavlink_io import (
     MavlinkLink,
     Message,
 )
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
 
 #: Seconds over which the stream rates (and the bus) are measured.
@@ -129,22 +130,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
-    """The links to check: the agents' connection strings (ScenarioError on bad input)."""
+    """The links to check: the agents' connection strings (OptionError on bad input)."""
     if args.mavlink:
         ids = args.ids or list(range(1, len(args.mavlink) + 1))
         if len(ids) != len(args.mavlink):
-            raise ScenarioError(
+            raise OptionError(
                 f"--id: give one per --mavlink ({len(args.mavlink)}), got {len(args.ids)}"
             )
         pairs = list(zip(ids, args.mavlink, strict=True))
     else:
         if args.ids:
-            raise ScenarioError("--id: only with --mavlink")
+            raise OptionError("--id: only with --mavlink")
         pairs = layout_urls(args, scenario)
     seen: set[int] = set()
     for vid, _ in pairs:
         if not 1 <= vid <= MAX_ID or vid in seen:
-            raise ScenarioError(f"--id: vehicle ids are distinct, 1..{MAX_ID}, got {vid}")
+            raise OptionError(f"--id: vehicle ids are distinct, 1..{MAX_ID}, got {vid}")
         seen.add(vid)
     keys = signing_keys(args, scenario, [vid for vid, _ in pairs])
     targets = []
@@ -152,7 +153,7 @@ def targets_of(args: argparse.Namespace, scenario: Scenario) -> list[Target]:
         try:
             targets.append(Target(vid, LinkConfig(url, signing_key=keys[vid])))
         except ValueError as exc:
-            raise ScenarioError(f"--{exc}") from None
+            raise OptionError.of(exc) from None
     return targets
 
 
@@ -386,15 +387,15 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     targets = targets_of(args, scenario)
     if not args.timeout > 0:
-        raise ScenarioError(f"--timeout: must be > 0 s, got {args.timeout}")
+        raise OptionError(f"--timeout: must be > 0 s, got {args.timeout}")
     if args.rate is not None and not args.rate > 0:
-        raise ScenarioError(f"--rate: must be > 0 Hz, got {args.rate}")
+        raise OptionError(f"--rate: must be > 0 Hz, got {args.rate}")
     bus_config = None
     if args.zenoh_connect or args.zenoh_listen or args.zenoh_config:
         try:
             bus_config = keyed_bus(args, vehicle_identity(targets[0].vehicle_id))
         except ValueError as exc:
-            raise ScenarioError(f"--{exc}") from None
+            raise OptionError.of(exc) from None
     needs = needs_of(scenario, args.rate)
     # pymavlink prints its TCP retries on stdout: keep stdout for the report.
     with contextlib.redirect_stdout(sys.stderr):

@@ -31,11 +31,13 @@ import numpy as np
 
 from vehicle_link import response
 from vehicle_link.autopilot import Autopilot, result_name
-from vehicle_link.frames import enu_of, geodetic_to_enu
+from vehicle_link.errors import OptionError
+from vehicle_link.frames import geodetic_to_enu
 from vehicle_link.laws.checks import require_finite, require_positive
 from vehicle_link.laws.envelope import Clip, apply_envelope_row
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
-from vehicle_link.mission.loader import ScenarioError, load_scenario
+from vehicle_link.mavlink_units import GlobalPosition, no_fix
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
 
 #: Hz of the position reports asked for, and of the setpoints sent.
@@ -62,12 +64,13 @@ class Track:
     v: list[tuple[float, float, float]] = field(default_factory=list)
 
     def add(self, msg: Message) -> None:
-        if msg.lat == 0 and msg.lon == 0:
+        fix = GlobalPosition.from_message(msg)
+        if no_fix(fix.lat_deg, fix.lon_deg):
             return  # no position yet
-        enu = geodetic_to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, self.scenario.origin)
+        enu = geodetic_to_enu(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, self.scenario.origin)
         self.t.append(time.monotonic())
         self.p.append(tuple(float(x) for x in enu))  # type: ignore[arg-type]
-        self.v.append(enu_of(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
+        self.v.append(fix.velocity_enu)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """t, p, v and the heights above the ground (`response.heights`)."""
@@ -280,11 +283,11 @@ def run(args: argparse.Namespace) -> int:
         LinkConfig(args.mavlink)
     except ValueError as exc:
         key, _, reason = str(exc).partition(":")
-        raise ScenarioError(f"--{key.replace('_', '-')}:{reason}") from None
+        raise OptionError(f"--{key.replace('_', '-')}:{reason}") from None
     if not args.timeout > 0:
-        raise ScenarioError(f"--timeout: must be > 0 s, got {args.timeout}")
+        raise OptionError(f"--timeout: must be > 0 s, got {args.timeout}")
     if not scenario.envelope.altitude_floor < plan.altitude < scenario.envelope.altitude_ceiling:
-        raise ScenarioError(
+        raise OptionError(
             f"--altitude: {plan.altitude:g} m is outside {scenario.name}'s altitude band "
             f"({scenario.envelope.altitude_floor:g}..{scenario.envelope.altitude_ceiling:g} m)"
         )

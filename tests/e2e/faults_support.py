@@ -13,13 +13,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 import re
 import socket
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -49,7 +47,8 @@ from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.flight_log import read_jsonl
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.loopback import free_port_block, zenoh_endpoint
-from vehicle_link.mission.loader import load_scenario, scenario_source
+from vehicle_link.mission.derive import derive_scenario as derived_scenario
+from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
 
 T = TypeVar("T")
@@ -74,50 +73,6 @@ POLL = 0.2
 
 
 # --- scenario files ----------------------------------------------------------------------
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML form for {value!r}")
-
-
-def _is_tables(value: Any) -> bool:
-    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
-
-
-def _toml_lines(table: dict[str, Any], prefix: str = "") -> list[str]:
-    lines = [
-        f"{k} = {_toml_value(v)}"
-        for k, v in table.items()
-        if not isinstance(v, dict) and not _is_tables(v)
-    ]
-    for k, v in table.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{prefix}{k}]", *_toml_lines(v, f"{prefix}{k}.")]
-        elif _is_tables(v):
-            for item in v:
-                lines += ["", f"[[{prefix}{k}]]", *_toml_lines(item, f"{prefix}{k}.")]
-    return lines
-
-
-def derived_scenario(
-    folder: Path, name: str, edit: Callable[[dict[str, Any]], None], base: str = "paper-1"
-) -> tuple[Path, Scenario]:
-    """A scenario file FOLDER/NAME.toml: the built-in `base` renamed and changed by `edit`
-    (on its parsed tables); checked by loading it."""
-    data = tomllib.loads(scenario_source(base)[0])
-    data["name"] = name
-    edit(data)
-    path = folder / f"{name}.toml"
-    path.write_text("\n".join(_toml_lines(data)) + "\n", encoding="utf-8")
-    return path, load_scenario(path)
-
-
 def five_vehicles(folder: Path) -> tuple[Path, Scenario]:
     """paper-1 with a fifth vehicle (the double tetrahedron), and a 5 s staging timeout:
     where the fifth starts later, the first four do not wait the default 30 s for it."""

@@ -7,8 +7,9 @@ import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from sim_vehicle.telemetry import camera_tracking_geo_status
-from sim_vehicle.world import CameraConfig
 from tests.emulator.harness import POS_MASK, Bench
+from vehicle_link.laws.avoidance import box_clearance
+from vehicle_link.laws.camera import CameraConfig
 from vehicle_link.mission.loader import load_scenario
 
 HEIGHT = 20.0
@@ -85,7 +86,7 @@ def test_obstacle_clearance_is_recorded() -> None:
     world = World(scenario.targets, 0.0, CameraConfig(), obstacles=scenario.obstacles)
     p = np.array([[20.0, 20.0, 10.0], [25.0, 20.0, 10.0], [20.0, 20.0, 17.0], [0.0, 0.0, 0.0]])
     np.testing.assert_allclose(
-        world.clearance(p)[:3], [-2.0, 3.0, 4.0]
+        box_clearance(p, world.obstacles)[:3], [-2.0, 3.0, 4.0]
     )  # inside: depth to the nearest face
     b = Bench(count=2, scenario=scenario)
     b.run(1.0)

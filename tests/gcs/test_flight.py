@@ -29,7 +29,7 @@ from gcs.recording import BUS_LOG, TRUTH_LOG, BusRecorder, start_flight_folder
 from gcs.replay import compare, replay, replay_estimates
 from gcs.station import GroundStation, StationConfig
 from sim_vehicle.truth_log import TruthLog
-from sim_vehicle.world import CameraConfig, World
+from sim_vehicle.world import World
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -42,6 +42,7 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.flight_log import FlightLogError, JsonlWriter, read_jsonl
+from vehicle_link.laws.camera import CameraConfig
 from vehicle_link.mission.loader import load_scenario
 
 SCENARIO = load_scenario("paper-1")

@@ -1,4 +1,4 @@
-"""The camera model on position arrays (`World.visible`, `World.observe`) and the SITL
+"""The camera model on position arrays (`visible`, `footprint`, `World.observe`) and the SITL
 camera's use of it (`Cameras`: reported positions in, truth log and reports out)."""
 
 from __future__ import annotations
@@ -7,12 +7,14 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sim_vehicle.camera_link import CameraLinkConfig, Cameras, sitl_camera_urls
 from sim_vehicle.codec import MAV
-from sim_vehicle.world import CameraConfig, World
+from sim_vehicle.world import World
 from vehicle_link.flight_log import read_jsonl
 from vehicle_link.frames import enu_to_geodetic
+from vehicle_link.laws.camera import CameraConfig, footprint, visible
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Origin, TargetConfig
 
@@ -35,10 +37,36 @@ def test_visibility_is_the_nadir_cone_within_range() -> None:
         ]
     )
     pos, _ = world.truth(0.0)
-    seen, rng = world.visible(p, pos)
+    seen, rng = visible(p, pos, world.camera)
     assert seen.shape == rng.shape == (7, 1)
     assert seen[:, 0].tolist() == [True, True, False, True, False, False, False]
     np.testing.assert_allclose(rng[:6, 0], np.linalg.norm(p[:6], axis=1))
+
+
+def test_footprint_is_the_cone_cut_by_the_range() -> None:
+    camera = CameraConfig(half_fov=math.radians(45.0), max_range=50.0)
+    heights = np.array([10.0, 40.0, 50.0, 60.0, 0.0, -1.0])
+    reach = footprint(heights, camera)
+    np.testing.assert_allclose(reach[:3], [10.0, 30.0, 0.0], atol=1e-12)  # cone, then range
+    assert reach[3:].tolist() == [-math.inf] * 3  # beyond range, on or below the ground
+    assert float(footprint(10.0, camera)) == reach[0]
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"half_fov": 0.0},
+        {"half_fov": math.pi / 2},
+        {"max_range": 0.0},
+        {"rate": 0.0},
+        {"sigma0": -0.1},
+        {"p_detect": 1.5},
+        {"p_false": -0.1},
+    ],
+)
+def test_camera_parameters_are_checked(bad: dict[str, float]) -> None:
+    with pytest.raises(ValueError):
+        CameraConfig(**bad)
 
 
 def test_observations_have_the_range_dependent_noise() -> None:

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from vehicle_link.mission.loader import ScenarioError, builtin_names, load_scenario
+from vehicle_link.errors import FileError
+from vehicle_link.mission.loader import builtin_names, load_scenario
 
 BUILTIN = ("paper-1", "paper-2", "paper-3", "paper-4")
 
@@ -111,7 +112,7 @@ def test_broken_file_names_file_key_and_reason(
 ) -> None:
     path = tmp_path / "broken.toml"
     path.write_text(_edit(BASE, *edit))
-    with pytest.raises(ScenarioError) as info:
+    with pytest.raises(FileError) as info:
         load_scenario(path)
     message = str(info.value)
     assert "\n" not in message
@@ -123,19 +124,19 @@ def test_no_vehicles_is_rejected(tmp_path: Path) -> None:
     text = re.sub(r"\[\[vehicles\]\]\n(name = .*\n)?position = .*\n", "", BASE)
     path = tmp_path / "empty.toml"
     path.write_text(text)
-    with pytest.raises(ScenarioError, match=r"empty.toml: vehicles: missing required key"):
+    with pytest.raises(FileError, match=r"empty.toml: vehicles: missing required key"):
         load_scenario(path)
     path.write_text("vehicles = []\n" + text.replace('mode = "leader"', 'mode = "virtual"'))
-    with pytest.raises(ScenarioError, match=r"vehicles: .*N >= 1"):
+    with pytest.raises(FileError, match=r"vehicles: .*N >= 1"):
         load_scenario(path)
 
 
 def test_toml_syntax_error_and_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_text("name = \n")
-    with pytest.raises(ScenarioError, match=r"bad.toml: TOML syntax error"):
+    with pytest.raises(FileError, match=r"bad.toml: TOML syntax error"):
         load_scenario(path)
-    with pytest.raises(ScenarioError, match=r"nope.toml: cannot read"):
+    with pytest.raises(FileError, match=r"nope.toml: cannot read"):
         load_scenario(tmp_path / "nope.toml")
-    with pytest.raises(ScenarioError, match=r"paper-9: .*built-in: paper-1"):
+    with pytest.raises(FileError, match=r"paper-9: .*built-in: paper-1"):
         load_scenario("paper-9")

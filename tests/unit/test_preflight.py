@@ -17,12 +17,9 @@ import numpy as np
 import pytest
 
 from gcs.cli import main
-from sim_vehicle.world import CameraConfig
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.mission.loader import builtin_names, load_scenario, parse_scenario
 from vehicle_link.mission.preflight import (
-    CAMERA_HALF_FOV,
-    CAMERA_RANGE,
     ERROR,
     WARNING,
     Finding,
@@ -479,11 +476,6 @@ def test_fence_room_is_signed_distance() -> None:
         fence_centre=(1.0, 0.0),
     )
     assert fence_room(disc, np.array([[1.0, 0.0], [1.0, 13.0]])) == pytest.approx([10.0, -3.0])
-
-
-def test_camera_defaults_are_the_emulators() -> None:
-    camera = CameraConfig()
-    assert (camera.half_fov, camera.max_range) == (CAMERA_HALF_FOV, CAMERA_RANGE)
 
 
 # --- the command line ------------------------------------------------------------------------

@@ -84,7 +84,8 @@ def test_path_target_validation() -> None:
 def test_target_kinds_from_a_scenario_file() -> None:
     from importlib import resources
 
-    from vehicle_link.mission.loader import ScenarioError, parse_scenario
+    from vehicle_link.errors import FileError
+    from vehicle_link.mission.loader import parse_scenario
 
     base = resources.files("vehicle_link.mission").joinpath("scenarios", "paper-1.toml")
     text = base.read_text().replace(
@@ -93,5 +94,5 @@ def test_target_kinds_from_a_scenario_file() -> None:
     )
     target = parse_scenario(text, "path.toml").targets[0]
     assert target.waypoints == ((10.0, 5.0), (10.0, 20.0)) and target.loop
-    with pytest.raises(ScenarioError, match=r"path.toml: targets\[0\].speed: a waypoint path"):
+    with pytest.raises(FileError, match=r"path.toml: targets\[0\].speed: a waypoint path"):
         parse_scenario(text.replace("speed = 2.0", "speed = 0.0"), "path.toml")

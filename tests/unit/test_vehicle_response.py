@@ -15,6 +15,7 @@ from gcs.simulate import SimOptions, simulate
 from sim_vehicle.dynamics import Array, DelayLine
 from sim_vehicle.dynamics import step as vehicle_step
 from sim_vehicle.fleet import Fleet
+from vehicle_link.errors import FileError
 from vehicle_link.laws.formation import (
     LOOP_DELAY_LIMIT,
     FormationGains,
@@ -25,7 +26,6 @@ from vehicle_link.laws.formation import (
 )
 from vehicle_link.laws.guidance import motion_ahead
 from vehicle_link.mission.loader import (
-    ScenarioError,
     load_scenario,
     parse_scenario,
     scenario_source,
@@ -150,7 +150,7 @@ def test_a_profile_answers_a_step_as_the_autopilot_it_models(
 
 def test_an_unknown_profile_is_named() -> None:
     text = with_defaults(scenario_source("paper-1")[0], {"vehicle": {"profile": "px5"}})
-    with pytest.raises(ScenarioError, match=r"^mine.toml: vehicle.profile: unknown .*'px5'"):
+    with pytest.raises(FileError, match=r"^mine.toml: vehicle.profile: unknown .*'px5'"):
         parse_scenario(text, "mine.toml")
 
 

@@ -23,7 +23,7 @@ from typing import Any
 import zenoh
 
 from vehicle_link.bus.zenoh_io import BusConfig, ZenohConfigError
-from vehicle_link.mission.loader import ScenarioError
+from vehicle_link.errors import OptionError
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 #: Seconds to wait for the router's own admin space to answer.
@@ -67,9 +67,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = router_config(listen, args.zenoh_config)
     except ZenohConfigError as exc:
-        raise ScenarioError(f"--{exc}") from None
+        raise OptionError.of(exc) from None
     except ValueError as exc:
-        raise ScenarioError(f"--listen: {str(exc).partition(': ')[2]}") from None
+        raise OptionError(f"--listen: {str(exc).partition(': ')[2]}") from None
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -22,7 +22,7 @@ import zenoh
 
 from vehicle_link.bus.schema import BusDecodeError, M, Message, decode, encode
 from vehicle_link.bus.tls import BusSecurity, check_private_keys
-from vehicle_link.errors import UsageError
+from vehicle_link.errors import EndpointError
 
 BUS_MODES = ("peer", "client", "router")
 #: Seconds a client session keeps trying its endpoints when it opens (a peer does not wait).
@@ -56,11 +56,6 @@ def _reason(error: zenoh.ZError) -> str:
     if found := _VALUE.search(text):
         return f"line {found[2]}, column {found[3]}: {found[1]}"
     return " ".join(text.split())
-
-
-class BusOpenError(UsageError):
-    """A bus session that could not open (an endpoint busy, invalid or unreachable); the
-    message is one line naming the option and the endpoints."""
 
 
 def _open_failure(config: BusConfig, error: zenoh.ZError) -> str:
@@ -182,7 +177,7 @@ class Bus:
         try:
             self._session = await asyncio.to_thread(zenoh.open, self.config.to_zenoh())
         except zenoh.ZError as exc:
-            raise BusOpenError(_open_failure(self.config, exc)) from None
+            raise EndpointError(_open_failure(self.config, exc)) from None
         return self
 
     async def __aexit__(

@@ -3,7 +3,9 @@
 An obstacle is an axis-aligned box (mission frame, metres) centred at (x_o, y_o, z_o) with
 half-extents (l1, l2, l3). Horizontally it is replaced by the smallest-area ellipse holding its
 rectangle, semi-axes a = √2 l1 + margin, b = √2 l2 + margin; vertically it acts on drones in
-the band |z - z_o| <= l3 + margin.
+the band |z - z_o| <= l3 + margin. This module is the one home of that geometry (`in_band`,
+`obstacle_radius`, `box_signed_distance`) for the law, the emulator, the metrics and the
+preflight checks.
 
 Turn convention: with ρ_n the bearing of the drone seen from the obstacle centre and χ_n the
 heading of its desired velocity taken on the branch [ρ_n - π, ρ_n + π), the drone turns
@@ -22,6 +24,7 @@ from numpy.typing import NDArray
 from vehicle_link.laws.checks import require_nonnegative, require_positive
 
 Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 TurnState = NDArray[np.int8]
 
 _SQRT2 = float(np.sqrt(2.0))
@@ -84,12 +87,41 @@ def obstacle_ellipse(half_extents: Array, margin: float = 0.0) -> Array:
     return np.asarray(_SQRT2 * h[..., :2] + margin, dtype=float)
 
 
+def band_half_height(obstacles: Obstacles, margin: float = 0.0) -> Array:
+    """Half-height l3 + margin (m) of each of the K obstacles' vertical bands, z_o ± it;
+    returns (K,)."""
+    return np.asarray(obstacles.half_extents[:, 2] + margin, dtype=float)
+
+
+def in_band(p: Array, obstacles: Obstacles, margin: float = 0.0) -> BoolArray:
+    """Points p (N, 3), metres, ENU, inside each of the K obstacles' vertical bands,
+    |z - z_o| <= l3 + margin (`band_half_height`); returns (N, K)."""
+    z = np.asarray(p, dtype=float)[:, None, 2]
+    band: BoolArray = (
+        np.abs(z - obstacles.centres[None, :, 2]) <= (band_half_height(obstacles, margin)[None, :])
+    )
+    return band
+
+
 def ellipse_radius(P: Array, ab: Array) -> Array:
     """Scaled radius R = sqrt((P_x/a)^2 + (P_y/b)^2): R < 1 inside, 1 on, > 1 outside.
 
     P: (..., 2) position relative to the ellipse centre; ab: (..., 2) semi-axes."""
     q = np.asarray(P, dtype=float) / ab
     return np.asarray(np.hypot(q[..., 0], q[..., 1]), dtype=float)
+
+
+def obstacle_offsets(p: Array, obstacles: Obstacles) -> Array:
+    """P = (x - x_o, y - y_o): horizontal offsets (m) of points p (N, 3), ENU, from each of
+    the K box centres; returns (N, K, 2)."""
+    return np.asarray(np.asarray(p, dtype=float)[:, None, :2] - obstacles.centres[None, :, :2])
+
+
+def obstacle_radius(p: Array, obstacles: Obstacles, margin: float = 0.0) -> Array:
+    """Scaled radius R (`ellipse_radius`) of points p (N, 3), metres, ENU, in the horizontal
+    ellipse of each of the K boxes grown by margin (`obstacle_ellipse`); returns (N, K)."""
+    ab = obstacle_ellipse(obstacles.half_extents, margin)[None]
+    return ellipse_radius(obstacle_offsets(p, obstacles), ab)
 
 
 def tangent_points(P: Array, ab: Array) -> tuple[Array, Array]:
@@ -179,11 +211,9 @@ def avoidance_velocity(
     if k == 0:
         return v, np.zeros((n, 0), dtype=np.int8)
     ab = obstacle_ellipse(obstacles.half_extents, params.margin)[None, :, :]  # (1, K, 2)
-    P = p[:, None, :2] - obstacles.centres[None, :, :2]  # (N, K, 2)
+    P = obstacle_offsets(p, obstacles)  # (N, K, 2)
     u = np.broadcast_to(v[:, None, :2], P.shape)
-    band = np.abs(p[:, None, 2] - obstacles.centres[None, :, 2]) <= (
-        obstacles.half_extents[None, :, 2] + params.margin
-    )
+    band = in_band(p, obstacles, params.margin)
     R = ellipse_radius(P, ab)
     tau = time_to_contact(P, u, ab)
     crossing = band & (R > 1.0) & np.isfinite(tau)
@@ -228,3 +258,9 @@ def box_signed_distance(p: Array, obstacles: Obstacles) -> Array:
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
     inside = np.minimum(np.max(q, axis=-1), 0.0)
     return np.asarray(outside + inside, dtype=float)
+
+
+def box_clearance(p: Array, obstacles: Obstacles) -> Array:
+    """Distance (m) from points p (N, 3), ENU, to the nearest box (`box_signed_distance`):
+    (N,), < 0 inside, +inf without boxes."""
+    return np.asarray(np.min(box_signed_distance(p, obstacles), axis=1, initial=np.inf))

@@ -136,7 +136,8 @@ def closing_limit(r: Array, min_sep: float, horizon: float) -> Array:
     """c (m/s): the largest speed at which one drone may close on neighbours at distances
     r (m), relative to the pair's mean velocity: half the gap above the minimum separation
     min_sep (m) over horizon (s)."""
-    return np.maximum(np.asarray(r, dtype=float) - min_sep, 0.0) / (2.0 * horizon)
+    gap: Array = np.maximum(np.asarray(r, dtype=float) - min_sep, 0.0)
+    return gap / (2.0 * horizon)
 
 
 def _pair_bounds(

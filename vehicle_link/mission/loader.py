@@ -1,6 +1,6 @@
 """Scenario files: TOML in, validated `Scenario` out. The only module that reads them.
 
-Every problem is reported as one `ScenarioError` line "FILE: KEY: reason", KEY dotted
+Every problem is reported as one `FileError` line "FILE: KEY: reason", KEY dotted
 (`guidance.r_d`, `vehicles[2].position`). Unknown keys, wrong types and impossible values
 are all rejected; nothing is silently defaulted except keys that are absent.
 """
@@ -14,18 +14,14 @@ from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
-from vehicle_link.errors import UsageError
+from vehicle_link.errors import FileError
 from vehicle_link.mission.profiles import with_profile
 from vehicle_link.mission.schema import Scenario
+from vehicle_link.mission.toml_writer import toml_value
 from vehicle_link.records import RecordError, build_record
 
 BUILTIN_PACKAGE = "vehicle_link.mission"
 BUILTIN_DIR = "scenarios"
-
-
-class ScenarioError(UsageError):
-    """A scenario file (or an option of a command) that cannot be used; str() is the
-    one-line report."""
 
 
 def parse_scenario(text: str, source: str) -> Scenario:
@@ -33,13 +29,13 @@ def parse_scenario(text: str, source: str) -> Scenario:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: TOML syntax error: {exc}") from None
+        raise FileError(f"{source}: TOML syntax error: {exc}") from None
     if isinstance(data.get("vehicle"), dict):
         data["vehicle"] = with_profile(data["vehicle"])
     try:
         return typing.cast(Scenario, build_record(Scenario, data))
     except RecordError as exc:
-        raise ScenarioError(f"{source}: {exc.key}: {exc.reason}") from None
+        raise FileError(f"{source}: {exc.key}: {exc.reason}") from None
 
 
 def builtin_names() -> list[str]:
@@ -58,12 +54,12 @@ def scenario_source(spec: str | Path) -> tuple[str, str]:
         try:
             return path.read_text(encoding="utf-8"), str(path)
         except OSError as exc:
-            raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+            raise FileError(f"{path}: cannot read: {exc.strerror or exc}") from None
         except UnicodeDecodeError:
-            raise ScenarioError(f"{path}: not UTF-8 text") from None
+            raise FileError(f"{path}: not UTF-8 text") from None
     name = str(spec)
     if name not in builtin_names():
-        raise ScenarioError(
+        raise FileError(
             f"{name}: no such scenario file, and not a built-in scenario "
             f"(built-in: {', '.join(builtin_names())})"
         )
@@ -86,7 +82,7 @@ def with_defaults(text: str, defaults: Mapping[str, Mapping[str, object]]) -> st
         missing = {k: v for k, v in values.items() if k not in data.get(table, {})}
         if not missing:
             continue
-        lines = "\n".join(f"{key} = {value!r}" for key, value in missing.items())
+        lines = "\n".join(f"{key} = {toml_value(value)}" for key, value in missing.items())
         found = re.search(rf"^\[{re.escape(table)}\]\s*(#.*)?$", text, re.M)
         if found is None:
             text = f"{text.rstrip()}\n\n[{table}]\n{lines}\n"

@@ -33,9 +33,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vehicle_link.laws.avoidance import box_signed_distance, ellipse_radius, obstacle_ellipse
+from vehicle_link.laws.avoidance import (
+    band_half_height,
+    box_signed_distance,
+    ellipse_radius,
+    in_band,
+    obstacle_ellipse,
+    obstacle_radius,
+)
+from vehicle_link.laws.camera import CameraConfig, footprint, visible
 from vehicle_link.laws.envelope import Envelope
-from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
+from vehicle_link.laws.formation import LOOP_DELAY_LIMIT, coulomb_repulsion
 from vehicle_link.mission.schema import Scenario, TargetConfig
 
 Array = NDArray[np.float64]
@@ -55,11 +63,9 @@ ALTITUDE_MARGIN = 1.0
 #: limit cycle that only the saturation bounds.
 LOOP_KT_ERROR = 1.6
 LOOP_KT_WARNING = 1.25
-#: The default tracking camera of the emulator (`sim_vehicle.world.CameraConfig`): a nadir
-#: cone of this half-angle (rad) and range (m). Real cameras differ: camera findings are
-#: warnings.
-CAMERA_HALF_FOV = math.radians(35.0)
-CAMERA_RANGE = 80.0
+#: The camera the checks assume: the emulator's default. Real cameras differ: camera findings
+#: are warnings.
+CAMERA = CameraConfig()
 #: Sampling of the target's track: at most this step (s) and this many samples (fewer for
 #: a manoeuvring target, whose every sample replays its random accelerations from t = 0).
 TRACK_STEP = 0.25
@@ -238,16 +244,15 @@ def _fibonacci_sphere(n: int) -> Array:
 
 @functools.cache
 def _thomson_points(n: int) -> Array:
+    """n unit charges relaxed from a Fibonacci lattice by steps along the tangential part of
+    their Coulomb force (`coulomb_repulsion`, k_r = 1), the step shrinking geometrically."""
     u = _fibonacci_sphere(n)
     if n < 2 or n > THOMSON_RELAX_MAX:
         return u
     h = math.sqrt(4.0 * math.pi / n)
     iterations = 400
     for it in range(iterations):
-        d = u[:, None, :] - u[None, :, :]
-        r = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
-        np.fill_diagonal(r, np.inf)
-        f = (d / r[..., None] ** 3).sum(axis=1)
+        f = coulomb_repulsion(u, 1.0)
         f -= np.einsum("ij,ij->i", f, u)[:, None] * u  # tangential part
         f_max = float(np.sqrt(np.einsum("ij,ij->i", f, f)).max())
         if f_max < 1e-12:
@@ -571,14 +576,6 @@ def check_altitude_band(s: Scenario) -> list[Finding]:
     return out
 
 
-def _in_formation_band(s: Scenario, k: int) -> bool:
-    """True when obstacle k's avoidance band overlaps the sphere at the formation altitude."""
-    o = s.obstacles[k]
-    half = o.half_extents[2] + s.avoidance.margin
-    h, r_a = s.guidance.altitude, s.laws.r_a
-    return bool(h - r_a <= o.centre[2] + half and h + r_a >= o.centre[2] - half)
-
-
 def check_obstacles(s: Scenario) -> list[Finding]:
     """No obstacle's avoidance ellipse (the box grown by avoidance.margin, in its band at
     the formation altitude) swallows a target's start, crosses the orbit around it, or
@@ -590,8 +587,13 @@ def check_obstacles(s: Scenario) -> list[Finding]:
     r_a, r_d = s.laws.r_a, s.guidance.r_d
     margin = s.avoidance.margin
     tracks = _tracks(s)
+    # the sphere at the formation altitude, h ± r_a, overlaps the band z_o ± half
+    obstacles = s.obstacle_set()
+    h, z_o = s.guidance.altitude, obstacles.centres[:, 2]
+    half = band_half_height(obstacles, margin)
+    in_formation_band = (h - r_a <= z_o + half) & (h + r_a >= z_o - half)
     for k, o in enumerate(s.obstacles):
-        if not _in_formation_band(s, k):
+        if not in_formation_band[k]:
             continue
         ab = obstacle_ellipse(np.array(o.half_extents), margin)
         centre = np.array(o.centre[:2], dtype=float)
@@ -669,7 +671,8 @@ def check_starts(s: Scenario) -> list[Finding]:
     if s.obstacles:
         obstacles = s.obstacle_set()
         depth = box_signed_distance(p, obstacles)
-        ab = obstacle_ellipse(obstacles.half_extents, s.avoidance.margin)
+        band = in_band(p, obstacles, s.avoidance.margin)
+        radius = obstacle_radius(p, obstacles, s.avoidance.margin)
         for i in range(p.shape[0]):
             for k in range(len(obstacles)):
                 if depth[i, k] <= 0:
@@ -684,11 +687,8 @@ def check_starts(s: Scenario) -> list[Finding]:
                         )
                     )
                     continue
-                band = abs(p[i, 2] - obstacles.centres[k, 2]) <= (
-                    obstacles.half_extents[k, 2] + s.avoidance.margin
-                )
-                R = float(ellipse_radius(p[i, :2] - obstacles.centres[k, :2], ab[k]))
-                if band and R <= 1.0:
+                R = float(radius[i, k])
+                if band[i, k] and R <= 1.0:
                     out.append(
                         Finding(
                             WARNING,
@@ -1048,29 +1048,11 @@ def check_leader(s: Scenario) -> list[Finding]:
     return []
 
 
-def camera_sees(
-    viewpoints: Array,
-    target: Array,
-    terrain: float,
-    half_fov: float = CAMERA_HALF_FOV,
-    max_range: float = CAMERA_RANGE,
-) -> bool:
-    """True when a nadir camera at any of viewpoints (K, 3) sees the ground point target
-    (2,) at z = terrain (the emulator's rule, `sim_vehicle.world.World.visible`)."""
-    down = viewpoints[:, 2] - terrain
-    horiz = np.hypot(*(viewpoints[:, :2] - target[:2]).T)
-    rng = np.hypot(horiz, down)
-    return bool(np.any((down > 0) & (horiz <= down * math.tan(half_fov)) & (rng <= max_range)))
-
-
-def footprint(
-    height: float, half_fov: float = CAMERA_HALF_FOV, max_range: float = CAMERA_RANGE
-) -> float:
-    """Horizontal reach (m) on the ground of a nadir camera `height` m above it; -inf when
-    it sees nothing (on or below the ground, or the ground beyond its range)."""
-    if height <= 0 or height > max_range:
-        return -math.inf
-    return min(height * math.tan(half_fov), math.sqrt(max_range**2 - height**2))
+def camera_sees(viewpoints: Array, target: Array, terrain: float, camera: CameraConfig) -> bool:
+    """True when a camera at any of viewpoints (K, 3) sees the ground point target (2,) at
+    z = terrain (`vehicle_link.laws.camera.visible`)."""
+    seen, _ = visible(viewpoints, np.array([[target[0], target[1], terrain]]), camera)
+    return bool(seen.any())
 
 
 def _orbit_viewpoints(centre_xy: Array, r_d: float, r_a: float, altitude: float) -> Array:
@@ -1083,31 +1065,30 @@ def _orbit_viewpoints(centre_xy: Array, r_d: float, r_a: float, altitude: float)
     return np.asarray((centres[:, None, :] + sphere[None]).reshape(-1, 3), dtype=float)
 
 
-def check_camera(
-    s: Scenario, half_fov: float = CAMERA_HALF_FOV, max_range: float = CAMERA_RANGE
-) -> list[Finding]:
-    """A camera (by default the emulator's: 35° half-angle, 80 m range) can see a target:
+def check_camera(s: Scenario, camera: CameraConfig = CAMERA) -> list[Finding]:
+    """A camera (by default `CAMERA`, the emulator's) can see a target:
     at the start without a `[tracking] cue` (else the formation waits); from the orbit
     around the cue; from the orbit around the target (else the track is lost there)."""
     name = "camera"
     out: list[Finding] = []
     terrain, r_a, r_d, h = s.terrain_height, s.laws.r_a, s.guidance.r_d, s.guidance.altitude
-    cam = f"{_num(math.degrees(half_fov))}° half-angle, {_num(max_range)} m range"
+    max_range = camera.max_range
+    cam = f"{_num(math.degrees(camera.half_fov))}° half-angle, {_num(max_range)} m range"
     tracks = _tracks(s)
     starts = s.start_positions()
     centre, centre_key = _waiting_centre(s)
     waiting = centre + r_a * _fibonacci_sphere(_SPHERE_POINTS)
     if s.tracking.cue is None:
         at_start = np.vstack([starts, waiting])
-        if not any(camera_sees(at_start, tr.p[0], terrain, half_fov, max_range) for tr in tracks):
+        if not any(camera_sees(at_start, tr.p[0], terrain, camera) for tr in tracks):
             dist = [float(np.hypot(*(starts[:, :2] - tr.p[0]).T).min()) for tr in tracks]
             j = int(np.argmin(dist))
-            reach = footprint(float(starts[:, 2].max()) - terrain, half_fov, max_range)
+            reach = float(footprint(float(starts[:, 2].max()) - terrain, camera))
             later = [
                 float(tr.t[k])
                 for tr in tracks
                 for k in range(len(tr.t))
-                if camera_sees(waiting, tr.p[k], terrain, half_fov, max_range)
+                if camera_sees(waiting, tr.p[k], terrain, camera)
             ]
             until = (
                 f"until a target comes into view (t = {_num(min(later))} s on its track)"
@@ -1129,10 +1110,10 @@ def check_camera(
     else:
         cue = np.array(s.tracking.cue, dtype=float)
         around_cue = _orbit_viewpoints(cue, r_d, r_a, h)
-        if not any(camera_sees(around_cue, tr.p[0], terrain, half_fov, max_range) for tr in tracks):
+        if not any(camera_sees(around_cue, tr.p[0], terrain, camera) for tr in tracks):
             dist = [float(np.hypot(*(tr.p[0] - cue))) for tr in tracks]
             j = int(np.argmin(dist))
-            reach = r_d + r_a + max(footprint(h - terrain, half_fov, max_range), 0.0)
+            reach = r_d + r_a + max(float(footprint(h - terrain, camera)), 0.0)
             out.append(
                 Finding(
                     WARNING,
@@ -1156,14 +1137,8 @@ def check_camera(
                 {"height": height, "range": max_range},
             )
         )
-    elif not camera_sees(
-        _orbit_viewpoints(np.zeros(2), r_d, r_a, h), np.zeros(2), terrain, half_fov, max_range
-    ):
-        reach = max(
-            footprint(height - r_a, half_fov, max_range),
-            footprint(height, half_fov, max_range),
-            0.0,
-        )
+    elif not camera_sees(_orbit_viewpoints(np.zeros(2), r_d, r_a, h), np.zeros(2), terrain, camera):
+        reach = max(float(footprint(np.array([height - r_a, height]), camera).max()), 0.0)
         out.append(
             Finding(
                 WARNING,

@@ -23,6 +23,7 @@ import numpy as np
 
 from vehicle_link.mission.profiles import PROFILES
 from vehicle_link.mission.schema import Scenario
+from vehicle_link.mission.toml_writer import toml_value
 
 #: Descriptions of keys whose dataclass docstring has no "key: ..." clause of their own;
 #: they replace a clause that only mentions the key among others. A test checks that every
@@ -208,23 +209,13 @@ def type_name(tp: Any) -> str:
     raise TypeError(f"no TOML type for {tp!r}")  # pragma: no cover
 
 
-def _toml(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    return repr(value)
-
-
 def default_text(f: dataclasses.Field[Any]) -> str:
     """The default as TOML text; "required" without one, "absent" for None."""
     if f.default is not dataclasses.MISSING:
-        return "absent" if f.default is None else _toml(f.default)
+        return "absent" if f.default is None else toml_value(f.default)
     if f.default_factory is not dataclasses.MISSING:
         value = f.default_factory()
-        return "(table)" if dataclasses.is_dataclass(value) else _toml(value)
+        return "(table)" if dataclasses.is_dataclass(value) else toml_value(value)
     return "required"
 
 
