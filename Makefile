@@ -22,8 +22,8 @@ test: $(STAMP)
 	exit $$status
 
 lint: $(STAMP)
-	$(BIN)/ruff check gcs vehicle_link estimator sim_vehicle tests bench
-	$(BIN)/ruff format --check gcs vehicle_link estimator sim_vehicle tests bench
+	$(BIN)/ruff check gcs vehicle_link estimator sim_vehicle tests bench docs
+	$(BIN)/ruff format --check gcs vehicle_link estimator sim_vehicle tests bench docs
 	$(BIN)/mypy
 
 bench: $(STAMP)

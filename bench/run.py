@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from gcs.figures import render_run_figure  # noqa: E402
 from gcs.metrics import compute_metrics  # noqa: E402
 from gcs.simulate import SimOptions, simulate  # noqa: E402
-from vehicle_link.laws.command import velocity_command  # noqa: E402
+from vehicle_link.laws.command_law import velocity_command  # noqa: E402
 from vehicle_link.mission.loader import builtin_names, load_scenario  # noqa: E402
 
 SIZES = (10, 100, 1000, 5000)

@@ -36,10 +36,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-import gcs.command
-import sim_vehicle.command
+import gcs.gcs_command
+import sim_vehicle.emulate_command
 import vehicle_link.agent
-import vehicle_link.command
+import vehicle_link.agent_command
 from gcs import cli
 from gcs.station import GroundStation
 from sim_vehicle.emulator import Emulator
@@ -161,10 +161,10 @@ class TracedStation(GroundStation):
 
 def main() -> int:
     out, argv = sys.argv[1], sys.argv[2:]
-    sim_vehicle.command.Emulator = TracedEmulator  # type: ignore[attr-defined]
-    vehicle_link.command.Agent = TracedAgent  # type: ignore[attr-defined]
+    sim_vehicle.emulate_command.Emulator = TracedEmulator  # type: ignore[attr-defined]
+    vehicle_link.agent_command.Agent = TracedAgent  # type: ignore[attr-defined]
     vehicle_link.agent.MavlinkLink = TracedLink  # type: ignore[attr-defined]
-    gcs.command.GroundStation = TracedStation  # type: ignore[attr-defined]
+    gcs.gcs_command.GroundStation = TracedStation  # type: ignore[attr-defined]
     # SIGUSR1 writes the notes so far: the benchmark reads them without waiting for the end.
     signal.signal(signal.SIGUSR1, lambda _sig, _frame: save(out))
     try:

@@ -17,7 +17,7 @@ import asyncio
 import contextlib
 import sys
 
-from gcs.actions import ActionPublisher, addressed_text, answers, question
+from gcs.operator_actions import ActionPublisher, addressed_text, answers, question
 from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.schema import ACTIONS, MAX_ID, ActionRequest, StatusEvent

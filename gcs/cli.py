@@ -23,10 +23,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("gcs.scenarios_command", "list the built-in scenarios"),
     "check": ("gcs.check_command", "preflight: validate a mission file without flying"),
     "sim": ("gcs.sim_command", "run a scenario headless, faster than real time"),
-    "agent": ("vehicle_link.command", "run one vehicle's agent, or every agent (--all)"),
-    "gcs": ("gcs.command", "run the ground station (formation command) on the bus"),
+    "agent": ("vehicle_link.agent_command", "run one vehicle's agent, or every agent (--all)"),
+    "gcs": ("gcs.gcs_command", "run the ground station (formation command) on the bus"),
     "action": ("gcs.action_command", "ask the agents for an action (take-off, land, ...)"),
-    "emulate": ("sim_vehicle.command", "emulate N MAVLink vehicles (ArduPilot or PX4 SITL)"),
+    "emulate": (
+        "sim_vehicle.emulate_command",
+        "emulate N MAVLink vehicles (ArduPilot or PX4 SITL)",
+    ),
     "camera": (
         "sim_vehicle.camera_command",
         "simulated tracking cameras on real autopilots (SITL)",

@@ -1,4 +1,4 @@
-"""`swarm keys init DIR --mission M`: make the fleet's secrets (see `vehicle_link.keys`).
+"""`swarm keys init DIR --mission M`: make the fleet's secrets (see `vehicle_link.fleet_secrets`).
 
 Prints where each file went, never a key. Besides the keys it writes `router.json5`, the
 router's Zenoh configuration (TLS and access control, file paths only) for
@@ -13,7 +13,7 @@ from pathlib import Path
 
 from vehicle_link.bus.tls import bus_security, zenoh_document
 from vehicle_link.errors import FileError
-from vehicle_link.keys import MANIFEST, ROUTER, init_keys
+from vehicle_link.fleet_secrets import MANIFEST, ROUTER, init_keys
 from vehicle_link.mission.loader import load_scenario
 
 ROUTER_CONFIG = "router.json5"

@@ -28,8 +28,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from gcs.actions import ACTION_KEYS, ActionPublisher, KeyPrompt, on_key, question
 from gcs.keeping_up import RATE_FLOOR
+from gcs.operator_actions import ACTION_KEYS, ActionPublisher, KeyPrompt, on_key, question
 from gcs.station import GroundStation, StationSnapshot
 from vehicle_link.bus.schema import VehicleState
 

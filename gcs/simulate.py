@@ -22,7 +22,7 @@ from sim_vehicle.dynamics import DelayLine, gust_step
 from sim_vehicle.dynamics import step as vehicle_step
 from vehicle_link.control import AUTOPILOT_POSITION_GAIN, anchored_reference, released
 from vehicle_link.laws.checks import require_nonnegative
-from vehicle_link.laws.command import Command, velocity_command
+from vehicle_link.laws.command_law import Command, velocity_command
 from vehicle_link.laws.envelope import Clip, Envelope, apply_envelope
 from vehicle_link.laws.guidance import centre_step, motion_ahead
 from vehicle_link.mission.schema import Scenario

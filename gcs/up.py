@@ -76,7 +76,7 @@ from vehicle_link.bus.schema import (
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import Clock, clock, use_clock
-from vehicle_link.keys import GCS, fleet_keys, vehicle_identity
+from vehicle_link.fleet_secrets import GCS, fleet_keys, vehicle_identity
 from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.loopback import free_port, free_port_block

@@ -5,7 +5,7 @@
 home), and `SitlFleet` starts them all at once, reports an instance that exits on its own and
 stops them (SIGINT, then SIGKILL after a timeout).
 
-Each instance sits on the port layout of `swarm agent --all --layout A` (vehicle_link.command
+Each instance sits on the port layout of `swarm agent --all --layout A` (vehicle_link.agent_command
 LAYOUTS) and has its home at its vehicle's start position (the emulator's parking spots:
 mission ENU (x, y) of `[[vehicles]]`, on the terrain, converted from the mission `[origin]`),
 so a formation starts spread out as in the emulator. Timeouts the autopilot applies to the

@@ -22,6 +22,7 @@ station's own recorder; the ```toml blocks must use only keys of the mission sch
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import re
 import shlex
@@ -29,6 +30,7 @@ import struct
 import subprocess
 import sys
 import tomllib
+import types
 from pathlib import Path
 
 import pytest
@@ -49,7 +51,7 @@ from vehicle_link.bus.schema import (
 )
 from vehicle_link.mission import reference
 
-LANGUAGES = {"sh", "python", "toml", "text"}
+LANGUAGES = {"sh", "python", "toml", "text", "mermaid"}
 #: The guide's placeholders and what the test puts in their place (FOLDER: per command).
 PLACEHOLDERS = {"DEVICE": "/dev/ttyUSB0", "HOST": "10.0.0.1"}
 #: Subcommands cheap enough to run for real (sim: only short runs).
@@ -137,6 +139,26 @@ def test_every_fenced_block_has_a_checked_language() -> None:
     for page in PAGES:
         for language, _ in blocks(page):
             assert language in LANGUAGES, f"{page.name}: a ```{language} block is not checked"
+
+
+def test_the_architecture_draws_the_import_graph_as_it_is() -> None:
+    """docs/architecture.md's only ```mermaid block is the layer graph the tree has today
+    (docs/import_graph.py), and no module imports a layer above its own."""
+    import_graph = _import_graph()
+    drawn = [text for page in PAGES for language, text in blocks(page) if language == "mermaid"]
+    assert drawn == [import_graph.mermaid(import_graph.edges())], (
+        "docs/architecture.md: the import graph is stale; redraw it with "
+        "`python docs/import_graph.py`"
+    )
+    assert import_graph.upward(import_graph.edges()) == []
+
+
+def _import_graph() -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location("import_graph", DOCS / "import_graph.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_relative_links_resolve() -> None:

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_link.actions import Step, remember, respond, screen
+from vehicle_link.action_decisions import Step, remember, respond, screen
 from vehicle_link.autopilot import AIRBORNE_HEIGHT, Autopilot, result_name
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (

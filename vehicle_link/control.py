@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState
 from vehicle_link.laws.checks import require_nonnegative, require_positive
-from vehicle_link.laws.command import Command, LawSet, velocity_command_row
+from vehicle_link.laws.command_law import Command, LawSet, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
 from vehicle_link.laws.guidance import motion_ahead

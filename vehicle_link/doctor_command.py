@@ -61,7 +61,7 @@ from vehicle_link.fleet_options import (
     layout_urls,
     signing_keys,
 )
-from vehicle_link.keys import vehicle_identity
+from vehicle_link.fleet_secrets import vehicle_identity
 from vehicle_link.mavlink_io import (
     MAV_RESULT_ACCEPTED,
     RESULT_TIMEOUT,

@@ -14,7 +14,7 @@ from vehicle_link.bus.options import bus_config_of
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import BusConfig
 from vehicle_link.errors import OptionError
-from vehicle_link.keys import fleet_keys
+from vehicle_link.fleet_secrets import fleet_keys
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.signing import read_key_file

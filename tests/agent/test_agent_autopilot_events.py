@@ -29,10 +29,10 @@ from tests.agent.support import (
     watch,
 )
 from vehicle_link.agent import Agent
+from vehicle_link.agent_command import fly_agents
 from vehicle_link.autopilot import CLIMBED
 from vehicle_link.bus.schema import StatusEvent, VehicleState
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.command import fly_agents
 from vehicle_link.loopback import free_port, zenoh_endpoint
 from vehicle_link.mission.loader import load_scenario
 

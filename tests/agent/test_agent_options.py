@@ -8,8 +8,8 @@ import pytest
 
 from gcs.cli import build_parser, main
 from vehicle_link.agent import AgentConfig
+from vehicle_link.agent_command import agents_of
 from vehicle_link.bus.schema import FormationCommand, VehicleState
-from vehicle_link.command import agents_of
 from vehicle_link.control import ControlParams, OwnState, formation_setpoint
 from vehicle_link.mission.loader import load_scenario
 

@@ -14,7 +14,7 @@ from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.control import ControlParams, OwnState, centre_at, formation_setpoint
 from vehicle_link.failsafe import Action, FailsafeParams, decide
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
-from vehicle_link.laws.command import LawSet, velocity_command
+from vehicle_link.laws.command_law import LawSet, velocity_command
 from vehicle_link.laws.envelope import Clip, Envelope
 from vehicle_link.laws.formation import FormationGains
 from vehicle_link.laws.staging import station_velocity

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from tests.agent.support import agent_config
-from vehicle_link.actions import MAX_AGE, Step, remember, respond, screen
+from vehicle_link.action_decisions import MAX_AGE, Step, remember, respond, screen
 from vehicle_link.autopilot import result_name
 from vehicle_link.bus.schema import ActionRequest
 from vehicle_link.failsafe import Action, FailsafeParams, Phase, Resume, after_reconnect, decide

@@ -17,14 +17,14 @@ import zenoh
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from gcs.cli import build_parser, main
-from sim_vehicle.command import config_from_args
+from sim_vehicle.emulate_command import config_from_args
 from sim_vehicle.emulator import EmulatorConfig
 from tests.agent.support import emulated
 from tests.emulator.support import running
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import BusConfig
-from vehicle_link.keys import read_manifest
+from vehicle_link.fleet_secrets import read_manifest
 from vehicle_link.loopback import free_port, free_port_block
 from vehicle_link.mavlink_io import RESULT_TIMEOUT, LinkConfig, MavlinkLink
 from vehicle_link.signing import read_key_file

@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.cli import build_parser
-from sim_vehicle.command import config_from_args
+from sim_vehicle.emulate_command import config_from_args
 from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.vehicle import VehicleOptions
 from tests.agent.support import Serving

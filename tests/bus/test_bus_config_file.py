@@ -17,7 +17,7 @@ from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.schema import StatusEvent
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig, ZenohConfigError
-from vehicle_link.keys import init_keys
+from vehicle_link.fleet_secrets import init_keys
 
 pytestmark = pytest.mark.timeout(60)
 MISSION = "config-file"

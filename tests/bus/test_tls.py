@@ -21,7 +21,7 @@ from tests import procs
 from vehicle_link.bus import keys
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
-from vehicle_link.keys import init_keys
+from vehicle_link.fleet_secrets import init_keys
 from vehicle_link.loopback import free_port
 
 pytestmark = pytest.mark.timeout(90)

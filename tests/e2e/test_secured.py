@@ -25,8 +25,8 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand, VehicleState, bus_clock
 from vehicle_link.bus.tls import bus_security
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.fleet_secrets import Manifest, read_manifest
 from vehicle_link.flight_log import read_jsonl
-from vehicle_link.keys import Manifest, read_manifest
 from vehicle_link.loopback import free_port, free_port_block
 
 pytestmark = pytest.mark.timeout(300)

@@ -11,8 +11,8 @@ import numpy as np
 from rich.console import Console
 
 from estimator import Estimate, TrackStatus
-from gcs.actions import ACTION_KEYS, KeyPrompt, answers, on_key, question
 from gcs.live_view import orbit_error, render
+from gcs.operator_actions import ACTION_KEYS, KeyPrompt, answers, on_key, question
 from gcs.station import StationSnapshot
 from vehicle_link.bus.schema import ACTIONS, ActionRequest, StatusEvent, VehicleState
 

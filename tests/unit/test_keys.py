@@ -16,12 +16,18 @@ from gcs.cli import build_parser, main
 from gcs.keys_command import ROUTER_CONFIG
 from gcs.up import UpOptions, child_commands
 from vehicle_link.agent import AgentConfig
+from vehicle_link.agent_command import agents_of
 from vehicle_link.bus import keys as bus_keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.tls import access_control, bus_security
 from vehicle_link.bus.zenoh_io import BusConfig, ZenohConfigError
-from vehicle_link.command import agents_of
-from vehicle_link.keys import MANIFEST, fleet_keys, identity_names, init_keys, read_manifest
+from vehicle_link.fleet_secrets import (
+    MANIFEST,
+    fleet_keys,
+    identity_names,
+    init_keys,
+    read_manifest,
+)
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.signing import read_key_file
 

@@ -16,7 +16,7 @@ from vehicle_link.laws.avoidance import (
     avoidance_velocity,
     obstacle_ellipse,
 )
-from vehicle_link.laws.command import LawSet, formation_velocity, velocity_command
+from vehicle_link.laws.command_law import LawSet, formation_velocity, velocity_command
 from vehicle_link.laws.envelope import Envelope, apply_envelope
 from vehicle_link.laws.formation import (
     FormationGains,

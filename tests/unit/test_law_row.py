@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from tests.strategies import SETTINGS, vec
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
-from vehicle_link.laws.command import LawSet, velocity_command, velocity_command_row
+from vehicle_link.laws.command_law import LawSet, velocity_command, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import (
     MIN_PAIR_DISTANCE,

@@ -1,6 +1,6 @@
 """Security of the swarm bus: Zenoh TLS with mutual authentication and access control.
 
-With keys (see `vehicle_link.keys`) every session runs over `tls/HOST:PORT` endpoints,
+With keys (see `vehicle_link.fleet_secrets`) every session runs over `tls/HOST:PORT` endpoints,
 presents its own certificate, and accepts only peers whose certificate the fleet CA signed
 (mutual TLS); the certificate's common name is the peer's identity. Every session then
 applies the same access control on its links, default deny:
@@ -31,7 +31,7 @@ from typing import Any
 
 import zenoh
 
-from vehicle_link import keys as fleet_keys
+from vehicle_link import fleet_secrets as fleet_keys
 from vehicle_link.bus import keys
 
 #: What a subscriber sends: its subscription, its liveliness subscription and query.

@@ -13,7 +13,7 @@ import numpy as np
 
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
-from vehicle_link.laws.command import LawSet
+from vehicle_link.laws.command_law import LawSet
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains, delay_limited_gains
 from vehicle_link.laws.guidance import GuidanceGains
@@ -350,5 +350,5 @@ class Scenario:
         return delay_limited_gains(self.laws, period, self.vehicle.response_delay)
 
     def law_set(self) -> LawSet:
-        """The parameters of `vehicle_link.laws.command.velocity_command` for this scenario."""
+        """The parameters of `vehicle_link.laws.command_law.velocity_command` for this scenario."""
         return LawSet(self.flown_gains(), self.avoidance, self.obstacle_set(), self.envelope)

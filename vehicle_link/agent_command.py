@@ -30,7 +30,7 @@ from vehicle_link.fleet_options import (
     layout_urls,
     signing_keys,
 )
-from vehicle_link.keys import vehicle_identity
+from vehicle_link.fleet_secrets import vehicle_identity
 from vehicle_link.mavlink_io import LinkConfig
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
