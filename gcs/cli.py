@@ -39,7 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "gcs.up_command",
         "fly a scenario end to end: emulator, agents and ground station on loopback",
     ),
-    "replay": ("gcs.replay", "recompute the estimate and metrics of a flight"),
+    "replay": ("gcs.replay_command", "recompute the estimate and metrics of a flight"),
     "plot": ("gcs.plot", "draw the run figure of a flight or sim folder"),
     "doctor": (
         "vehicle_link.doctor_command",

@@ -11,7 +11,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-from gcs.figures import render_run_figure
 from gcs.flight import flight_metrics, read_flight
 from gcs.recording import BUS_LOG
 from gcs.trajectories import Trajectory
@@ -46,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         trajectory, metrics = load_run(folder)
     except (FlightLogError, ValueError) as exc:
         raise FileError(str(exc)) from None
+    from gcs.figures import render_run_figure  # matplotlib: 0.5 s, for the figure only
+
     render_run_figure(trajectory, metrics, out)
     print(out)
     return 0

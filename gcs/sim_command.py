@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.figures import render_run_figure
 from gcs.metrics import compute_metrics
 from gcs.progress import LazyProgress
 from gcs.simulate import SimOptions, simulate
@@ -51,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     traj.save(out / "trajectories.npz")
+    from gcs.figures import render_run_figure  # matplotlib: 0.5 s, for the figure only
+
     render_run_figure(traj, metrics, out / "figure.png")
     print(json.dumps(metrics, indent=2))
     print(

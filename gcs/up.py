@@ -45,7 +45,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.figures import render_run_figure
 from gcs.flight import (
     Flight,
     flight_metrics,
@@ -63,7 +62,7 @@ from gcs.recording import (
     TRUTH_LOG,
     start_flight_folder,
 )
-from sim_vehicle.sitl import SITL_AUTOPILOT, SITL_MISSION, VEHICLES, free_offset
+from sim_vehicle.sitl import SITL_MISSION, free_offset
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
@@ -78,7 +77,7 @@ from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import Clock, clock, use_clock
 from vehicle_link.fleet_secrets import GCS, fleet_keys, vehicle_identity
 from vehicle_link.laws.checks import require_nonnegative
-from vehicle_link.layouts import LAYOUTS
+from vehicle_link.layouts import LAYOUTS, SITL_AUTOPILOT, VEHICLES
 from vehicle_link.loopback import free_port, free_port_block
 from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
@@ -422,5 +421,7 @@ def up(options: UpOptions) -> tuple[dict[str, Any], Path]:
     )
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     trajectory.save(folder / "trajectories.npz")
+    from gcs.figures import render_run_figure  # matplotlib: 0.5 s, for the figure only
+
     render_run_figure(trajectory, metrics, folder / "figure.png")
     return metrics, folder

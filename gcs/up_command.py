@@ -12,10 +12,8 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from gcs.up import UpOptions, up
-from sim_vehicle.sitl import VEHICLES
 from vehicle_link.errors import OptionError
-from vehicle_link.processes import ChildFailedError
+from vehicle_link.layouts import VEHICLES
 
 #: Exit status of a run that fell behind its clock (without --allow-degraded).
 DEGRADED = 3
@@ -66,6 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.up import UpOptions, up  # the whole system: imported to fly, not to parse
+    from vehicle_link.processes import ChildFailedError
+
     try:
         options = UpOptions(
             scenario=args.scenario,

@@ -39,9 +39,6 @@ from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
 AUTOPILOTS = ("ardupilot", "px4")
-#: What `swarm up` can fly: the emulator, or these SITL autopilots (`--vehicles`).
-SITL_AUTOPILOT = {"ardupilot-sitl": "ardupilot", "px4-sitl": "px4"}
-VEHICLES = ("emulator", *SITL_AUTOPILOT)
 #: What a mission flown on each SITL (with the parameters set here) states unless it does
 #: itself: the vehicle response profile fitted to that SITL (`vehicle_link.mission.profiles`:
 #: its response delay, which the gains are fitted to, and tracking lag), and the staging

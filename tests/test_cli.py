@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs import cli
 from gcs.cli import main
 from gcs.trajectories import Trajectory
 from vehicle_link.loopback import free_port
@@ -192,7 +193,9 @@ def test_help_imports_no_subcommand() -> None:
     assert _imported_by(["--help"], modules) == []
 
 
-@pytest.mark.parametrize("command", ["agent", "emulate", "camera", "sitl", "response", "router"])
-def test_vehicle_side_commands_do_not_load_the_ground_stations_libraries(command: str) -> None:
-    heavy = ("matplotlib", "scipy.stats", "estimator.tracker", "gcs.figures")
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_no_command_loads_the_heavy_libraries_to_read_its_options(command: str) -> None:
+    """A subcommand's options, and so its one-line error for a bad one, come without
+    matplotlib, scipy or the tracker (about 1 s of imports): they load to run, not to parse."""
+    heavy = ("matplotlib", "scipy", "estimator", "filterpy", "gcs.figures", "gcs.station")
     assert _imported_by([command, "--help"], heavy) == []

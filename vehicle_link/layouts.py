@@ -28,3 +28,8 @@ LAYOUTS = {
     "ardupilot": PortLayout("tcp:127.0.0.1:{port}", 5760, 10),
     "px4": PortLayout("udpin:127.0.0.1:{port}", 14540, 1),
 }
+
+#: What `swarm up` can fly (`--vehicles`): the emulator, or these SITL autopilots, each
+#: named for the autopilot whose layout its agents use.
+SITL_AUTOPILOT = {"ardupilot-sitl": "ardupilot", "px4-sitl": "px4"}
+VEHICLES = ("emulator", *SITL_AUTOPILOT)

@@ -42,7 +42,7 @@ from pymavlink import mavutil
 
 from gcs import cli
 from gcs.up import UpOptions, flight_folder
-from sim_vehicle.sitl import SITL_AUTOPILOT, px4_instance_free
+from sim_vehicle.sitl import px4_instance_free
 from tests.e2e.bus_watch import Watch
 from tests.guide import (
     COMMANDS,
@@ -63,6 +63,7 @@ from tests.sitl.support import sitl_binaries, sitl_host
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.layouts import SITL_AUTOPILOT
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 MISSION = "paper-1"

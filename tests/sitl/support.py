@@ -21,9 +21,10 @@ from typing import Any, NoReturn
 
 import pytest
 
-from sim_vehicle.sitl import SITL_AUTOPILOT, SitlBinaries, find_binaries, free_offset
+from sim_vehicle.sitl import SitlBinaries, find_binaries, free_offset
 from tests.netns import Host, Network, unavailable
 from tests.procs import Child, processes, swarm
+from vehicle_link.layouts import SITL_AUTOPILOT
 
 #: Seconds `swarm sitl` gets to start its instances and print the vehicles.
 START_TIMEOUT = 60.0

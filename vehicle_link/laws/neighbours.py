@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 #: Up to this many drones a dense distance matrix is cheaper than building a k-d tree.
 DENSE_LIMIT = 64
@@ -21,4 +20,6 @@ def close_pairs(p: NDArray[np.float64], radius: float) -> NDArray[np.intp]:
         d = p[:, None, :] - p[None, :, :]
         i, j = np.nonzero(np.triu((d * d).sum(axis=-1) <= radius * radius, k=1))
         return np.column_stack([i, j]).astype(np.intp)
+    from scipy.spatial import cKDTree  # only past DENSE_LIMIT: scipy costs a start 0.5 s
+
     return np.asarray(cKDTree(p).query_pairs(radius, output_type="ndarray"), dtype=np.intp)
