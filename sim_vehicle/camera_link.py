@@ -28,6 +28,7 @@ from sim_vehicle.truth_log import TruthLog
 from sim_vehicle.world import World
 from vehicle_link.agent import mission_position
 from vehicle_link.autopilot import Autopilot
+from vehicle_link.clock import clock
 from vehicle_link.laws.camera import CameraConfig
 from vehicle_link.mavlink_io import LinkConfig, MavlinkLink, Message
 from vehicle_link.mavlink_units import GlobalPosition
@@ -198,24 +199,23 @@ class Cameras:
         """`step` at CLOCK_RATE Hz (the world and the truth log keep their own rates)."""
         while True:
             self.step(self.now())
-            await asyncio.sleep(1.0 / CLOCK_RATE)
+            await clock().sleep(1.0 / CLOCK_RATE)
 
     async def _serve(self, k: int) -> None:
         """Vehicle k's link: open it (retried, bounded), then keep its position streaming."""
         link, url = self.links[k], self.config.urls[k]
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.config.connect_timeout
+        deadline = clock().monotonic() + self.config.connect_timeout
         while True:
             try:
                 await link.open()
                 break
             except OSError as exc:
-                if loop.time() >= deadline:
+                if clock().monotonic() >= deadline:
                     raise ConnectionError(
                         f"{url}: no connection in {self.config.connect_timeout:g} s "
                         f"({exc.strerror or exc})"
                     ) from None
-                await asyncio.sleep(RETRY_DELAY)
+                await clock().sleep(RETRY_DELAY)
         link.subscribe("GLOBAL_POSITION_INT", lambda msg: self.on_position(k, msg))
         log.info("camera %d: linked on %s", self.sysids[k], url)
         profile = Autopilot.named(self.config.autopilot)(link)

@@ -21,7 +21,6 @@ import asyncio
 import contextlib
 import json
 import sys
-import time
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -35,6 +34,7 @@ from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments
 from vehicle_link.bus.schema import MAX_ID, FormationCommand, VehicleState, bus_clock, decode
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
+from vehicle_link.clock import clock
 from vehicle_link.doctor import (
     ESTIMATOR_MESSAGE,
     FAILSAFE_PARAMS,
@@ -192,11 +192,11 @@ async def _measure(link: MavlinkLink, names: list[str], window: float) -> dict[s
 
     def record(msg: Message) -> None:
         if recording:
-            times[msg.get_type()].append(time.monotonic())
+            times[msg.get_type()].append(clock().monotonic())
 
     for name in names:
         link.subscribe(name, record)
-    await asyncio.sleep(window)
+    await clock().sleep(window)
     recording = False
     return {name: measured_rate(t) for name, t in times.items()}
 
@@ -207,7 +207,7 @@ async def probe_vehicle(target: Target, needs: Needs, timeout: float) -> Vehicle
     config = target.link
     probe = VehicleProbe(target.vehicle_id, config.url, key_given=config.signing_key is not None)
     link = MavlinkLink(config)
-    started = time.monotonic()
+    started = clock().monotonic()
     try:
         await link.open()
     except OSError as exc:
@@ -215,7 +215,7 @@ async def probe_vehicle(target: Target, needs: Needs, timeout: float) -> Vehicle
         return probe
     try:
         heartbeat = await link.wait_autopilot(timeout)
-        probe.waited = round(time.monotonic() - started, 1) if heartbeat else timeout
+        probe.waited = round(clock().monotonic() - started, 1) if heartbeat else timeout
         probe.bad_frames = link.received["BAD_DATA"]
         if heartbeat is None:
             return probe
@@ -257,7 +257,7 @@ async def _telemetry(
             probe.commands[f"SET_MESSAGE_INTERVAL {msg_id}"] = result
             if msg_id in MEASURED:
                 probe.stream_results[MEASURED[msg_id]] = result
-        await asyncio.sleep(SETTLE)
+        await clock().sleep(SETTLE)
     names = [name for row in FAILSAFE_PARAMS.get(autopilot.name, ()) for name in row]
     if needs.anchor is not None and autopilot.name in POSITION_GAIN_PARAM:
         names.append(POSITION_GAIN_PARAM[autopilot.name])
@@ -320,7 +320,7 @@ async def probe_bus(config: BusConfig, mission: str, timeout: float) -> BusProbe
         bus.watch_presence(keys.gcs_presence(mission), on_presence)
         bus.subscribe(keys.formation_command(mission), FormationCommand, on_command)
         bus.subscribe_raw(keys.vehicle(mission, "*", "state"), on_state)
-        await asyncio.sleep(WINDOW)
+        await clock().sleep(WINDOW)
     finally:
         await asyncio.to_thread(bus.close)
     return probe

@@ -23,7 +23,6 @@ import contextlib
 import json
 import math
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +30,7 @@ import numpy as np
 
 from vehicle_link import response
 from vehicle_link.autopilot import Autopilot, result_name
+from vehicle_link.clock import clock
 from vehicle_link.errors import OptionError
 from vehicle_link.frames import geodetic_to_enu
 from vehicle_link.laws.checks import require_finite, require_positive
@@ -68,7 +68,7 @@ class Track:
         if no_fix(fix.lat_deg, fix.lon_deg):
             return  # no position yet
         enu = geodetic_to_enu(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, self.scenario.origin)
-        self.t.append(time.monotonic())
+        self.t.append(clock().monotonic())
         self.p.append(tuple(float(x) for x in enu))  # type: ignore[arg-type]
         self.v.append(fix.velocity_enu)
 
@@ -111,15 +111,14 @@ class Flight:
         link.subscribe("GLOBAL_POSITION_INT", self.track.add)
 
     def now(self) -> float:
-        return time.monotonic()
+        return clock().monotonic()
 
     async def stream(self) -> None:
         """Send `self.velocity` through the envelope at RATE Hz while it is set."""
-        loop = asyncio.get_running_loop()
-        tick = loop.time()
+        tick = clock().monotonic()
         while True:
             tick += 1.0 / RATE
-            await asyncio.sleep(max(tick - loop.time(), 0.0))
+            await clock().sleep(max(tick - clock().monotonic(), 0.0))
             if self.velocity is None or not self.track.p:
                 continue
             p = np.array([self.track.p[-1]])
@@ -192,14 +191,14 @@ class Flight:
         await self.until("settle after take-off", TAKEOFF_TIMEOUT, lambda: self.stopped_since(t_up))
 
         self.velocity = np.zeros(3)
-        await asyncio.sleep(PRESTREAM)
+        await clock().sleep(PRESTREAM)
         self._accepted("setpoint mode", await autopilot.enter_offboard())
         t_hover = self.events["hover"] = self.now()
-        await asyncio.sleep(plan.hover)
+        await clock().sleep(plan.hover)
         t_step = self.events["step"] = self.now()
         step = self.step_vector()
         self.velocity = step
-        await asyncio.sleep(plan.step_time)
+        await clock().sleep(plan.step_time)
         self.velocity = None
         t_last = self.events["last_setpoint"] = self.now()
         if self.clipped:
