@@ -92,6 +92,9 @@ TRUTH_POLL = 0.5
 #: Default s allowed for every vehicle to take off and join: emulated, SITL (a cold
 #: ArduCopter's EKF takes GPS some 40 s after boot, then arming, take-off and staging).
 JOIN_TIMEOUT = (90.0, 240.0)
+#: What `--speedup` can fly: every process on one sped-up clock, ArduPilot SITL included (its
+#: own --speedup); PX4 SIH is left at real time.
+SPEEDUP_VEHICLES = ("emulator", "ardupilot-sitl")
 
 
 @dataclass(frozen=True)
@@ -134,8 +137,10 @@ class UpOptions:
             raise ValueError("keys: signing is for emulated vehicles (SITL links are unsigned)")
         if not (math.isfinite(self.speedup) and self.speedup > 0):
             raise ValueError(f"speedup: must be a finite number > 0, got {self.speedup}")
-        if self.speedup != 1.0 and self.vehicles != "emulator":
-            raise ValueError("speedup: flies emulated vehicles only (a SITL runs at its own rate)")
+        if self.speedup != 1.0 and self.vehicles not in SPEEDUP_VEHICLES:
+            raise ValueError(
+                f"speedup: flies {' or '.join(SPEEDUP_VEHICLES)} only (PX4 SIH keeps its own pace)"
+            )
         if self.join_timeout is not None and not self.join_timeout > 0:
             raise ValueError(f"join-timeout: must be > 0 s, got {self.join_timeout}")
         if self.keys is not None:  # every key the children will read, before any starts
@@ -199,7 +204,8 @@ def child_commands(
     timing: list[str] = []
     if options.speedup != 1.0:  # one clock for every process (vehicle_link.clock)
         timing = ["--speedup", repr(options.speedup), "--clock-epoch", repr(clock().epoch)]
-        vehicles["emulator"] += timing
+        for argv in vehicles.values():
+            argv.extend(timing)
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",

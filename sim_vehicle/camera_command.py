@@ -12,6 +12,7 @@ from pathlib import Path
 
 from sim_vehicle.camera_link import CameraLinkConfig, Cameras, sitl_camera_urls
 from sim_vehicle.sitl import AUTOPILOTS
+from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
 from vehicle_link.errors import OptionError
 from vehicle_link.mission.loader import load_scenario
 from vehicle_link.stop_signals import stop_event
@@ -44,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="SITL instance number of the first vehicle, as given to `swarm sitl` (default 0)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the cameras (default 0)")
+    add_clock_arguments(p)
 
 
 def config_from_args(args: argparse.Namespace) -> CameraLinkConfig:
@@ -81,6 +83,10 @@ async def _main(config: CameraLinkConfig) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    try:
+        use_clock(clock_of(args))  # the run's clock: the targets move on it
+    except ValueError as exc:
+        raise OptionError.of(exc) from None
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     failures: list[BaseException] = []
     try:

@@ -127,7 +127,7 @@ class Cameras:
 
     def now(self) -> float:
         """Seconds since `run` started (0 before)."""
-        return 0.0 if self._t0 is None else asyncio.get_running_loop().time() - self._t0
+        return 0.0 if self._t0 is None else clock().monotonic() - self._t0
 
     def start_targets(self) -> None:
         """Start the waiting targets' scenario clock now (and log the "targets-start")."""
@@ -181,7 +181,7 @@ class Cameras:
     async def run(self, stop: asyncio.Event) -> None:
         """Serve every camera until stop is set; ConnectionError if a link stays refused
         for connect_timeout s."""
-        self._t0 = asyncio.get_running_loop().time()
+        self._t0 = clock().monotonic()
         try:
             async with asyncio.TaskGroup() as tasks:
                 work = [tasks.create_task(self._clock())]

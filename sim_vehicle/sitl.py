@@ -10,7 +10,8 @@ LAYOUTS) and has its home at its vehicle's start position (the emulator's parkin
 mission ENU (x, y) of `[[vehicles]]`, on the terrain, converted from the mission `[origin]`),
 so a formation starts spread out as in the emulator. Timeouts the autopilot applies to the
 agent's streams (setpoints, GCS heartbeat) are set in the autopilot's simulated seconds:
-wall seconds x speedup, so they keep their meaning against the agent's wall clock.
+wall seconds x speedup, so they keep their meaning against the agent's wall clock; agents on
+the same sped-up clock (`swarm up --speedup`) need them unscaled.
 
 ArduPilot SITL starts its clock only when the first client connects on SERIAL0 (the agent's
 port): until then it waits, listening, and its camera port (SERIAL1) is not open yet.
@@ -150,7 +151,9 @@ def find_binaries(autopilot: str, environ: Mapping[str, str] = os.environ) -> Si
 class SitlOptions:
     """count: vehicles (None: the rest of the mission from `first`, a 0-based scenario
     index); speedup: simulated clock rate; workdir: parent of the instances' folders;
-    offset: SITL instance number of the first vehicle (its ports: the layout's + offset)."""
+    offset: SITL instance number of the first vehicle (its ports: the layout's + offset);
+    shared_clock: the agents keep time on the same sped-up clock (`swarm up --speedup`), so
+    the timeouts the autopilot applies to their streams are not scaled by speedup."""
 
     autopilot: str
     count: int | None = None
@@ -158,6 +161,7 @@ class SitlOptions:
     speedup: float = 1.0
     workdir: Path = Path("runs/sitl")
     offset: int = 0
+    shared_clock: bool = False
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -232,7 +236,8 @@ def px4_instance_free(instance: int) -> bool:
 
 
 def mission_params(autopilot: str, speedup: float) -> dict[str, float]:
-    """The parameters every instance gets (docs/autopilots.md says why each)."""
+    """The parameters every instance gets (docs/autopilots.md says why each); speedup: the
+    autopilot's simulated seconds per second of the agents' clock."""
     if autopilot == "ardupilot":
         return {
             "GUID_TIMEOUT": SETPOINT_TIMEOUT * speedup,
@@ -293,7 +298,7 @@ def plan(
         raise ValueError(f"instance-offset/count: no ports left for instance {last}")
     origin, homes, _, _ = parking(EmulatorConfig(count, options.first, scenario=scenario))
     lat, lon, alt = enu_to_geodetic(homes, origin)
-    params = mission_params(options.autopilot, options.speedup)
+    params = mission_params(options.autopilot, 1.0 if options.shared_clock else options.speedup)
     make = _ardupilot if options.autopilot == "ardupilot" else _px4
     instances = []
     for k in range(count):

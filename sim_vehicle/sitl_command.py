@@ -43,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated clock rate (default 1)")
     p.add_argument(
+        "--clock-epoch", type=float, metavar="UTC_S",
+        help="the agents keep time on this run's sped-up clock (`swarm up --speedup` passes "
+        "its epoch): the autopilots' timeouts on their streams stay unscaled",
+    )  # fmt: skip
+    p.add_argument(
         "--instance-offset",
         type=int,
         default=0,
@@ -106,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
             speedup=args.speedup,
             workdir=args.workdir,
             offset=args.instance_offset,
+            shared_clock=args.clock_epoch is not None,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

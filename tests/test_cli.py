@@ -114,7 +114,7 @@ def test_bad_option_is_exit_2(tmp_path: Path) -> None:
         (["up", "paper-1", "--seed", "-1"], "--seed: must be a finite number >= 0"),
         (["up", "paper-1", "--speedup", "0"], "--speedup: must be a finite number > 0, got 0"),
         (["up", "paper-1", "--speedup", "2", "--vehicles", "px4-sitl"],
-         "--speedup: flies emulated vehicles only"),
+         "--speedup: flies emulator or ardupilot-sitl only (PX4 SIH keeps its own pace)"),
         (["gcs", "--mission", "paper-1", "--speedup", "nan"],
          "--speedup: must be a finite number > 0, got nan"),
         (["agent", "--mission", "paper-1", "--mavlink", "tcp:127.0.0.1:1", "--speedup", "2",

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from gcs.cli import main
+from gcs.up import UpOptions, child_commands
 from sim_vehicle.sitl import (
     SitlBinaries,
     SitlInstance,
@@ -19,6 +20,7 @@ from sim_vehicle.sitl import (
     plan,
     prepare,
 )
+from vehicle_link.clock import Clock, use_clock
 from vehicle_link.frames import enu_to_geodetic
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import load_scenario
@@ -94,6 +96,35 @@ def test_ardupilot_argv_and_parameter_file(tmp_path: Path) -> None:
         "MAV_GCS_SYSID": "250",
         "SYSID_MYGCS": "250",
     }
+
+
+def test_on_the_agents_sped_up_clock_the_timeouts_stay_unscaled(tmp_path: Path) -> None:
+    """`swarm up --speedup 2` puts the agents on the same clock as ArduPilot SITL's: their
+    setpoint and heartbeat gaps are simulated seconds already, so the failsafe timeouts are
+    the wall-clock run's (GUID_TIMEOUT 1, FS_GCS_TIMEOUT 5), while the SITL runs at x2."""
+    (a,) = _plan("ardupilot", tmp_path, count=1, speedup=2.0, shared_clock=True)
+    assert " --speedup 2 " in " ".join(a.argv)
+    params = dict(line.split() for line in a.files[0][1].splitlines())
+    assert (params["GUID_TIMEOUT"], params["FS_GCS_TIMEOUT"]) == ("1", "5")
+
+
+def test_swarm_up_puts_sitl_and_cameras_on_the_runs_clock(tmp_path: Path) -> None:
+    """Every child of a sped-up `swarm up` on ArduPilot SITL gets the one clock (--speedup and
+    --clock-epoch): the station, the agents, the SITL instances and their cameras; PX4 SIH is
+    refused."""
+    options = UpOptions("paper-1", vehicles="ardupilot-sitl", speedup=2.0)
+    use_clock(Clock(2.0, 1_800_000_000.0))
+    try:
+        commands = child_commands(SCENARIO, tmp_path, options, 5760, "tcp/127.0.0.1:7447")
+    finally:
+        use_clock(Clock())
+    assert set(commands) == {"gcs", "sitl", "camera", "agents"}
+    for name, argv in commands.items():
+        k = argv.index("--speedup")
+        assert argv[k + 1] == "2.0", name
+        assert argv[argv.index("--clock-epoch") + 1] == "1800000000.0", name
+    with pytest.raises(ValueError, match="speedup: flies emulator or ardupilot-sitl only"):
+        UpOptions("paper-1", vehicles="px4-sitl", speedup=2.0)
 
 
 def test_px4_argv_environment_and_command_links(tmp_path: Path) -> None:
