@@ -120,16 +120,22 @@ def swarm_sitl(
 
 
 def fly_up(
-    mission: str | Path, vehicles: str, out: Path, duration: float, flavour: str | None = None
+    mission: str | Path,
+    vehicles: str,
+    out: Path,
+    duration: float,
+    flavour: str | None = None,
+    *extra: str,
 ) -> tuple[Path, dict[str, Any]]:
-    """`swarm up MISSION --vehicles VEHICLES` (the emulator: `--flavour`) in a network
-    namespace of its own (the SITL ports are fixed); its flight folder and metrics."""
+    """`swarm up MISSION --vehicles VEHICLES` (the emulator: `--flavour`; `extra` options
+    after) in a network namespace of its own (the SITL ports are fixed); its flight folder
+    and metrics."""
     if vehicles in SITL_AUTOPILOT:
         sitl_binaries(SITL_AUTOPILOT[vehicles])
     argv = swarm(
         "up", str(mission), "--vehicles", vehicles, "--out", str(out),
         "--duration", str(duration), *(("--flavour", flavour) if flavour else ()),
-        "--allow-degraded",
+        "--allow-degraded", *extra,
     )  # fmt: skip
     with sitl_host() as host:
         done = subprocess.run(

@@ -1,0 +1,59 @@
+"""`swarm up --speedup 2` on real ArduCopter SITL: the SITL instances run their own clock at
+x2 (ArduPilot's --speedup), the agents, the ground station and the cameras keep time on the
+run's one clock at the same rate, and the formation forms on it.
+
+Measured on this machine kind, paper-1 for 40 s with a whole test suite running beside it:
+the autopilots' boot clocks ran 2.0005-2.0016 times the wall clock; the formation formed
+(Thomson ratio 1.24 over the last window), and under that load the run said it fell behind
+(its control loops at 10.7-12.8 Hz of 50, a 0.51 s hold), which is what `degraded` is for.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from gcs.recording import TLOG_DIR
+from tests.sitl.support import fly_up
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+SPEEDUP = 2.0
+DURATION = 40.0
+
+
+def _autopilot_rate(tlog: Path) -> float:
+    """The autopilot's clock (GLOBAL_POSITION_INT time_boot_ms) per wall second (the tlog's
+    own stamps, written as each message arrived), over the whole log."""
+    log = mavutil.mavlink_connection(str(tlog))
+    stamps = []
+    while (msg := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        stamps.append((msg.time_boot_ms * 1e-3, msg._timestamp))
+    (boot0, wall0), (boot1, wall1) = stamps[0], stamps[-1]
+    return (boot1 - boot0) / (wall1 - wall0)
+
+
+def _lines(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()[1:]]
+
+
+def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(tmp_path: Path) -> None:
+    folder, metrics = fly_up(
+        "paper-1", "ardupilot-sitl", tmp_path, DURATION, None, "--speedup", str(SPEEDUP)
+    )
+    rates = [_autopilot_rate(t) for t in sorted((folder / TLOG_DIR).glob("*.tlog"))]
+    print({"autopilot_clock_per_wall_s": rates, "degraded": metrics["degraded"]})
+    assert len(rates) == 4 and all(r == pytest.approx(SPEEDUP, rel=0.05) for r in rates), rates
+    # the agents' states reach the station's recorder within a fraction of a second of their
+    # stamps: one clock (clocks apart would drift by a second every wall second)
+    states = [line for line in _lines(folder / "bus.jsonl") if line.get("type") == "state"]
+    lag = np.array([line["rx"] - line["msg"]["t"] for line in states])
+    assert len(states) > 1000 and np.max(np.abs(lag)) < 0.5, np.max(np.abs(lag))
+    # the formation formed on the sped-up autopilots (how well it keeps up with 2 x 50 Hz
+    # setpoints per agent is the machine's: the run says so in `degraded`, and says why)
+    assert metrics["formation_start_utc"] is not None
+    assert metrics["last_thomson_energy_ratio_mean"] < 1.5
