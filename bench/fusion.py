@@ -35,13 +35,9 @@ import numpy as np  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
 from bench.common import machine_line  # noqa: E402
-from estimator import Observation, TargetTracker  # noqa: E402
-from estimator.cv_model import (  # noqa: E402
-    measurement_matrix,
-    measurement_noise,
-    process_noise,
-    transition_matrix,
-)
+from estimator import TargetTracker  # noqa: E402
+from estimator.cv_model import measurement, process_noise, transition_matrix  # noqa: E402
+from vehicle_link.bus.schema import Observation  # noqa: E402
 
 OBSERVERS = (5, 10, 20, 50)
 RATE = 10.0  # Hz per observer
@@ -90,8 +86,8 @@ def reports(n: int, seconds: float, rng: np.random.Generator, jitter: bool) -> F
     order = np.lexsort((who, t + delay))
     obs = [
         Observation(
-            int(who[k]) + 1, float(t[k]), float(z[k, 0]), float(z[k, 1]), float(h_acc[k]),
-            float(zv[k, 0]), float(zv[k, 1]), SIGMA_VEL,
+            int(who[k]) + 1, float(t[k]), int(k % len(ticks)), (float(z[k, 0]), float(z[k, 1])),
+            float(h_acc[k]), (float(zv[k, 0]), float(zv[k, 1])), SIGMA_VEL,
         )
         for k in order
     ]  # fmt: skip
@@ -119,17 +115,16 @@ def bare_filterpy(feed: Feed) -> float:
     """CPU s per report of a bare filterpy predict + update over the reports in order."""
     kf = KalmanFilter(dim_x=4, dim_z=4)
     first = feed.reports[0]
-    kf.x = np.array([[first.x], [first.y], [0.0], [0.0]])
+    kf.x = np.array([[first.p[0]], [first.p[1]], [0.0], [0.0]])
     kf.P = np.diag([1.0, 1.0, 100.0, 100.0])
-    H = measurement_matrix(True)
     t_prev = first.t
     t0 = time.process_time()
     for obs in feed.reports:
         dt = obs.t - t_prev
         t_prev = obs.t
         kf.predict(F=transition_matrix(dt), Q=process_noise(dt, 0.5))
-        z = np.array([[obs.x], [obs.y], [obs.vx], [obs.vy]])
-        kf.update(z, R=measurement_noise(obs.h_acc, obs.vel_acc), H=H)
+        z, H, R = measurement(obs)
+        kf.update(z[:, None], R=R, H=H)
     return (time.process_time() - t0) / len(feed.reports)
 
 

@@ -103,20 +103,16 @@ def upward(pairs: list[tuple[str, str]]) -> list[tuple[str, str]]:
 
 
 def mermaid(pairs: list[tuple[str, str]]) -> str:
-    """The layer graph as a Mermaid flowchart, an arrow per layer pair with the number of
-    module imports behind it."""
-    counts: dict[tuple[str, str], int] = {}
-    for m, d in pairs:
-        key = (layer_of(m), layer_of(d))
-        if key[0] != key[1]:
-            counts[key] = counts.get(key, 0) + 1
+    """The layer graph as a Mermaid flowchart: an arrow wherever a module of one layer
+    imports one of another (`--modules` lists the imports behind each)."""
+    order = [name for name, _ in LAYERS]
+    arrows = sorted(
+        {(layer_of(m), layer_of(d)) for m, d in pairs if layer_of(m) != layer_of(d)},
+        key=lambda ab: (order.index(ab[0]), order.index(ab[1])),
+    )
     lines = ["flowchart TD"]
     lines += [f'    {name}["{text}"]' for name, text in LAYERS]
-    order = [name for name, _ in LAYERS]
-    for (a, b), n in sorted(
-        counts.items(), key=lambda kv: (order.index(kv[0][0]), order.index(kv[0][1]))
-    ):
-        lines.append(f"    {a} -->|{n}| {b}")
+    lines += [f"    {a} --> {b}" for a, b in arrows]
     return "\n".join(lines) + "\n"
 
 

@@ -2,13 +2,13 @@
 
 `cv_model` holds the constant-velocity Kalman maths (F, Q, H, R, predict, update, NIS, gate),
 `imm` the interacting multiple model of CV models (mode chain, mixing, predict, update),
-`datatypes` the observations, estimates, verdicts and config, `tracker` the stateful
-`TargetTracker` (sequential fusion, late-arrival re-filtering, track life cycle). The
-package exports the public names of `datatypes` and `tracker`.
-Mission frame (local ENU, m, m/s), ground-station clock (s).
+`datatypes` the estimates, verdicts and config, `tracker` the stateful `TargetTracker`
+(sequential fusion, late-arrival re-filtering, track life cycle). It takes the bus's
+`Observation` record (`vehicle_link.bus.schema`). The package exports the public names of
+`datatypes` and `tracker`. Mission frame (local ENU, m, m/s), ground-station clock (s).
 
     tracker = TargetTracker(TrackerConfig(q=0.5))
-    verdict = tracker.submit(Observation(observer=2, t=t, x=x, y=y, h_acc=1.5), now=clock())
+    verdict = tracker.submit(Observation(observer=2, t=t, seq=k, p=(x, y), h_acc=1.5), now=clock())
     estimate = tracker.estimate_at(clock())   # e.g. at 10 Hz; estimate.usable, .as_dict()
 """
 

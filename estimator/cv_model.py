@@ -1,5 +1,6 @@
 """The constant-velocity (CV) target model and its Kalman-filter maths (SPEC §4): F, Q, H, R,
-the predict and update steps (filterpy's pure functions), the innovation, NIS and gate.
+an observation's measurement (z, H, R), the predict and update steps (filterpy's pure
+functions), the innovation, NIS and gate.
 
 State x = [x, y, vx, vy]: position (m) and velocity (m/s) in the mission frame (local ENU,
 x east, y north). Times in seconds. Process noise is continuous white noise acceleration
@@ -25,6 +26,8 @@ import numpy as np
 from filterpy import kalman
 from numpy.typing import NDArray
 from scipy.stats import chi2
+
+from vehicle_link.bus.schema import Observation
 
 Array = NDArray[np.float64]
 
@@ -71,6 +74,19 @@ def measurement_noise(h_acc: float, vel_acc: float | None = None) -> Array:
     if vel_acc is None:
         return np.asarray(h_acc**2 * _I2)
     return np.diag([h_acc**2, h_acc**2, vel_acc**2, vel_acc**2])
+
+
+def measurement(obs: Observation) -> tuple[Array, Array, Array]:
+    """A bus observation as the Kalman measurement z = H x + v, v ~ N(0, R): z its position
+    p (m, mission frame), with its velocity v (m/s) when it has one (the record then holds
+    its accuracy); H and R as `measurement_matrix` and `measurement_noise` give them from
+    h_acc (m) and vel_acc (m/s). Pure."""
+    if obs.v is None or obs.vel_acc is None:
+        z, R = np.array(obs.p, dtype=float), measurement_noise(float(obs.h_acc))
+    else:
+        z = np.array([*obs.p, *obs.v], dtype=float)
+        R = measurement_noise(float(obs.h_acc), float(obs.vel_acc))
+    return z, measurement_matrix(len(z) == DIM_X), R
 
 
 def predict(x: Array, P: Array, dt: float, q: float) -> tuple[Array, Array]:

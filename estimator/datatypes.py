@@ -1,4 +1,5 @@
-"""Data types of the target tracker: observations in, estimates and verdicts out, config.
+"""Data types of the target tracker: estimates and verdicts out, config. Observations come
+in as the bus's `Observation` record (`vehicle_link.bus.schema`).
 
 Frames and units follow SPEC §2: positions in the mission frame (local ENU, x east, y north,
 metres), velocities in m/s, times in seconds on the ground station's clock.
@@ -13,7 +14,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.cv_model import ellipse_axes, measurement_matrix, measurement_noise
+from estimator.cv_model import ellipse_axes
 from vehicle_link.laws.checks import require_nonnegative, require_positive
 
 Array = NDArray[np.float64]
@@ -21,7 +22,6 @@ Array = NDArray[np.float64]
 __all__ = [
     "Estimate",
     "ManoeuvreModel",
-    "Observation",
     "ObserverCounts",
     "Outcome",
     "Reject",
@@ -55,87 +55,10 @@ class Outcome(StrEnum):
 class Reject(StrEnum):
     """Why an observation was rejected before reaching the filter."""
 
-    MALFORMED = "malformed"  # wrong type, or only one velocity component
-    NON_FINITE = "non_finite"  # NaN or inf time, position or velocity
-    ACCURACY = "accuracy"  # h_acc (or vel_acc with a velocity) not a finite number > 0
+    NON_FINITE = "non_finite"  # NaN position or velocity (the record bounds only magnitudes)
     FUTURE = "future"  # t more than `max_future` s after the arrival time
     TOO_LATE = "too_late"  # t more than `max_lag` s before the filter time
     DUPLICATE = "duplicate"  # same observer and t as an observation already held
-
-
-def _given(value: float | None) -> bool:
-    """A value is provided unless it is None or NaN."""
-    return value is not None and not (isinstance(value, float) and math.isnan(value))
-
-
-@dataclass(frozen=True)
-class Observation:
-    """One camera's target observation (the content of CAMERA_TRACKING_GEO_STATUS).
-
-    observer: drone id; t: time of validity (s, ground-station clock); x, y: target position
-    (m, mission frame); h_acc: horizontal 1-σ accuracy (m); vx, vy: target velocity (m/s)
-    with its 1-σ accuracy vel_acc (m/s), None or NaN when not provided.
-
-    Observations come off the wire, so they are not validated on construction: the tracker
-    checks them (`problem`) and counts the rejects instead of raising.
-    """
-
-    observer: int
-    t: float
-    x: float
-    y: float
-    h_acc: float
-    vx: float | None = None
-    vy: float | None = None
-    vel_acc: float | None = None
-
-    def problem(self) -> tuple[Reject, str] | None:
-        """The reason this observation cannot be used, as (code, "field: reason"), or None."""
-        try:
-            if isinstance(self.observer, bool) or not isinstance(self.observer, int):
-                return Reject.MALFORMED, f"observer: must be an int, got {self.observer!r}"
-            for name in ("t", "x", "y"):
-                value = float(getattr(self, name))
-                if not math.isfinite(value):
-                    return Reject.NON_FINITE, f"{name}: must be finite, got {value!r}"
-            h_acc = float(self.h_acc)
-            if not (math.isfinite(h_acc) and h_acc > 0):
-                return Reject.ACCURACY, f"h_acc: must be a finite number > 0, got {h_acc!r}"
-            if _given(self.vx) != _given(self.vy):
-                return Reject.MALFORMED, "vx: vx and vy must be given together"
-            if _given(self.vx):
-                for name in ("vx", "vy"):
-                    value = float(getattr(self, name))
-                    if not math.isfinite(value):
-                        return Reject.NON_FINITE, f"{name}: must be finite, got {value!r}"
-                if _given(self.vel_acc) and not float(self.vel_acc) > 0:  # type: ignore[arg-type]
-                    return Reject.ACCURACY, f"vel_acc: must be > 0, got {self.vel_acc!r}"
-        except (TypeError, ValueError) as err:
-            return Reject.MALFORMED, f"observation: not numeric ({err})"
-        return None
-
-    @property
-    def has_velocity(self) -> bool:
-        """True when a velocity with a finite accuracy is provided (then it is fused;
-        a velocity without accuracy is ignored)."""
-        return (
-            _given(self.vx)
-            and _given(self.vy)
-            and _given(self.vel_acc)
-            and math.isfinite(float(self.vel_acc))  # type: ignore[arg-type]
-        )
-
-    def measurement(self) -> tuple[Array, Array, Array]:
-        """This observation as the Kalman measurement z = H x + v, v ~ N(0, R): z the position
-        (m, mission frame), with the velocity (m/s) when `has_velocity`; H and R as
-        `measurement_matrix` and `measurement_noise` give them."""
-        if self.has_velocity:
-            z = np.array([self.x, self.y, self.vx, self.vy], dtype=float)
-            R = measurement_noise(float(self.h_acc), float(self.vel_acc))  # type: ignore[arg-type]
-        else:
-            z = np.array([self.x, self.y], dtype=float)
-            R = measurement_noise(float(self.h_acc))
-        return z, measurement_matrix(self.has_velocity), R
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """The stateful target tracker: sequential fusion, gating, late arrivals, track life cycle.
 
-Observations of every drone are fused one at a time in timestamp order (ties broken by
-observer id) with the pure Kalman steps of `estimator.cv_model` (or, with a manoeuvre
-model, of the IMM in `estimator.imm`).
+Observations of every drone, the bus's `Observation` records, are fused one at a time in
+timestamp order (ties broken by observer id) with the pure Kalman steps of
+`estimator.cv_model` (or, with a manoeuvre model, of the IMM in `estimator.imm`). The
+record validates itself on construction; `screen_observation` rejects, and the tracker
+counts, what it lets through (a NaN position or velocity) and what is out of time.
 
 Late arrivals. Each processed observation is kept for `max_lag` s behind the filter time
 (the latest observation time seen) together with the track state after it. An observation
@@ -25,15 +27,24 @@ from __future__ import annotations
 import math
 from bisect import bisect_left, bisect_right
 from collections import Counter
+from collections.abc import Set
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 
-from estimator.cv_model import DIM_X, Array, gate_threshold, innovation, nis, predict, update
+from estimator.cv_model import (
+    DIM_X,
+    Array,
+    gate_threshold,
+    innovation,
+    measurement,
+    nis,
+    predict,
+    update,
+)
 from estimator.datatypes import (
     Estimate,
-    Observation,
     ObserverCounts,
     Outcome,
     Reject,
@@ -42,8 +53,9 @@ from estimator.datatypes import (
     Verdict,
 )
 from estimator.imm import combine, imm_predict, imm_update
+from vehicle_link.bus.schema import Observation
 
-__all__ = ["MALFORMED_OBSERVER", "TargetTracker"]
+__all__ = ["TargetTracker", "screen_observation"]
 
 
 class _Belief(NamedTuple):
@@ -101,8 +113,31 @@ class _Tally:
 #: Floor of an IMM mode probability, so that a mode can always come back.
 _MU_FLOOR = 1e-9
 
-#: Counter key of the rejects whose observer id is not an int.
-MALFORMED_OBSERVER = -1
+
+def screen_observation(
+    obs: Observation,
+    now: float | None,
+    t_filter: float,
+    held: Set[tuple[int, float]],
+    config: TrackerConfig,
+) -> tuple[Reject, str] | None:
+    """Why the tracker rejects an observation, as (code, "field: reason"), or None when it
+    may be fused. The record's construction bounds the magnitudes of p (m) and v (m/s),
+    which a NaN passes (the wire refuses it): that is rejected "non_finite". now: arrival
+    time (s, ground-station clock; None or non-finite: not checked) for "future"; t_filter:
+    the filter time (s) for "too_late"; held: (observer, t) of the held observations for
+    "duplicate"; config: max_future and max_lag (s). Pure."""
+    for name, vec in (("p", obs.p), ("v", obs.v)):
+        if vec is not None and not all(math.isfinite(c) for c in vec):
+            return Reject.NON_FINITE, f"{name}: must be finite, got {vec!r}"
+    t = float(obs.t)
+    if now is not None and math.isfinite(now) and t > now + config.max_future:
+        return Reject.FUTURE, f"t: {t - now:.3f} s ahead of the arrival time"
+    if t < t_filter - config.max_lag:
+        return Reject.TOO_LATE, f"t: {t_filter - t:.3f} s behind the filter time"
+    if (obs.observer, t) in held:
+        return Reject.DUPLICATE, f"t: observer {obs.observer} already sent t={t}"
+    return None
 
 
 class TargetTracker:
@@ -135,12 +170,12 @@ class TargetTracker:
         return self._t_filter
 
     def submit(self, obs: Observation, now: float | None = None) -> Verdict:
-        """Fuse one observation; never raises on bad input.
+        """Fuse one observation, or reject and count it (`screen_observation`); never raises.
 
         now: arrival time on the ground-station clock (s); when given, an observation more
         than `max_future` s ahead of it is rejected "future" (a non-finite `now` is
         ignored)."""
-        problem = self._screen(obs, now)
+        problem = screen_observation(obs, now, self._t_filter, self._held, self.config)
         if problem is not None:
             return self._reject(obs, *problem)
 
@@ -196,24 +231,8 @@ class TargetTracker:
             tally = self._tallies[observer] = _Tally()
         return tally
 
-    def _screen(self, obs: Observation, now: float | None) -> tuple[Reject, str] | None:
-        """The reject reason of an observation, or None when it may be fused."""
-        problem = obs.problem()
-        if problem is not None:
-            return problem
-        t = float(obs.t)
-        if now is not None and math.isfinite(now) and t > now + self.config.max_future:
-            return Reject.FUTURE, f"t: {t - now:.3f} s ahead of the arrival time"
-        if t < self._t_filter - self.config.max_lag:
-            return Reject.TOO_LATE, f"t: {self._t_filter - t:.3f} s behind the filter time"
-        if (obs.observer, t) in self._held:
-            return Reject.DUPLICATE, f"t: observer {obs.observer} already sent t={t}"
-        return None
-
     def _reject(self, obs: Observation, code: Reject, detail: str) -> Verdict:
-        valid = isinstance(obs.observer, int) and not isinstance(obs.observer, bool)
-        observer = obs.observer if valid else MALFORMED_OBSERVER
-        tally = self._tally(observer)
+        tally = self._tally(obs.observer)
         tally.rejected[code.value] += 1
         tally.last_reason = detail
         return Verdict(Outcome.REJECTED, code.value, detail)
@@ -257,14 +276,12 @@ class TargetTracker:
 
     def _initialise(self, obs: Observation) -> _Track:
         cfg = self.config
-        h2 = float(obs.h_acc) ** 2
-        if obs.has_velocity:
-            v = (float(obs.vx), float(obs.vy))  # type: ignore[arg-type]
-            v2 = float(obs.vel_acc) ** 2  # type: ignore[arg-type]
+        z, _, R = measurement(obs)
+        if len(z) == DIM_X:
+            x, P = z, R
         else:
-            v, v2 = (0.0, 0.0), cfg.init_vel_std**2
-        x = np.array([float(obs.x), float(obs.y), *v])
-        P = np.diag([h2, h2, v2, v2])
+            v2 = cfg.init_vel_std**2
+            x, P = np.array([*z, 0.0, 0.0]), np.diag([*np.diag(R), v2, v2])
         belief = _Belief(x, P)
         if cfg.manoeuvre is not None:
             p = cfg.manoeuvre.p_initial
@@ -284,7 +301,7 @@ class TargetTracker:
         ):
             return self._initialise(obs), Outcome.ACCEPTED, "initialised", math.nan
 
-        z, H, R = obs.measurement()
+        z, H, R = measurement(obs)
         limit = gate_threshold(len(z), cfg.gate_probability)
         prior = self._predict(track.belief, t - track.t)
         value = nis(*innovation(prior.x, prior.P, z, H, R))

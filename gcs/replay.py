@@ -14,7 +14,6 @@ there the two can differ by one update.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from bisect import bisect_left
@@ -25,10 +24,8 @@ import numpy as np
 
 from estimator import TargetTracker, TrackerConfig
 from gcs.flight import Flight, flight_metrics, read_flight, with_estimates
-from gcs.station import NONE_FUSED, track_observation, tracker_config
+from gcs.station import NONE_FUSED, tracker_config
 from vehicle_link.bus.schema import TargetEstimate
-from vehicle_link.errors import FileError
-from vehicle_link.flight_log import FlightLogError
 
 #: An observation that arrived this close (s) after an estimate was published counts as
 #: fused by it: the ground station publishes right after each observation, while the log
@@ -53,7 +50,7 @@ def replay_estimates(flight: Flight, config: TrackerConfig | None = None) -> lis
             k < stop if stop is not None else arrivals[k][0] <= logged.t + ARRIVAL_SLACK
         ):
             rx, obs = arrivals[k]
-            tracker.submit(track_observation(obs), now=rx)
+            tracker.submit(obs, now=rx)
             k += 1
         estimate = tracker.estimate_at(logged.t)
         if not estimate.usable:
@@ -123,16 +120,3 @@ def replay(folder: Path) -> dict[str, Any]:
     if recorded is not None:
         metrics["relative_difference_to_run"] = compare(recorded, metrics)
     return metrics
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("folder", help="flight folder (written by `swarm up` or `swarm gcs`)")
-
-
-def run(args: argparse.Namespace) -> int:
-    try:
-        metrics = replay(Path(args.folder))
-    except (FlightLogError, ValueError) as exc:
-        raise FileError(str(exc)) from None
-    print(json.dumps(metrics, indent=2))
-    return 0

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator import Estimate, TargetTracker, TrackerConfig, TrackStatus
-from estimator import Observation as TrackObservation
 from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -98,22 +97,6 @@ class StationSnapshot:
     rate: float
     drops: tuple[tuple[tuple[str, str], int], ...]
     events: tuple[StatusEvent, ...]
-
-
-def track_observation(obs: Observation) -> TrackObservation:
-    """The estimator's input for a bus observation (same frame and units): the one bridge
-    between the wire record and the filter's."""
-    vx, vy = obs.v if obs.v is not None else (None, None)
-    return TrackObservation(
-        observer=obs.observer,
-        t=obs.t,
-        x=obs.p[0],
-        y=obs.p[1],
-        h_acc=obs.h_acc,
-        vx=vx,
-        vy=vy,
-        vel_acc=obs.vel_acc,
-    )
 
 
 def tracker_config(scenario: Scenario) -> TrackerConfig:
@@ -187,7 +170,7 @@ class GroundStation:
         log.info("vehicle %d %s", vid, "joined" if alive else "left")
 
     def _on_observation(self, _key: str, obs: Observation) -> None:
-        self.tracker.submit(track_observation(obs), now=self.clock())
+        self.tracker.submit(obs, now=self.clock())
         self._fused_up_to = (obs.observer, obs.seq)
         self._wake.set()
 

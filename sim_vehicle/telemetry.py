@@ -16,7 +16,7 @@ import numpy as np
 from sim_vehicle import flavours as fl
 from sim_vehicle.codec import MAV, Message
 from sim_vehicle.fleet import CTL_ACC, CTL_IDLE, CTL_LAND, CTL_POS, CTL_VEL, Fleet
-from sim_vehicle.world import Observation
+from sim_vehicle.world import CameraReport
 from vehicle_link.frames import enu_to_geodetic, ned_of
 from vehicle_link.mavlink_units import (
     UINT16_MAX,
@@ -281,8 +281,8 @@ BUILDERS: dict[int, Callable[[Vehicle, float], Message | None]] = {
 }
 
 
-def camera_tracking_geo_status(obs: Observation, origin: Origin, sigma_vel: float) -> Message:
-    """CAMERA_TRACKING_GEO_STATUS (276) for one camera observation (lat/lon degE7, alt m AMSL,
+def camera_tracking_geo_status(obs: CameraReport, origin: Origin, sigma_vel: float) -> Message:
+    """CAMERA_TRACKING_GEO_STATUS (276) for one camera report (lat/lon degE7, alt m AMSL,
     accuracies 1σ in m and m/s, velocities NED m/s, hdg rad from north)."""
     lat, lon, alt = enu_to_geodetic(obs.measured[None, :], origin)
     vel = ned_of(obs.velocity)

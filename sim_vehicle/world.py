@@ -24,9 +24,11 @@ from vehicle_link.mission.schema import ObstacleConfig, TargetConfig
 
 
 @dataclass(frozen=True)
-class Observation:
-    """One camera report: vehicle row, target index (-1 = false detection), measured and
-    true ground position (ENU m), target velocity measured (ENU m/s), σ (m), range (m)."""
+class CameraReport:
+    """One simulated camera report, with its ground truth: vehicle row, target index (-1 =
+    false detection), measured and true ground position (ENU m), target velocity measured
+    (ENU m/s), σ (m), range (m). The agent turns what the autopilot relays of it into the
+    bus's `Observation`, which holds no truth."""
 
     t: float
     vehicle: int
@@ -40,13 +42,13 @@ class Observation:
 
 @dataclass
 class Record:
-    """Ground truth and every observation made, for evaluation."""
+    """Ground truth and every camera report made, for evaluation."""
 
     t: list[float] = field(default_factory=list)
     targets: list[Array] = field(default_factory=list)
     vehicles: list[Array] = field(default_factory=list)  # (N, 3) ENU positions per frame
     clearance: list[Array] = field(default_factory=list)  # (N,) m to the nearest box, <0 inside
-    observations: list[Observation] = field(default_factory=list)
+    observations: list[CameraReport] = field(default_factory=list)
 
     def save(self, path: str) -> None:
         """Write the record as .npz: t (K,), targets (K, M, 3) ENU m; per observation: obs_t,
@@ -102,7 +104,7 @@ class World:
         vel = np.array([s[1] for s in states]) * (0.0 if start is None else 1.0)
         return np.array([s[0] for s in states]), vel
 
-    def observe(self, t: float, p: Array) -> list[Observation]:
+    def observe(self, t: float, p: Array) -> list[CameraReport]:
         """Camera frames due at time t (s; at most one per camera period) of the vehicles at
         p (N, 3), ENU m (row i = vehicle i)."""
         if t < self.next_frame:
@@ -115,7 +117,7 @@ class World:
             self.record.targets.append(pos)
             self.record.vehicles.append(p.copy())
             self.record.clearance.append(box_clearance(p, self.obstacles))
-        out: list[Observation] = []
+        out: list[CameraReport] = []
         if len(pos):
             seen, rng = visible(p, pos, cam)
             seen = seen & (self.rng.random(seen.shape) < cam.p_detect)
@@ -126,7 +128,7 @@ class World:
                 v_noise = np.zeros(3)
                 v_noise[:2] = self.rng.normal(0.0, cam.sigma_vel, 2)
                 out.append(
-                    Observation(
+                    CameraReport(
                         t, int(i), int(j), pos[j] + noise, pos[j].copy(), vel[j] + v_noise,
                         sigma, float(rng[i, j]),
                     )
@@ -139,7 +141,7 @@ class World:
             self.record.observations.extend(out)
         return out
 
-    def _false(self, p: Array, i: int, t: float) -> Observation:
+    def _false(self, p: Array, i: int, t: float) -> CameraReport:
         """A false detection somewhere on the terrain inside the view cone of vehicle i, at
         p (3,) ENU m (its height floored at 0.1 m)."""
         h = max(float(p[2]) - self.terrain, 0.1)
@@ -150,4 +152,4 @@ class World:
         )
         dist = float(np.linalg.norm(point - p))
         sigma = self.camera.sigma0 + self.camera.sigma_per_m * dist
-        return Observation(t, i, -1, point, point, np.zeros(3), sigma, dist)
+        return CameraReport(t, i, -1, point, point, np.zeros(3), sigma, dist)

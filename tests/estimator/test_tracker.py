@@ -4,24 +4,27 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from dataclasses import replace
 
+import msgpack
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from estimator import (
-    MALFORMED_OBSERVER,
     ManoeuvreModel,
-    Observation,
     Outcome,
     Reject,
     TargetTracker,
     TrackerConfig,
     TrackStatus,
+    screen_observation,
 )
 from estimator.cv_model import predict
 from tests.estimator.truth import schedule
+from vehicle_link.bus.schema import SCHEMA_VERSION, BusDecodeError, Observation, decode
 
 V_TRUE = np.array([2.0, -1.0])  # m/s
 
@@ -33,17 +36,18 @@ def truth_at(t: float) -> np.ndarray:
 def observations(
     n: int, duration: float, sigma: float = 1.0, seed: int = 0, velocity_from: int | None = None
 ) -> list[Observation]:
-    """n drones at 10 Hz observing the straight-line target; drones >= velocity_from also
-    report velocity (0.3 m/s 1-σ)."""
+    """n drones (index d, vehicle id d + 1) at 10 Hz observing the straight-line target;
+    drones d >= velocity_from also report velocity (0.3 m/s 1-σ)."""
     rng = np.random.default_rng(seed)
     out = []
     for t, d in zip(*schedule(n, duration), strict=True):
         x, y = truth_at(t) + sigma * rng.standard_normal(2)
+        p = (float(x), float(y))
         if velocity_from is not None and d >= velocity_from:
             vx, vy = V_TRUE + 0.3 * rng.standard_normal(2)
-            out.append(Observation(int(d), float(t), x, y, sigma, vx, vy, 0.3))
+            out.append(Observation(int(d) + 1, float(t), 0, p, sigma, (float(vx), float(vy)), 0.3))
         else:
-            out.append(Observation(int(d), float(t), x, y, sigma))
+            out.append(Observation(int(d) + 1, float(t), 0, p, sigma))
     return out
 
 
@@ -62,10 +66,10 @@ def sigma_errors(tracker: TargetTracker, t: float) -> np.ndarray:
 
 def test_outlier_burst_is_gated_and_counted_for_its_observer():
     obs = observations(3, 8.0, sigma=1.0, seed=3)
-    burst = [i for i, o in enumerate(obs) if o.observer == 1 and o.t >= 4.0][:10]
+    burst = [i for i, o in enumerate(obs) if o.observer == 2 and o.t >= 4.0][:10]
     for i in burst:  # 50 m off, with the drone's usual accuracy claim
         o = obs[i]
-        obs[i] = Observation(1, o.t, o.x + 50.0, o.y, o.h_acc)
+        obs[i] = replace(o, p=(o.p[0] + 50.0, o.p[1]))
     tracker = TargetTracker(TrackerConfig(q=0.05))
     worst = 0.0
     for i, o in enumerate(obs):
@@ -76,9 +80,9 @@ def test_outlier_burst_is_gated_and_counted_for_its_observer():
         if o.t >= 4.0:
             worst = max(worst, float(np.abs(sigma_errors(tracker, o.t)).max()))
     counts = tracker.counts()
-    assert counts[1].gated == 10
-    assert counts[1].last_reason.startswith("gate: NIS")
-    assert counts[0].gated + counts[2].gated <= 2  # the good drones: the gate's 0.27 %
+    assert counts[2].gated == 10
+    assert counts[2].last_reason.startswith("gate: NIS")
+    assert counts[1].gated + counts[3].gated <= 2  # the good drones: the gate's 0.27 %
     assert worst < 3.5, f"estimate strayed {worst:.2f} sigma from the truth during the burst"
     assert tracker.estimate_at(obs[-1].t).status is TrackStatus.CONFIRMED
 
@@ -104,8 +108,8 @@ def test_shuffled_arrival_within_max_lag_equals_ordered(seed, synchronous, max_l
     rng = np.random.default_rng(seed)
     obs = observations(3, 2.0, sigma=1.0, seed=seed % 1000, velocity_from=2)
     if synchronous:
-        obs = [Observation(o.observer, round(o.t, 1), o.x, o.y, o.h_acc) for o in obs]
-    obs[17] = Observation(obs[17].observer, obs[17].t, 80.0, -40.0, 1.0)  # one outlier
+        obs = [Observation(o.observer, round(o.t, 1), 0, o.p, o.h_acc) for o in obs]
+    obs[17] = Observation(obs[17].observer, obs[17].t, 0, (80.0, -40.0), 1.0)  # one outlier
     arrival = np.array([o.t for o in obs]) + rng.uniform(0.0, 0.95 * max_lag, len(obs))
     cfg = TrackerConfig(q=0.1, max_lag=max_lag, manoeuvre=ManoeuvreModel() if imm else None)
     ordered, shuffled = TargetTracker(cfg), TargetTracker(cfg)
@@ -139,18 +143,18 @@ def test_too_late_is_rejected_and_counted():
     feed(tracker, observations(2, 2.0, seed=2))
     before = final(tracker, 2.0)
     t_filter = tracker.filter_time
-    verdict = tracker.submit(Observation(0, t_filter - 0.51, 12.0, 4.0, 1.0))
+    verdict = tracker.submit(Observation(1, t_filter - 0.51, 0, (12.0, 4.0), 1.0))
     assert verdict.outcome is Outcome.REJECTED and verdict.reason == Reject.TOO_LATE
-    assert tracker.counts()[0].rejected == {"too_late": 1}
+    assert tracker.counts()[1].rejected == {"too_late": 1}
     for a, b in zip(before, final(tracker, 2.0), strict=True):
         np.testing.assert_array_equal(a, b)
     # exactly max_lag behind is still taken (and re-filtered)
-    assert tracker.submit(Observation(0, t_filter - 0.5, 12.0, 4.0, 1.0)).refiltered
+    assert tracker.submit(Observation(1, t_filter - 0.5, 0, (12.0, 4.0), 1.0)).refiltered
 
 
 def test_duplicate_is_rejected():
     tracker = TargetTracker()
-    o = Observation(4, 1.0, 0.0, 0.0, 1.0)
+    o = Observation(4, 1.0, 0, (0.0, 0.0), 1.0)
     assert tracker.submit(o).accepted
     assert tracker.submit(o).reason == Reject.DUPLICATE
     assert tracker.counts()[4].accepted == 1
@@ -202,7 +206,7 @@ def test_coasting_track_resumes_without_reinitialising():
     t = 0.95 + 2.0  # coasting, not yet lost
     assert tracker.estimate_at(t).status is TrackStatus.COASTING
     x, y = truth_at(t)
-    tracker.submit(Observation(0, t, x, y, 1.0))
+    tracker.submit(Observation(1, t, 0, (float(x), float(y)), 1.0))
     est = tracker.estimate_at(t)
     assert est.status is TrackStatus.CONFIRMED
     np.testing.assert_allclose(est.velocity, V_TRUE, atol=0.6)  # the velocity was kept
@@ -212,7 +216,7 @@ def test_reacquisition_after_lost_starts_a_tentative_track():
     tracker = TargetTracker(LIFE)
     feed(tracker, observations(2, 1.0))
     t0 = 0.95 + 3.5
-    new = [Observation(0, t0 + 0.1 * k, -50.0 + 0.1 * k, 20.0, 2.0) for k in range(3)]
+    new = [Observation(1, t0 + 0.1 * k, 0, (-50.0 + 0.1 * k, 20.0), 2.0) for k in range(3)]
     verdict = tracker.submit(new[0])
     assert verdict.accepted and verdict.detail == "initialised"
     est = tracker.estimate_at(t0)
@@ -227,7 +231,7 @@ def test_unconfirmed_tentative_track_is_replaced():
     """A track started by a stray observation gates the real ones, fails to confirm within
     confirm_window and is replaced by the next observation."""
     tracker = TargetTracker(LIFE)
-    tracker.submit(Observation(0, 0.0, 300.0, 300.0, 1.0))
+    tracker.submit(Observation(1, 0.0, 0, (300.0, 300.0), 1.0))
     verdicts = feed(tracker, [o for o in observations(1, 2.0) if o.t > 0])
     outcomes = [v.outcome for v in verdicts]
     assert outcomes[:10] == [Outcome.GATED] * 10  # t = 0.1 .. 1.0
@@ -241,8 +245,8 @@ def test_gated_observations_do_not_keep_a_track_alive():
     tracker = TargetTracker(LIFE)
     feed(tracker, observations(1, 1.0))
     for k in range(1, 40):  # 4 s of far-off reports
-        tracker.submit(Observation(0, 0.9 + 0.1 * k, 500.0, 500.0, 1.0))
-    assert tracker.counts()[0].gated == 30  # until the track is lost (3 s), then a new one
+        tracker.submit(Observation(1, 0.9 + 0.1 * k, 0, (500.0, 500.0), 1.0))
+    assert tracker.counts()[1].gated == 30  # until the track is lost (3 s), then a new one
     assert tracker.estimate_at(4.8).status is TrackStatus.CONFIRMED
     assert tracker.estimate_at(4.8).position == pytest.approx([500.0, 500.0])
 
@@ -295,7 +299,7 @@ def test_estimate_helpers_and_immutability():
 
 def test_velocity_observation_initialises_and_sharpens_velocity():
     with_v, without_v = TargetTracker(), TargetTracker()
-    first = Observation(0, 0.0, 1.0, 2.0, 1.5, 3.0, -4.0, 0.5)
+    first = Observation(1, 0.0, 0, (1.0, 2.0), 1.5, (3.0, -4.0), 0.5)
     with_v.submit(first)
     est = with_v.estimate_at(0.0)
     np.testing.assert_array_equal(est.state, [1.0, 2.0, 3.0, -4.0])
@@ -308,76 +312,109 @@ def test_velocity_observation_initialises_and_sharpens_velocity():
 
 
 def test_velocity_without_accuracy_is_ignored():
+    """The record refuses a velocity without its accuracy; the agent sends the position
+    alone then, which starts the track at rest."""
+    with pytest.raises(ValueError, match=r"^vel_acc:"):
+        Observation(1, 0.0, 0, (1.0, 2.0), 1.5, (3.0, -4.0), math.nan)
     tracker = TargetTracker()
-    tracker.submit(Observation(0, 0.0, 1.0, 2.0, 1.5, 3.0, -4.0, math.nan))
+    tracker.submit(Observation(1, 0.0, 0, (1.0, 2.0), 1.5))
     np.testing.assert_array_equal(tracker.estimate_at(0.0).velocity, [0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- bad input
 
-BAD = [
-    (Observation(0, math.nan, 0.0, 0.0, 1.0), Reject.NON_FINITE, "t:"),
-    (Observation(0, 1.0, math.inf, 0.0, 1.0), Reject.NON_FINITE, "x:"),
-    (Observation(0, 1.0, 0.0, -math.inf, 1.0), Reject.NON_FINITE, "y:"),
-    (Observation(0, 1.0, 0.0, 0.0, -1.0), Reject.ACCURACY, "h_acc:"),
-    (Observation(0, 1.0, 0.0, 0.0, 0.0), Reject.ACCURACY, "h_acc:"),
-    (Observation(0, 1.0, 0.0, 0.0, math.nan), Reject.ACCURACY, "h_acc:"),
-    (Observation(0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, -0.5), Reject.ACCURACY, "vel_acc:"),
-    (Observation(0, 1.0, 0.0, 0.0, 1.0, math.inf, 1.0, 0.5), Reject.NON_FINITE, "vx:"),
-    (Observation(0, 1.0, 0.0, 0.0, 1.0, 1.0, None, 0.5), Reject.MALFORMED, "vx:"),
-    (Observation(0, "soon", 0.0, 0.0, 1.0), Reject.MALFORMED, "observation:"),  # type: ignore[arg-type]
-    (Observation(0, 1.0, None, 0.0, 1.0), Reject.MALFORMED, "observation:"),  # type: ignore[arg-type]
+#: Payload fields the bus record refuses (`decode`, the ground station's and the replay's
+#: only way in), naming the field: the tracker never sees them.
+VALID = {"observer": 1, "t": 1.0, "seq": 0, "p": [0.0, 0.0], "h_acc": 1.0}
+REFUSED = [
+    ({"t": math.nan}, "t:"),
+    ({"p": [math.inf, 0.0]}, "p[0]:"),
+    ({"p": [0.0, -math.inf]}, "p[1]:"),
+    ({"h_acc": -1.0}, "h_acc:"),
+    ({"h_acc": 0.0}, "h_acc:"),
+    ({"h_acc": math.nan}, "h_acc:"),
+    ({"v": [1.0, 1.0], "vel_acc": -0.5}, "vel_acc:"),
+    ({"v": [math.inf, 1.0], "vel_acc": 0.5}, "v[0]:"),
+    ({"v": [1.0, None], "vel_acc": 0.5}, "v[1]:"),
+    ({"t": "soon"}, "t:"),
+    ({"p": [None, 0.0]}, "p[0]:"),
+    ({"observer": "drone-3"}, "observer:"),
 ]
 
 
-@pytest.mark.parametrize("obs, code, field", BAD)
-def test_bad_input_is_rejected_with_a_reason(obs, code, field):
+@pytest.mark.parametrize("change, field", REFUSED)
+def test_bad_input_is_refused_by_the_record(change, field):
+    data = {"_schema": SCHEMA_VERSION, "_type": Observation.TYPE, **VALID, **change}
+    with pytest.raises(BusDecodeError, match=f"^{re.escape(field)}"):
+        decode(msgpack.packb(data), Observation)
+
+
+#: What the record's construction lets through (it bounds magnitudes, which NaN passes).
+BAD = [
+    (Observation(1, 1.0, 0, (math.nan, 0.0), 1.0), "p:"),
+    (Observation(1, 1.0, 0, (0.0, math.nan), 1.0), "p:"),
+    (Observation(1, 1.0, 0, (0.0, 0.0), 1.0, (math.nan, 1.0), 0.5), "v:"),
+    (Observation(1, 1.0, 0, (0.0, 0.0), 1.0, (1.0, math.nan), 0.5), "v:"),
+]
+
+
+@pytest.mark.parametrize("obs, field", BAD)
+def test_bad_input_is_rejected_with_a_reason(obs, field):
     tracker = TargetTracker()
     verdict = tracker.submit(obs)
     assert verdict.outcome is Outcome.REJECTED
-    assert verdict.reason == code
+    assert verdict.reason == Reject.NON_FINITE
     assert verdict.detail.startswith(field)
-    assert tracker.counts()[0].rejected == {code.value: 1}
-    assert tracker.counts()[0].last_reason == verdict.detail
+    assert tracker.counts()[1].rejected == {Reject.NON_FINITE.value: 1}
+    assert tracker.counts()[1].last_reason == verdict.detail
     assert tracker.estimate_at(1.0).status is TrackStatus.NONE  # nothing reached the filter
 
 
-def test_bad_observer_id_and_future_time():
+def test_future_time_is_rejected_and_counted():
     tracker = TargetTracker(TrackerConfig(max_future=0.5))
-    verdict = tracker.submit(Observation("drone-3", 1.0, 0.0, 0.0, 1.0))  # type: ignore[arg-type]
-    assert verdict.reason == Reject.MALFORMED and verdict.detail.startswith("observer:")
-    assert tracker.counts()[MALFORMED_OBSERVER].rejected == {"malformed": 1}
-    assert tracker.submit(Observation(2, 10.6, 0.0, 0.0, 1.0), now=10.0).reason == Reject.FUTURE
-    assert tracker.submit(Observation(2, 10.5, 0.0, 0.0, 1.0), now=10.0).accepted
+    assert (
+        tracker.submit(Observation(2, 10.6, 0, (0.0, 0.0), 1.0), now=10.0).reason == Reject.FUTURE
+    )
+    assert tracker.submit(Observation(2, 10.5, 0, (0.0, 0.0), 1.0), now=10.0).accepted
     assert tracker.counts()[2].rejected == {"future": 1}
     assert tracker.counts()[2].accepted == 1
 
 
-maybe_float = st.one_of(
-    st.none(),
+#: Numbers of the record's field types: mostly plausible ones, any float (NaN and inf
+#: included) or a small int.
+any_number = st.one_of(
+    st.floats(-100.0, 100.0),
+    st.sampled_from([math.nan, math.inf, -math.inf]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(-5, 5),
-    st.text(max_size=2),
 )
 
 
 @settings(max_examples=300, deadline=None)
 @given(
-    observer=st.one_of(st.integers(-3, 3), st.none(), st.booleans()),
-    values=st.tuples(*[maybe_float] * 7),
+    observer=st.one_of(st.integers(1, 3), st.booleans()),
+    t=st.one_of(st.floats(0.0, 3.0), st.integers(0, 5)),
+    p=st.tuples(any_number, any_number),
+    h_acc=st.one_of(st.floats(1e-3, 10.0), any_number),
+    v=st.one_of(st.none(), st.tuples(any_number, any_number)),
+    vel_acc=st.one_of(st.none(), st.floats(1e-3, 10.0), any_number),
     now=st.one_of(st.none(), st.floats(allow_nan=True)),
 )
-def test_arbitrary_input_never_raises(observer, values, now):
+def test_arbitrary_input_never_raises(observer, t, p, h_acc, v, vel_acc, now):
+    """Whatever the record lets be built, the tracker takes without raising."""
+    try:
+        obs = Observation(observer, t, 0, p, h_acc, v, vel_acc)
+    except ValueError:
+        return  # the record refused it
     tracker = TargetTracker()
-    tracker.submit(Observation(0, 0.0, 0.0, 0.0, 1.0))
-    obs = Observation(observer, *values)
+    tracker.submit(Observation(1, 0.0, 0, (0.0, 0.0), 1.0))
     verdict = tracker.submit(obs, now=now)
     counts = tracker.counts()
     if verdict.outcome is Outcome.REJECTED:
         assert verdict.reason in {r.value for r in Reject} and verdict.detail
         assert sum(c.total_rejected for c in counts.values()) == 1
     else:
-        assert obs.problem() is None
+        assert screen_observation(obs, now, -math.inf, set(), tracker.config) is None
     tracker.estimate_at(1.0)  # still answers
 
 
@@ -422,7 +459,7 @@ def test_estimate_record_is_json_ready():
     tracker = TargetTracker()
     empty = tracker.estimate_at(0.0).as_dict()
     assert empty["status"] == "none" and empty["state"] == [None] * 4
-    tracker.submit(Observation(0, 0.0, 1.0, 2.0, 1.5))
+    tracker.submit(Observation(1, 0.0, 0, (1.0, 2.0), 1.5))
     record = tracker.estimate_at(0.5).as_dict()
     assert json.loads(json.dumps(record, allow_nan=False)) == record
     assert record["state"] == [1.0, 2.0, 0.0, 0.0] and record["status"] == "tentative"
@@ -436,7 +473,8 @@ def test_diverged_track_is_reinitialised():
     x0, y0 = truth_at(0.0)
     for k in range(3):  # three drones agree on a target speeding south-west at 20 m/s
         t = 0.01 * k
-        tracker.submit(Observation(k, t, x0 - 20 * t, y0 - 20 * t, 0.3, -20.0, -20.0, 0.1))
+        p = (float(x0 - 20 * t), float(y0 - 20 * t))
+        tracker.submit(Observation(k + 1, t, 0, p, 0.3, (-20.0, -20.0), 0.1))
     assert tracker.estimate_at(0.02).status is TrackStatus.CONFIRMED
     real = [o for o in observations(2, 2.0) if o.t >= 0.3]
     verdicts = feed(tracker, real)
@@ -449,7 +487,9 @@ def test_diverged_track_is_reinitialised():
 def test_one_faulty_drone_does_not_reset_the_track():
     tracker = TargetTracker(TrackerConfig(diverged_after=3))
     feed(tracker, observations(1, 1.0))
-    verdicts = [tracker.submit(Observation(1, 1.0 + 0.01 * k, 90.0, 0.0, 1.0)) for k in range(9)]
+    verdicts = [
+        tracker.submit(Observation(2, 1.0 + 0.01 * k, 0, (90.0, 0.0), 1.0)) for k in range(9)
+    ]
     assert all(v.outcome is Outcome.GATED for v in verdicts)
 
 
@@ -458,24 +498,25 @@ def test_faulty_drones_between_good_ones_do_not_reset_the_track():
     tracker = TargetTracker(TrackerConfig(diverged_after=3))
     obs = observations(3, 2.0, seed=8)
     for o in obs:
-        faulty = o.observer > 0 and o.t >= 1.0
-        verdict = tracker.submit(Observation(o.observer, o.t, o.x + 60, o.y, 1.0) if faulty else o)
+        faulty = o.observer > 1 and o.t >= 1.0
+        off = Observation(o.observer, o.t, 0, (o.p[0] + 60, o.p[1]), 1.0)
+        verdict = tracker.submit(off if faulty else o)
         assert verdict.detail != "re-initialised"
-    assert tracker.counts()[1].gated == tracker.counts()[2].gated == 10
+    assert tracker.counts()[2].gated == tracker.counts()[3].gated == 10
 
 
 def test_late_arrival_revises_earlier_decisions_and_tallies():
     """An outlier that arrived first started the track; the earlier, good observations
     arriving late re-filter it, and the outlier is gated after all."""
-    good = [Observation(0, 0.1 * k, *truth_at(0.1 * k), 0.5) for k in range(4)]
-    outlier = Observation(1, 0.35, 70.0, 70.0, 0.5)
+    good = [Observation(1, 0.1 * k, 0, tuple(truth_at(0.1 * k)), 0.5) for k in range(4)]
+    outlier = Observation(2, 0.35, 0, (70.0, 70.0), 0.5)
     tracker = TargetTracker()
     assert tracker.submit(outlier).detail == "initialised"
-    assert tracker.counts()[1].accepted == 1
+    assert tracker.counts()[2].accepted == 1
     for o in good:
         assert tracker.submit(o).refiltered
     counts = tracker.counts()
-    assert (counts[1].accepted, counts[1].gated) == (0, 1)
-    assert counts[1].last_reason.startswith("gate:")
-    assert (counts[0].accepted, counts[0].late_refiltered) == (4, 4)
+    assert (counts[2].accepted, counts[2].gated) == (0, 1)
+    assert counts[2].last_reason.startswith("gate:")
+    assert (counts[1].accepted, counts[1].late_refiltered) == (4, 4)
     np.testing.assert_allclose(tracker.estimate_at(0.3).position, truth_at(0.3), atol=0.1)

@@ -10,14 +10,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator import Observation, TargetTracker, TrackerConfig
+from estimator import TargetTracker, TrackerConfig
 from estimator.cv_model import process_noise, transition_matrix
+from vehicle_link.bus.schema import Observation
 
 Truth = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 
 
 def schedule(n: int, duration: float, rate: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
-    """Observation times (s) and observer ids of n staggered drones, in time order."""
+    """Observation times (s) and drone indices (vehicle id - 1) of n staggered drones, in
+    time order."""
     k = np.arange(round(duration * rate))
     times = (k[:, None] / rate + np.arange(n)[None, :] / (rate * n)).ravel()
     return times, np.tile(np.arange(n), len(k))
@@ -99,7 +101,8 @@ def monte_carlo(
         z = states[:, :2] + sig[:, None] * rng.standard_normal((len(times), 2))
         tracker = TargetTracker(config)
         for i, t in enumerate(times):
-            tracker.submit(Observation(int(who[i]), float(t), z[i, 0], z[i, 1], float(rep[i])))
+            p = (float(z[i, 0]), float(z[i, 1]))
+            tracker.submit(Observation(int(who[i]) + 1, float(t), i, p, float(rep[i])))
             est = tracker.estimate_at(float(t))
             dx = est.state - states[i]
             nees[k, i] = dx @ np.linalg.solve(est.covariance, dx)
