@@ -2,12 +2,13 @@
 vehicle of a mission (or the listed ids), confirmed on the terminal unless --yes.
 
 It waits for an agent to subscribe to the mission's action key, publishes the request,
-then prints the agents' status events until every addressed agent has answered (a status
-event whose detail starts with the action's name) or --wait seconds have passed. "Every
-vehicle" means the scenario's ids 1..N and any other agent seen present on the bus (its
-presence may be learnt after the request is sent). Exit status:
-0 every addressed agent answered, 1 some did not (or nobody listens, or not confirmed),
-2 bad input, or no terminal to confirm on and no --yes.
+then prints the agents' status events until every addressed agent has told its outcome
+(`outcome`: for arm-takeoff, armed and climbed, or refused; for the others, done or refused)
+or --timeout seconds have passed, and then each vehicle's outcome. "Every vehicle" means the
+scenario's ids 1..N and any other agent seen present on the bus (its presence may be learnt
+after the request is sent). Exit status: 0 every addressed agent did it, 1 some refused or
+told no outcome in time (or nobody listens, or not confirmed), 2 bad input, or no terminal
+to confirm on and no --yes.
 """
 
 from __future__ import annotations
@@ -17,7 +18,14 @@ import asyncio
 import contextlib
 import sys
 
-from gcs.operator_actions import ActionPublisher, addressed_text, answers, question
+from gcs.operator_actions import (
+    ActionPublisher,
+    Outcome,
+    addressed_text,
+    answers,
+    outcome,
+    question,
+)
 from vehicle_link.bus import keys
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.schema import ACTIONS, MAX_ID, ActionRequest, StatusEvent
@@ -27,6 +35,9 @@ from vehicle_link.mission.loader import load_scenario
 from vehicle_link.mission.schema import Scenario
 
 ORIGIN = "swarm action"
+#: s --timeout defaults to for arm-takeoff: an agent retries arming a cold autopilot (its
+#: --arm-timeout), then climbs, before it tells the outcome.
+ARM_TAKEOFF_TIMEOUT = 180.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,7 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--wait",
         type=float,
         default=5.0,
-        help="seconds to wait for a listening agent, then for the answers (default 5)",
+        help="seconds to wait for a listening agent (default 5)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        help="seconds to wait for the outcomes once the request is sent (default: --wait, "
+        f"or {ARM_TAKEOFF_TIMEOUT:g} for arm-takeoff)",
     )
     add_bus_arguments(p)
 
@@ -58,8 +75,13 @@ def run(args: argparse.Namespace) -> int:
     bad = [i for i in args.ids if not 1 <= i <= MAX_ID]
     if bad:
         raise OptionError(f"--id: vehicle ids are 1..{MAX_ID}, got {bad[0]}")
-    if not args.wait > 0:
-        raise OptionError(f"--wait: must be > 0 s, got {args.wait}")
+    for name in ("wait", "timeout"):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise OptionError(f"--{name}: must be > 0 s, got {value}")
+    timeout = args.timeout
+    if timeout is None:
+        timeout = ARM_TAKEOFF_TIMEOUT if args.action == "arm-takeoff" else args.wait
     try:
         bus_config = bus_config_of(args)
     except ValueError as exc:
@@ -73,16 +95,23 @@ def run(args: argparse.Namespace) -> int:
         if input(f"{ask} ").strip().lower() not in ("y", "yes"):
             print("not confirmed: nothing sent", file=sys.stderr)
             return 1
-    return asyncio.run(_request(args.action, tuple(args.ids), scenario, bus_config, args.wait))
+    ids = tuple(args.ids)
+    return asyncio.run(_request(args.action, ids, scenario, bus_config, args.wait, timeout))
 
 
 async def _request(
-    action: str, ids: tuple[int, ...], scenario: Scenario, bus_config: BusConfig, wait: float
+    action: str,
+    ids: tuple[int, ...],
+    scenario: Scenario,
+    bus_config: BusConfig,
+    wait: float,
+    timeout: float,
 ) -> int:
-    """Publish the request, print the answers; the exit status."""
+    """Publish the request, print the answers and the outcomes; the exit status."""
     mission = scenario.name
     present: set[int] = set()
-    answered: set[int] = set()
+    heard: set[int] = set()
+    told: dict[int, Outcome] = {}
     sent: list[ActionRequest] = []
     done = asyncio.Event()
 
@@ -100,8 +129,11 @@ async def _request(
         detail = f" ({event.detail})" if event.detail else ""
         print(f"vehicle {event.id}: {event.status}{detail}", flush=True)
         if answers(sent[0], event):
-            answered.add(event.id)
-            if addressed() <= answered:
+            heard.add(event.id)
+        said = outcome(sent[0], event)
+        if said is not None:
+            told[event.id] = said
+            if addressed() <= told.keys():
                 done.set()
 
     async with Bus(bus_config) as bus:
@@ -117,10 +149,30 @@ async def _request(
         whom = addressed_text(ids, 0) if ids else f"every vehicle of mission {mission}"
         print(f"sent {action} to {whom}", flush=True)
         with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(done.wait(), wait)
-    missing = sorted(addressed() - answered)
-    if missing:
-        names = ", ".join(str(v) for v in missing)
-        print(f"swarm: no answer to {action} from vehicle {names} in {wait:g} s", file=sys.stderr)
-        return 1
-    return 0
+            await asyncio.wait_for(done.wait(), timeout)
+    return _report(action, addressed(), heard, told, timeout)
+
+
+def _report(
+    action: str, addressed: set[int], heard: set[int], told: dict[int, Outcome], timeout: float
+) -> int:
+    """Print each addressed vehicle's outcome (failures and silences on stderr: `heard` are
+    the vehicles that answered at all); the exit status."""
+    for vid in sorted(addressed):
+        said = told.get(vid)
+        if said is None:
+            if vid in heard:
+                print(
+                    f"swarm: vehicle {vid}: {action} no outcome in {timeout:g} s", file=sys.stderr
+                )
+            continue
+        line = f"vehicle {vid}: {action} {'done' if said.done else 'failed'}"
+        line += f": {said.detail}" if said.detail else ""
+        print(line if said.done else f"swarm: {line}", file=sys.stdout if said.done else sys.stderr)
+    silent = sorted(addressed - told.keys() - heard)
+    if silent:
+        names = ", ".join(str(v) for v in silent)
+        print(
+            f"swarm: no answer to {action} from vehicle {names} in {timeout:g} s", file=sys.stderr
+        )
+    return 0 if all(vid in told and told[vid].done for vid in addressed) else 1

@@ -4,9 +4,10 @@
 row per vehicle (id, role, autopilot, mode, armed, link age = t - state t, position,
 formation error = | |p - centre| - r_a |, battery, status), the target estimate (position,
 velocity, track status, 1-σ ellipse semi-axes), the orbit error | |centre - target|_h - r_d |,
-the members, the command rate, the bus drop counters and the latest status events. The
-refresh loop `run_live_view` only takes snapshots, reads keys and draws. Mission frame
-(ENU, m, m/s), bus-clock times (s).
+the members, the command rate, the bus drop counters and the latest status events. It fits
+the width and height it is drawn in (`View`, `gcs.view_fit`): the vehicle ids and status,
+the events and the key or question line always show. The refresh loop `run_live_view` only
+takes snapshots, reads keys and draws. Mission frame (ENU, m, m/s), bus-clock times (s).
 """
 
 from __future__ import annotations
@@ -18,26 +19,43 @@ import os
 import sys
 import termios
 import tty
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 
 import numpy as np
-from rich.console import Console, Group, RenderableType
+from rich.console import Console, ConsoleOptions, Group, RenderableType, RenderResult
 from rich.live import Live
 from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
 from gcs.keeping_up import RATE_FLOOR
-from gcs.operator_actions import ACTION_KEYS, ActionPublisher, KeyPrompt, on_key, question
+from gcs.operator_actions import (
+    ACTION_KEYS,
+    QUIT,
+    QUIT_KEY,
+    ActionPublisher,
+    KeyPrompt,
+    airborne,
+    on_key,
+    question,
+    quit_question,
+)
 from gcs.station import GroundStation, StationSnapshot
+from gcs.view_fit import EVENTS_MIN, fit_columns, fleet_cells
 from vehicle_link.bus.schema import VehicleState
 
 REFRESH_HZ = 4.0
 EVENTS_SHOWN = 8
 DROPS_SHOWN = 4
 LINK_STALE = 1.0  # s: a link age above this is shown in red
-QUIT_KEY = "q"
+#: The vehicle table's columns, and the order they go in when the width is short (never
+#: the id or the status).
+COLUMNS = ("id", "role", "autopilot", "mode", "armed", "link age", "position x y z (m)",
+           "form. err", "battery", "status")  # fmt: skip
+DROPPED_FIRST = ("autopilot", "position x y z (m)", "form. err", "role", "battery", "armed",
+                 "mode", "link age")  # fmt: skip
 
 
 def _dash() -> Text:
@@ -65,7 +83,12 @@ def _role(snap: StationSnapshot, vid: int) -> Text:
     return Text("-" if vid in snap.present else "gone", style="dim")
 
 
+def _status(status: str) -> Text:
+    return Text(status, style="green" if status == "flying" else "")
+
+
 def _vehicle_row(snap: StationSnapshot, vid: int, state: VehicleState | None) -> list[Text]:
+    """The cells of COLUMNS for one vehicle."""
     if state is None:
         return [Text(str(vid)), _role(snap, vid), *[_dash()] * 7, Text("no state", "dim")]
     age = snap.t - state.t
@@ -82,21 +105,36 @@ def _vehicle_row(snap: StationSnapshot, vid: int, state: VehicleState | None) ->
         Text(_fmt(state.p)),
         Text(f"{form:.2f} m") if vid in snap.members else _dash(),
         Text(battery) if battery else _dash(),
-        Text(state.status, style="green" if state.status == "flying" else ""),
+        _status(state.status),
     ]
 
 
-def vehicles_table(snap: StationSnapshot) -> Table:
-    table = Table(title="vehicles", expand=True, title_justify="left")
-    for name in ("id", "role", "autopilot", "mode", "armed", "link age"):
-        table.add_column(name, no_wrap=True)
-    table.add_column("position x y z (m)", no_wrap=True)
-    for name in ("form. err", "battery", "status"):
-        table.add_column(name, no_wrap=True)
+def vehicles_table(snap: StationSnapshot, width: int | None = None, edges: bool = True) -> Table:
+    """One row per vehicle, in the COLUMNS that fit `width` characters (None: all); without
+    `edges`, the box's outer lines are left out (two lines fewer)."""
     states = {s.id: s for s in snap.states}
-    for vid in known_ids(snap):
-        table.add_row(*_vehicle_row(snap, vid, states.get(vid)))
+    rows = [_vehicle_row(snap, vid, states.get(vid)) for vid in known_ids(snap)]
+    kept = list(range(len(COLUMNS)))
+    if width is not None:
+        widths = [
+            max([len(name), *(row[i].cell_len for row in rows)]) for i, name in enumerate(COLUMNS)
+        ]
+        kept = fit_columns(widths, width, [COLUMNS.index(name) for name in DROPPED_FIRST])
+    table = Table(title="vehicles", expand=True, title_justify="left", show_edge=edges)
+    for i in kept:
+        table.add_column(COLUMNS[i], no_wrap=True)
+    for row in rows:
+        table.add_row(*(row[i] for i in kept))
     return table
+
+
+def fleet_text(snap: StationSnapshot, width: int, lines: int) -> Text:
+    """Every vehicle as "id status" in `lines` lines under a title line (`fleet_cells`), for
+    more vehicles than the table has lines for."""
+    states = {s.id: s.status for s in snap.states}
+    cells = [f"{vid} {states.get(vid, 'no state')}" for vid in known_ids(snap)]
+    body = "\n".join(fleet_cells(cells, width, lines - 1))
+    return Text.assemble(("vehicles", "italic"), " (id status)\n", body)
 
 
 def orbit_error(snap: StationSnapshot) -> float | None:
@@ -108,11 +146,27 @@ def orbit_error(snap: StationSnapshot) -> float | None:
     return abs(r_t - snap.r_d)
 
 
+def _track(snap: StationSnapshot) -> Text:
+    status = snap.estimate.status.value if snap.estimate is not None else "none"
+    return Text(status, style="green" if status == "confirmed" else "yellow")
+
+
+def _orbit(snap: StationSnapshot) -> str:
+    error = orbit_error(snap)
+    return f"{error:.2f} m (r_d {snap.r_d:g} m)" if error is not None else "-"
+
+
+def _guidance(snap: StationSnapshot) -> Text:
+    guidance = snap.guidance
+    if snap.search_radius is not None:
+        guidance += f" (radius {snap.search_radius:.1f} m)"
+    return Text(guidance, style="" if snap.guidance == "tracking" else "yellow")
+
+
 def target_panel(snap: StationSnapshot) -> Panel:
     grid = Table.grid(padding=(0, 2))
     est = snap.estimate
-    status = est.status.value if est is not None else "none"
-    grid.add_row("track", Text(status, style="green" if status == "confirmed" else "yellow"))
+    grid.add_row("track", _track(snap))
     if est is not None and math.isfinite(float(est.state[0])):
         major, minor, angle = est.position_ellipse()
         grid.add_row("position", f"{_fmt(est.position)} m")
@@ -121,12 +175,8 @@ def target_panel(snap: StationSnapshot) -> Panel:
             "1-sigma ellipse", f"{major:.2f} x {minor:.2f} m at {math.degrees(angle):.0f}°"
         )
         grid.add_row("last fused", f"{est.age:.1f} s ago")
-    error = orbit_error(snap)
-    grid.add_row("orbit error", f"{error:.2f} m (r_d {snap.r_d:g} m)" if error is not None else "-")
-    guidance = snap.guidance
-    if snap.search_radius is not None:
-        guidance += f" (radius {snap.search_radius:.1f} m)"
-    grid.add_row("guidance", Text(guidance, style="" if snap.guidance == "tracking" else "yellow"))
+    grid.add_row("orbit error", _orbit(snap))
+    grid.add_row("guidance", _guidance(snap))
     return Panel(grid, title="target", title_align="left")
 
 
@@ -143,30 +193,59 @@ def keeping_up_text(snap: StationSnapshot) -> Text:
     return text
 
 
+def _members(snap: StationSnapshot) -> str:
+    return f"N = {len(snap.members)} ({' '.join(str(m) for m in snap.members) or 'none'})"
+
+
+def _dropped(snap: StationSnapshot) -> Text:
+    dropped = sum(n for _, n in snap.drops)
+    return Text(str(dropped), style="red" if dropped else "")
+
+
 def formation_panel(snap: StationSnapshot) -> Panel:
     grid = Table.grid(padding=(0, 2))
-    members = " ".join(str(m) for m in snap.members) or "none"
-    grid.add_row("members", f"N = {len(snap.members)} ({members})")
+    grid.add_row("members", _members(snap))
     grid.add_row("centre", f"{_fmt(snap.centre)} m")
     grid.add_row("commands", keeping_up_text(snap))
-    dropped = sum(n for _, n in snap.drops)
-    grid.add_row("bus drops", Text(str(dropped), style="red" if dropped else ""))
+    grid.add_row("bus drops", _dropped(snap))
     for (key, reason), n in sorted(snap.drops, key=lambda d: -d[1])[:DROPS_SHOWN]:
         grid.add_row("", f"{n} x {key}: {reason}")
     return Panel(grid, title="formation", title_align="left")
 
 
-def events_table(snap: StationSnapshot) -> Table:
+def panels(snap: StationSnapshot) -> Table:
+    """The target and formation panels side by side."""
+    grid = Table.grid(expand=True)
+    grid.add_column(ratio=1)
+    grid.add_column(ratio=1)
+    grid.add_row(target_panel(snap), formation_panel(snap))
+    return grid
+
+
+def summary_lines(snap: StationSnapshot) -> Group:
+    """The panels' main facts in two lines, for a short terminal."""
+    target = Text.assemble("target ", _track(snap), f" · orbit error {_orbit(snap)} · ")
+    target.append_text(_guidance(snap))
+    formation = Text.assemble(f"formation {_members(snap)} · ", keeping_up_text(snap))
+    formation.append_text(Text.assemble(" · bus drops ", _dropped(snap)))
+    for line in (target, formation):
+        line.no_wrap, line.overflow = True, "ellipsis"
+    return Group(target, formation)
+
+
+def events_table(snap: StationSnapshot, shown: int = EVENTS_SHOWN) -> Table:
     table = Table(title="status events", expand=True, title_justify="left", show_edge=False)
     for name in ("time (UTC)", "vehicle", "status"):
         table.add_column(name, no_wrap=True)
     table.add_column("detail", overflow="ellipsis", no_wrap=True, ratio=1)
-    for event in snap.events[-EVENTS_SHOWN:]:
+    for event in snap.events[-shown:] if shown else ():
         table.add_row(_clock(event.t), str(event.id), event.status, event.detail)
     return table
 
 
 def prompt_line(snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool) -> Text:
+    if prompt.pending == QUIT:
+        return Text(quit_question(len(airborne(snap.states))), style="bold yellow")
     if prompt.pending is not None:
         n_all = len(known_ids(snap))
         return Text(question(prompt.pending, (), n_all, snap.mission), style="bold yellow")
@@ -179,23 +258,57 @@ def prompt_line(snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool) ->
     return line
 
 
-def render(snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool = True) -> RenderableType:
-    """The whole view for one snapshot (pure)."""
-    header = Text.assemble(
-        ("swarm gcs ", "bold"),
-        f"mission {snap.mission} · {_clock(snap.t)} UTC · {len(known_ids(snap))} vehicles",
-    )
-    panels = Table.grid(expand=True)
-    panels.add_column(ratio=1)
-    panels.add_column(ratio=1)
-    panels.add_row(target_panel(snap), formation_panel(snap))
-    return Group(
-        header,
-        vehicles_table(snap),
-        panels,
-        events_table(snap),
-        prompt_line(snap, prompt, keys_enabled),
-    )
+@dataclass(frozen=True)
+class View:
+    """The whole view of one snapshot, laid out in the width it is drawn in and `height`
+    lines (None: any): everything when it fits; else the panels shrink to `summary_lines`,
+    the events to what is left (at least EVENTS_MIN), and the vehicle table, when even then
+    too long, loses its edges, then gives way to `fleet_text`. The header and the key or
+    question line always show."""
+
+    snap: StationSnapshot
+    prompt: KeyPrompt
+    keys_enabled: bool = True
+    height: int | None = None
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        snap, width, height = self.snap, options.max_width, self.height
+        header = Text.assemble(
+            ("swarm gcs ", "bold"),
+            f"mission {snap.mission} · {_clock(snap.t)} UTC · {len(known_ids(snap))} vehicles",
+        )
+        line = prompt_line(snap, self.prompt, self.keys_enabled)
+        table = vehicles_table(snap, width)
+        if height is None:
+            yield Group(header, table, panels(snap), events_table(snap), line)
+            return
+
+        def lines(*parts: RenderableType) -> int:
+            unbounded = options.update(height=None)
+            return sum(len(console.render_lines(p, unbounded, pad=False)) for p in parts)
+
+        room = height - lines(header, line, events_table(snap, 0))  # less the events' rows
+        summary = summary_lines(snap)
+        fleet = fleet_text(snap, width, room - EVENTS_MIN - lines(summary))
+        layouts: Sequence[tuple[RenderableType, RenderableType]] = (
+            (table, panels(snap)),
+            (table, summary),
+            (vehicles_table(snap, width, edges=False), summary),
+            (fleet, summary),
+        )
+        for vehicles, info in layouts:
+            left = room - lines(vehicles, info)
+            if left >= min(EVENTS_MIN, len(snap.events)):
+                break
+        shown = max(0, min(EVENTS_SHOWN, left))
+        yield Group(header, vehicles, info, events_table(snap, shown), line)
+
+
+def render(
+    snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool = True, height: int | None = None
+) -> RenderableType:
+    """The whole view for one snapshot in `height` lines (None: any) (pure): a `View`."""
+    return View(snap, prompt, keys_enabled, height)
 
 
 class LiveView:
@@ -207,11 +320,11 @@ class LiveView:
         self.publisher = ActionPublisher(station.bus, station.config.scenario.name, "swarm gcs")
 
     def press(self, key: str) -> None:
-        if key == QUIT_KEY and self.prompt.pending is None:
+        in_air = key == QUIT_KEY and bool(airborne(self.station.snapshot().states))
+        self.prompt, action = on_key(self.prompt, key, airborne=in_air)
+        if action == QUIT:
             self.stop.set()
-            return
-        self.prompt, action = on_key(self.prompt, key)
-        if action is not None:
+        elif action is not None:
             request = self.publisher.send(action)
             self.prompt = KeyPrompt(message=f"sent {action} to all (request {request.seq})")
 
@@ -253,6 +366,7 @@ async def run_live_view(
         Live(console=console, screen=True, auto_refresh=False) as live,
     ):
         while not stop.is_set():
-            live.update(render(station.snapshot(), view.prompt, keys_enabled), refresh=True)
+            snap = station.snapshot()
+            live.update(render(snap, view.prompt, keys_enabled, console.height), refresh=True)
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), 1.0 / refresh)

@@ -10,6 +10,11 @@ so a request that waited out a link loss or a restart is not replayed):
     hold         launching or flying      -> hold position until `start`
     land, rtl    off the ground           -> the autopilot's LAND / RTL
     anything else                         -> refused, with the reason
+
+The agent answers with a StatusEvent whose detail is "ACTION from ORIGIN: OUTCOME". An
+outcome with REFUSED in it failed (the reason follows it); UNDER_WAY is arm-takeoff's first
+answer (arming, then the climb: "launched, ..." or "... refused, ..." follows); any other
+outcome says the action was done.
 """
 
 from __future__ import annotations
@@ -17,12 +22,17 @@ from __future__ import annotations
 from collections.abc import Set
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Final
 
 from vehicle_link.bus.schema import ActionRequest
 from vehicle_link.failsafe import Phase
 
 #: Requests older than this (s) are ignored.
 MAX_AGE = 5.0
+
+#: The word of an answer that failed, and arm-takeoff's answer while it arms and climbs.
+REFUSED: Final = "refused"
+UNDER_WAY: Final = "arming"
 
 RequestKey = tuple[float, int]
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from vehicle_link.action_decisions import Step, remember, respond, screen
+from vehicle_link.action_decisions import REFUSED, UNDER_WAY, Step, remember, respond, screen
 from vehicle_link.autopilot import AIRBORNE_HEIGHT, Autopilot, result_name
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -593,7 +593,7 @@ class Agent:
         Returns the first refusing MAV_RESULT (back on the ground) or MAV_RESULT_ACCEPTED."""
         self.phase, self._auto_launch, self._obeyed_since = Phase.LAUNCHING, False, None
         started = clock().monotonic()
-        self._set_status("taking-off", f"{why}: arming")
+        self._set_status("taking-off", f"{why}: {UNDER_WAY}")
         result = await autopilot.arm_when_ready(self.config.arm_timeout)
         stage = "arming"
         if result == MAV_RESULT_ACCEPTED:
@@ -608,7 +608,7 @@ class Agent:
         if result != MAV_RESULT_ACCEPTED:
             self.phase = Phase.GROUND
             reason = f"{result_name(result)}{self._said_since(started)}"
-            self._event("ready", f"{why}: {stage} refused, {reason}")
+            self._event("ready", f"{why}: {stage} {REFUSED}, {reason}")
             return result
         self.phase, self._launched = Phase.FLYING, self.clock()
         self._obeyed_since = clock().monotonic()
@@ -620,13 +620,12 @@ class Agent:
         agent then flies on if `keep`, else sends no more setpoints (the failsafe's last word)."""
         self.phase = Phase.LANDING
         result = await (autopilot.land() if action is Action.LAND else autopilot.rtl())
-        outcome = f"{why}: {action} {result_name(result)}"
         if result == MAV_RESULT_ACCEPTED:
             self._held = False
-            self._event("landing", outcome)
+            self._event("landing", f"{why}: {action} {result_name(result)}")
         else:
             self.phase = Phase.FLYING if keep else Phase.LANDING
-            self._event(self.status, outcome)
+            self._event(self.status, f"{why}: {action} {REFUSED}, {result_name(result)}")
 
     # --- operator actions ------------------------------------------------------------------
     async def _serve_requests(self) -> None:
@@ -647,9 +646,9 @@ class Agent:
         who = f"{request.action} from {request.origin or 'an operator'}"
         response = respond(request.action, self.phase)
         if autopilot is None or link is None:
-            self._event(self.status, f"{who}: refused, no vehicle link")
+            self._event(self.status, f"{who}: {REFUSED}, no vehicle link")
         elif response.step is Step.REFUSE:
-            self._event(self.status, f"{who}: refused, {response.reason}")
+            self._event(self.status, f"{who}: {REFUSED}, {response.reason}")
         elif response.step is Step.LAUNCH:
             await self._launch(autopilot, link, who)
         elif response.step in (Step.FLY, Step.HOLD):

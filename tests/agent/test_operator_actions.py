@@ -2,12 +2,16 @@
 shared bus feed) with the emulator and real Zenoh peers; a test publisher plays the ground
 station's formation command and its ActionRequests. arm-takeoff launches both; hold stops
 one (velocity ~0) while the other keeps following the moving centre; start resumes it;
-land for all lands both (the emulator reports them on the ground, disarmed)."""
+land for all lands both (the emulator reports them on the ground, disarmed). Then the real
+`swarm action` command against such agents: it waits for arm-takeoff's climb, and says
+why a second arm-takeoff is refused, with a non-zero exit."""
 
 from __future__ import annotations
 
 import asyncio
 import itertools
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,11 +23,14 @@ from tests.agent.support import (
     ground_and_agent_buses,
     publish_formation,
     serving,
+    until_status,
     watch,
 )
+from tests.netutil import zenoh_endpoint
 from vehicle_link.agent import Agent, MissionFeed
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
+from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
@@ -124,3 +131,73 @@ async def _actions(flavour: str) -> None:
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_operator_hold_start_and_land(flavour: str) -> None:
     asyncio.run(_actions(flavour))
+
+
+async def _swarm_action(endpoint: str, action: str, *args: str) -> tuple[int, str, str]:
+    """`swarm action ACTION --id 1 --id 2 ARGS --yes` on the scenario's mission, run to its end."""
+    ids = [arg for vid in IDS for arg in ("--id", str(vid))]
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "gcs.cli", "action", action, *ids, *args, "--mission",
+        SCENARIO.name, "--yes", "--zenoh-connect", endpoint,
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        async with asyncio.timeout(AIRBORNE + 30):
+            out, err = await proc.communicate()
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    assert proc.returncode is not None
+    return proc.returncode, out.decode(), err.decode()
+
+
+async def _swarm_action_outcomes() -> None:
+    stop = asyncio.Event()
+    mission = SCENARIO.name  # what `swarm action --mission paper-1` addresses
+    endpoint = zenoh_endpoint()
+    async with serving("ardupilot", 2, SCENARIO) as (_fleet, urls):
+        configs = [
+            agent_config(vid, url, mission, SCENARIO, launch="on-request",
+                         failsafe=FailsafeParams(t_cmd=1.0, t_lost=60.0))
+            for vid, url in zip(IDS, urls, strict=True)
+        ]  # fmt: skip
+        async with (
+            Bus(BusConfig(listen=(endpoint,))) as gcs,
+            Bus(BusConfig(connect=(endpoint,))) as agents_bus,
+            asyncio.TaskGroup() as tasks,
+        ):
+            feed = MissionFeed(agents_bus, mission)
+            queues = {vid: watch(gcs, mission, vid, "status", StatusEvent) for vid in IDS}
+            for config in configs:
+                tasks.create_task(Agent(config, agents_bus, feed=feed).run(stop))
+            publisher = tasks.create_task(publish_formation(gcs, mission, IDS, CENTRE))
+            try:
+                async with asyncio.timeout(READY):
+                    for queue in queues.values():
+                        await until_status(queue, "ready")
+                rc, out, err = await _swarm_action(
+                    endpoint, "arm-takeoff", "--timeout", f"{AIRBORNE}"
+                )
+                assert rc == 0, (out, err)
+                for vid in IDS:  # the answer under way is shown, the outcome is the climb
+                    assert (
+                        f"vehicle {vid}: taking-off (arm-takeoff from swarm action: arming)" in out
+                    )
+                    assert f"vehicle {vid}: arm-takeoff done: launched, MAV_RESULT_ACCEPTED" in out
+                rc, out, err = await _swarm_action(endpoint, "arm-takeoff")
+                assert rc == 1
+                for vid in IDS:
+                    refused = "arm-takeoff failed: refused, not on the ground (flying)"
+                    assert f"swarm: vehicle {vid}: {refused}" in err, err
+                rc, out, err = await _swarm_action(endpoint, "land", "--timeout", f"{LANDED}")
+                assert rc == 0, (out, err)
+                for vid in IDS:
+                    assert f"vehicle {vid}: land done: land MAV_RESULT_ACCEPTED" in out
+            finally:
+                publisher.cancel()
+                stop.set()
+
+
+def test_swarm_action_waits_for_the_outcomes_of_real_agents() -> None:
+    asyncio.run(_swarm_action_outcomes())

@@ -1,7 +1,8 @@
 """Operator actions over real Zenoh peers: `swarm action` as a separate process publishes
 the request, the test plays the agents (it receives the request and answers with status
-events), and the exit status says whether every addressed agent answered; the live view's
-keys publish the same request. No agent code is involved."""
+events, in the words of vehicle_link.action_decisions), and the exit status says whether
+every addressed agent told a good outcome; the live view's keys publish the same request.
+No agent code is involved."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import os
 import pty
 import subprocess
 import sys
+from collections.abc import Iterable
 
 import pytest
 
@@ -45,10 +47,10 @@ async def _finish(proc: asyncio.subprocess.Process) -> tuple[int, str, str]:
 
 
 async def _action(
-    args: list[str], answer: dict[int, str], present: tuple[int, ...] = ()
+    args: list[str], answer: Iterable[tuple[int, str]], present: tuple[int, ...] = ()
 ) -> tuple[ActionRequest, int, str, str]:
-    """Run `swarm action ARGS --yes` against test agents that answer with
-    answer[id] as the detail; returns the request received and the process's result."""
+    """Run `swarm action ARGS --yes` against test agents that answer, in turn, with the
+    (id, detail) pairs of `answer`; returns the request received and the process's result."""
     endpoint = zenoh_endpoint()
     requests: asyncio.Queue[ActionRequest] = asyncio.Queue()
     async with Bus(BusConfig(listen=(endpoint,))) as agents:
@@ -61,7 +63,7 @@ async def _action(
         try:
             async with asyncio.timeout(30):
                 request = await requests.get()
-            for seq, (vid, detail) in enumerate(answer.items()):
+            for seq, (vid, detail) in enumerate(answer):
                 key = keys.vehicle(MISSION, vid, "status")
                 assert await agents.wait_matching(key, 10.0)
                 event = StatusEvent(id=vid, t=bus_clock(), seq=seq, status="holding", detail=detail)
@@ -76,7 +78,7 @@ def test_action_for_listed_vehicles_is_published_and_answered() -> None:
     request, rc, out, err = asyncio.run(
         _action(
             ["land", "--id", "3", "--id", "2", "--wait", "10"],
-            {2: "land: MAV_RESULT 0", 3: "land: MAV_RESULT 0"},
+            {2: "land: MAV_RESULT 0", 3: "land: MAV_RESULT 0"}.items(),
         )
     )
     assert (request.action, request.vehicles, request.origin) == ("land", (2, 3), "swarm action")
@@ -92,7 +94,13 @@ def test_action_for_all_fails_when_an_agent_does_not_answer() -> None:
     request, rc, out, err = asyncio.run(
         _action(
             ["hold", "--wait", "3"],
-            {1: "hold: MAV_RESULT 0", 2: "hold", 3: "hold: ok", 7: "hold: ok", 4: "holding"},
+            {
+                1: "hold: MAV_RESULT 0",
+                2: "hold",
+                3: "hold: ok",
+                7: "hold: ok",
+                4: "holding",
+            }.items(),
             present=(7,),
         )
     )
@@ -102,6 +110,48 @@ def test_action_for_all_fails_when_an_agent_does_not_answer() -> None:
     assert "vehicle 7: holding (hold: ok)" in out
     assert "vehicle 4: holding (holding)" in out  # shown, but it is no answer
     assert "no answer to hold from vehicle 4 in 3 s" in err
+
+
+ARMING = "arm-takeoff from swarm action: arming"
+
+
+def test_arm_takeoff_waits_for_the_climb_and_fails_on_a_refusal() -> None:
+    # 1 arms and climbs; 2 arms, then its autopilot refuses; "arming" is no outcome yet
+    refused = "arm-takeoff from swarm action: arming refused, MAV_RESULT_DENIED"
+    request, rc, out, err = asyncio.run(
+        _action(
+            ["arm-takeoff", "--id", "1", "--id", "2", "--timeout", "20"],
+            [
+                (1, ARMING),
+                (2, ARMING),
+                (1, "arm-takeoff from swarm action: launched, MAV_RESULT_ACCEPTED"),
+                (2, refused),
+            ],
+        )
+    )
+    assert (request.action, request.vehicles) == ("arm-takeoff", (1, 2))
+    assert rc == 1
+    assert "vehicle 1: arm-takeoff done: launched, MAV_RESULT_ACCEPTED" in out
+    assert "swarm: vehicle 2: arm-takeoff failed: arming refused, MAV_RESULT_DENIED" in err
+
+
+def test_arm_takeoff_that_only_arms_times_out() -> None:
+    _, rc, out, err = asyncio.run(
+        _action(["arm-takeoff", "--id", "3", "--timeout", "2"], [(3, ARMING)])
+    )
+    assert rc == 1 and f"vehicle 3: holding ({ARMING})" in out  # shown, but no outcome
+    assert "swarm: vehicle 3: arm-takeoff no outcome in 2 s" in err
+
+
+def test_a_refused_action_exits_non_zero_with_the_reason() -> None:
+    refusal = "land from swarm action: refused, on the ground"
+    _, rc, out, err = asyncio.run(
+        _action(["land", "--id", "2", "--id", "4"], [(2, "land from swarm action: land "
+                "MAV_RESULT_ACCEPTED"), (4, refusal)])
+    )  # fmt: skip
+    assert rc == 1
+    assert "vehicle 2: land done: land MAV_RESULT_ACCEPTED" in out
+    assert "swarm: vehicle 4: land failed: refused, on the ground" in err
 
 
 def test_action_refuses_without_terminal_or_yes() -> None:

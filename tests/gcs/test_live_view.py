@@ -1,5 +1,6 @@
 """The live view as a pure function of a station snapshot (rendered without a terminal),
-and the action keys, question and answer matching behind it."""
+also fitted to a short and narrow one, and the action and quit keys, question, answer
+matching and outcomes behind it."""
 
 from __future__ import annotations
 
@@ -12,8 +13,20 @@ from rich.console import Console
 
 from estimator import Estimate, TrackStatus
 from gcs.live_view import orbit_error, render
-from gcs.operator_actions import ACTION_KEYS, KeyPrompt, answers, on_key, question
+from gcs.operator_actions import (
+    ACTION_KEYS,
+    QUIT,
+    KeyPrompt,
+    Outcome,
+    airborne,
+    answers,
+    on_key,
+    outcome,
+    question,
+)
 from gcs.station import StationSnapshot
+from gcs.view_fit import fit_columns, fleet_cells
+from tests.gcs.screen_check import shows
 from vehicle_link.bus.schema import ACTIONS, ActionRequest, StatusEvent, VehicleState
 
 T = 1_800_000_000.0  # bus clock, s
@@ -145,3 +158,85 @@ def test_question_and_answers() -> None:
     assert not answers(request, event(2, "failsafe: land"))
     assert answers(start, event(9, "start: formation"))
     assert not answers(start, event(9, "starting"))
+
+
+def test_columns_and_the_fleet_fit_the_terminal() -> None:
+    widths = [2, 6, 9, 20, 6]  # each takes 3 more; the table 1 more
+    assert fit_columns(widths, 200, [3, 2, 1]) == [0, 1, 2, 3, 4]
+    assert fit_columns(widths, 40, [3, 2, 1]) == [0, 1, 2, 4]  # 20 + 3 wide dropped first
+    assert fit_columns(widths, 10, [3, 2, 1]) == [0, 4]  # never the others
+    cells = [f"{i} flying" for i in range(1, 8)]  # at most 8 wide: columns of 10
+    assert fleet_cells(cells, 30, 5) == ["1 flying  2 flying  3 flying", "4 flying  5 flying  "
+                                         "6 flying", "7 flying"]  # fmt: skip
+    assert fleet_cells(cells, 30, 2) == [
+        "1 flying  2 flying  3 flying",
+        "4 flying  5 flying  +2 more",
+    ]
+
+
+def _screen(snap: StationSnapshot, prompt: KeyPrompt, width: int = 80, height: int = 24) -> str:
+    console = Console(file=io.StringIO(), width=width, record=True, color_system=None)
+    console.print(render(snap, prompt, height=height))
+    return console.export_text()
+
+
+def test_a_short_narrow_terminal_keeps_ids_status_events_and_the_key_line() -> None:
+    many = tuple(
+        _state(vid, (10.0 + vid, 0.0, 10.0), 0.2, status=("flying", "landed")[vid % 2])
+        for vid in range(1, 31)
+    )
+    for states in (_snapshot().states, many):
+        snap = _snapshot(states=states, present=frozenset(s.id for s in states))
+        text = _screen(snap, KeyPrompt())
+        lines = text.splitlines()
+        assert len(lines) <= 24 and max(len(line) for line in lines) <= 80
+        assert shows(text, {state.id: state.status for state in states}), text
+        assert "event 9" in text and lines[-1].startswith("keys (all vehicles): t arm-takeoff")
+        assert "confirmed" in text and "orbit error" in text
+    assert "target confirmed · orbit error 1.50 m" in text  # the panels, in a line
+    assert "vehicles (id status)" in text and "29 landed" in text and "30 flying" in text
+    quit_prompt = _screen(snap, KeyPrompt(pending=QUIT)).splitlines()[-1]
+    assert quit_prompt == "quit? 30 vehicles are airborne and get no more commands [y/N]"
+
+
+def test_q_asks_while_a_vehicle_is_airborne_else_quits() -> None:
+    assert on_key(KeyPrompt(), "q") == (KeyPrompt(), QUIT)
+    asked, action = on_key(KeyPrompt(), "q", airborne=True)
+    assert (asked, action) == (KeyPrompt(pending=QUIT), None)
+    assert on_key(asked, "y") == (KeyPrompt(), QUIT)
+    assert on_key(asked, "n") == (KeyPrompt(message="quit cancelled"), None)
+    assert on_key(KeyPrompt(pending="land"), "q") == (KeyPrompt(message="land cancelled"), None)
+    states = (
+        _state(1, (0.0, 0.0, 0.0), 0.0, status="landed", armed=False),
+        _state(2, (0.0, 0.0, 0.0), 0.0, status="ready", armed=True),  # armed on the ground
+        _state(3, (0.0, 0.0, 5.0), 0.0, status="landing", armed=False),
+        _state(4, (0.0, 0.0, 0.0), 0.0, status="link-lost", armed=False),
+    )
+    assert airborne(states) == (2, 3)
+
+
+def test_outcomes_of_the_agents_answers() -> None:
+    takeoff = ActionRequest(t=T, seq=1, action="arm-takeoff")
+    land = ActionRequest(t=T, seq=2, action="land", vehicles=(2,))
+
+    def told(request: ActionRequest, detail: str, vid: int = 2) -> Outcome | None:
+        return outcome(request, StatusEvent(id=vid, t=T, seq=1, status="ready", detail=detail))
+
+    assert told(takeoff, "arm-takeoff from swarm action: arming") is None  # under way
+    assert told(takeoff, "arm-takeoff from op: launched, MAV_RESULT_ACCEPTED") == Outcome(
+        True, "launched, MAV_RESULT_ACCEPTED"
+    )
+    refused = "arming refused, MAV_RESULT_DENIED; autopilot said: PreArm: GPS"
+    assert told(takeoff, f"arm-takeoff from op: {refused}") == Outcome(False, refused)
+    assert told(takeoff, "arm-takeoff from op: refused, not on the ground (flying)") == Outcome(
+        False, "refused, not on the ground (flying)"
+    )
+    assert told(land, "land from op: land refused, MAV_RESULT_DENIED") == Outcome(
+        False, "land refused, MAV_RESULT_DENIED"
+    )
+    assert told(land, "land from op: land MAV_RESULT_ACCEPTED") == Outcome(
+        True, "land MAV_RESULT_ACCEPTED"
+    )
+    assert told(land, "land: MAV_RESULT 0") == Outcome(True, "MAV_RESULT 0")
+    assert told(land, "land from op: refused, on the ground", vid=3) is None  # not addressed
+    assert told(land, "landed") is None
