@@ -3,6 +3,7 @@ namespace) whose output lines are collected as they come, so a test can wait on 
 
 from __future__ import annotations
 
+import asyncio
 import re
 import signal
 import subprocess
@@ -117,3 +118,17 @@ def processes(*argvs: list[str]) -> Iterator[Group]:
             child.stop()
         for child in started:
             child.reap()
+
+
+async def finished(proc: asyncio.subprocess.Process, timeout: float) -> tuple[int, str, str]:
+    """An asyncio child run to its end within `timeout` s (killed past it): its exit status,
+    stdout and stderr."""
+    try:
+        async with asyncio.timeout(timeout):
+            out, err = await proc.communicate()
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    assert proc.returncode is not None
+    return proc.returncode, out.decode(), err.decode()

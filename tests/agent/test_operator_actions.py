@@ -27,6 +27,7 @@ from tests.agent.support import (
     watch,
 )
 from tests.netutil import zenoh_endpoint
+from tests.procs import finished
 from vehicle_link.agent import Agent, MissionFeed
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
@@ -141,15 +142,7 @@ async def _swarm_action(endpoint: str, action: str, *args: str) -> tuple[int, st
         SCENARIO.name, "--yes", "--zenoh-connect", endpoint,
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
-    try:
-        async with asyncio.timeout(AIRBORNE + 30):
-            out, err = await proc.communicate()
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-    assert proc.returncode is not None
-    return proc.returncode, out.decode(), err.decode()
+    return await finished(proc, AIRBORNE + 30)
 
 
 async def _swarm_action_outcomes() -> None:

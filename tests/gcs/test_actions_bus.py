@@ -18,6 +18,7 @@ import pytest
 from gcs.live_view import LiveView
 from gcs.station import GroundStation, StationConfig
 from tests.netutil import zenoh_endpoint
+from tests.procs import finished
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import ActionRequest, StatusEvent, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -35,15 +36,7 @@ async def _swarm(*args: str, stdin: int = subprocess.DEVNULL) -> asyncio.subproc
 
 
 async def _finish(proc: asyncio.subprocess.Process) -> tuple[int, str, str]:
-    try:
-        async with asyncio.timeout(40):
-            out, err = await proc.communicate()
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-    assert proc.returncode is not None
-    return proc.returncode, out.decode(), err.decode()
+    return await finished(proc, 40)
 
 
 async def _action(
