@@ -26,8 +26,24 @@ DURATION = 30.0
 SEED = 3
 
 
+#: Clock seconds from the first state recorded in which the ground station is still starting:
+#: it listens first, then imports the station and the tracker while what arrives waits.
+STARTING = 1.0
+
+
 def _lines(path: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()[1:]]
+
+
+def state_lags(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """rx - t (s) of every state in a flight folder's bus log: how late the recorder (on the
+    ground station's clock) heard what the agents stamped on theirs. Split into the states
+    heard while the station was still STARTING, and all after."""
+    states = [line for line in _lines(folder / "bus.jsonl") if line.get("type") == "state"]
+    rx = np.array([line["rx"] for line in states])
+    lag = rx - np.array([line["msg"]["t"] for line in states])
+    starting = rx < rx[0] + STARTING
+    return lag[starting], lag[~starting]
 
 
 def test_a_sped_up_run_flies_as_the_headless_one(tmp_path: Path) -> None:
@@ -52,10 +68,11 @@ def test_a_sped_up_run_flies_as_the_headless_one(tmp_path: Path) -> None:
     assert abs(flown["min_separation"] - headless["min_separation"]) < 0.3
 
     # one clock: states stamped by the agents arrive at the recorder (the ground station's
-    # clock) within a fraction of a second; clocks apart would drift by (K - 1) s a second
-    states = [line for line in _lines(folder / "bus.jsonl") if line.get("type") == "state"]
-    lag = np.array([line["rx"] - line["msg"]["t"] for line in states])
-    assert len(states) > 1000 and np.max(np.abs(lag)) < 0.5, np.max(np.abs(lag))
+    # clock) within a fraction of a second; clocks apart would drift by (K - 1) s a second.
+    # What came while the station was starting waited for it (measured: up to 0.97 clock s).
+    starting, flying = state_lags(folder)
+    assert len(flying) > 1000 and np.max(np.abs(flying)) < 0.5, np.max(np.abs(flying))
+    assert np.max(np.abs(starting), initial=0.0) < 2.0, np.max(np.abs(starting))
     truth = [line for line in _lines(folder / "truth.jsonl") if "utc" in line and "t" in line]
     sim = np.array([line["t"] for line in truth])
     utc = np.array([line["utc"] for line in truth])

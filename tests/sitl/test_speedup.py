@@ -10,15 +10,14 @@ the autopilots' boot clocks ran 2.0005-2.0016 times the wall clock; the formatio
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 from pymavlink import mavutil
 
 from gcs.recording import TLOG_DIR
+from tests.e2e.test_speedup import state_lags
 from tests.sitl.support import fly_up
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -37,10 +36,6 @@ def _autopilot_rate(tlog: Path) -> float:
     return (boot1 - boot0) / (wall1 - wall0)
 
 
-def _lines(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()[1:]]
-
-
 def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(tmp_path: Path) -> None:
     folder, metrics = fly_up(
         "paper-1", "ardupilot-sitl", tmp_path, DURATION, None, "--speedup", str(SPEEDUP)
@@ -49,10 +44,11 @@ def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(tmp_path: Path) -> None
     print({"autopilot_clock_per_wall_s": rates, "degraded": metrics["degraded"]})
     assert len(rates) == 4 and all(r == pytest.approx(SPEEDUP, rel=0.05) for r in rates), rates
     # the agents' states reach the station's recorder within a fraction of a second of their
-    # stamps: one clock (clocks apart would drift by a second every wall second)
-    states = [line for line in _lines(folder / "bus.jsonl") if line.get("type") == "state"]
-    lag = np.array([line["rx"] - line["msg"]["t"] for line in states])
-    assert len(states) > 1000 and np.max(np.abs(lag)) < 0.5, np.max(np.abs(lag))
+    # stamps once it has started: one clock (clocks apart would drift by a second every wall
+    # second)
+    starting, flying = state_lags(folder)
+    assert len(flying) > 1000 and np.max(np.abs(flying)) < 0.5, np.max(np.abs(flying))
+    assert np.max(np.abs(starting), initial=0.0) < 2.0, np.max(np.abs(starting))
     # the formation formed on the sped-up autopilots (how well it keeps up with 2 x 50 Hz
     # setpoints per agent is the machine's: the run says so in `degraded`, and says why)
     assert metrics["formation_start_utc"] is not None
