@@ -69,10 +69,11 @@ def test_a_sped_up_run_flies_as_the_headless_one(tmp_path: Path) -> None:
 
     # one clock: states stamped by the agents arrive at the recorder (the ground station's
     # clock) within a fraction of a second; clocks apart would drift by (K - 1) s a second.
-    # What came while the station was starting waited for it (measured: up to 0.97 clock s).
-    starting, flying = state_lags(folder)
+    # What came while the station was starting waited for it, as long as its imports took on
+    # the machine (measured: 0.97 and 1.73 clock s); the recorder stamps when it gets to a
+    # sample, so that part says how busy the station was, not how far apart the clocks are.
+    _, flying = state_lags(folder)
     assert len(flying) > 1000 and np.max(np.abs(flying)) < 0.5, np.max(np.abs(flying))
-    assert np.max(np.abs(starting), initial=0.0) < 2.0, np.max(np.abs(starting))
     truth = [line for line in _lines(folder / "truth.jsonl") if "utc" in line and "t" in line]
     sim = np.array([line["t"] for line in truth])
     utc = np.array([line["utc"] for line in truth])

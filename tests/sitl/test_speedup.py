@@ -46,9 +46,8 @@ def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(tmp_path: Path) -> None
     # the agents' states reach the station's recorder within a fraction of a second of their
     # stamps once it has started: one clock (clocks apart would drift by a second every wall
     # second)
-    starting, flying = state_lags(folder)
+    _, flying = state_lags(folder)
     assert len(flying) > 1000 and np.max(np.abs(flying)) < 0.5, np.max(np.abs(flying))
-    assert np.max(np.abs(starting), initial=0.0) < 2.0, np.max(np.abs(starting))
     # the formation formed on the sped-up autopilots (how well it keeps up with 2 x 50 Hz
     # setpoints per agent is the machine's: the run says so in `degraded`, and says why)
     assert metrics["formation_start_utc"] is not None
