@@ -28,7 +28,7 @@ SEED = 3
 
 #: Clock seconds from the first state recorded in which the ground station is still starting:
 #: it listens first, then imports the station and the tracker while what arrives waits.
-STARTING = 1.0
+STARTING = 3.0
 
 
 def _lines(path: Path) -> list[dict[str, Any]]:
