@@ -28,7 +28,7 @@ from tests.agent.support import (
 )
 from tests.netutil import zenoh_endpoint
 from tests.procs import finished
-from vehicle_link.agent import Agent, MissionFeed
+from vehicle_link.agent import Agent, AgentConfig, MissionFeed
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -46,15 +46,21 @@ CENTRE = Centre((0.0, 0.0, 10.0), v=(0.4, 0.0, 0.0))  # drifts east: a held vehi
 IDS = (1, 2)
 
 
+def _on_request(urls: list[str], mission: str) -> list[AgentConfig]:
+    """The agents of IDS on `urls`, launched on an operator's arm-takeoff only, with a
+    failsafe that holds 1 s after the last command and lands after 60 s."""
+    return [
+        agent_config(vid, url, mission, SCENARIO, launch="on-request",
+                     failsafe=FailsafeParams(t_cmd=1.0, t_lost=60.0))
+        for vid, url in zip(IDS, urls, strict=True)
+    ]  # fmt: skip
+
+
 async def _actions(flavour: str) -> None:
     stop = asyncio.Event()
     seq = itertools.count(1)
     async with serving(flavour, 2, SCENARIO) as (fleet, urls):
-        configs = [
-            agent_config(vid, url, MISSION, SCENARIO, launch="on-request",
-                         failsafe=FailsafeParams(t_cmd=1.0, t_lost=60.0))
-            for vid, url in zip(IDS, urls, strict=True)
-        ]  # fmt: skip
+        configs = _on_request(urls, MISSION)
         async with (
             ground_and_agent_buses() as (gcs, agents_bus),
             asyncio.TaskGroup() as tasks,
@@ -150,11 +156,7 @@ async def _swarm_action_outcomes() -> None:
     mission = SCENARIO.name  # what `swarm action --mission paper-1` addresses
     endpoint = zenoh_endpoint()
     async with serving("ardupilot", 2, SCENARIO) as (_fleet, urls):
-        configs = [
-            agent_config(vid, url, mission, SCENARIO, launch="on-request",
-                         failsafe=FailsafeParams(t_cmd=1.0, t_lost=60.0))
-            for vid, url in zip(IDS, urls, strict=True)
-        ]  # fmt: skip
+        configs = _on_request(urls, mission)
         async with (
             Bus(BusConfig(listen=(endpoint,))) as gcs,
             Bus(BusConfig(connect=(endpoint,))) as agents_bus,
