@@ -60,6 +60,7 @@ from vehicle_link.control import (
     anchored_reference,
     formation_setpoint,
     local_swarm,
+    must_release,
     released,
 )
 from vehicle_link.failsafe import (
@@ -74,7 +75,7 @@ from vehicle_link.failsafe import (
 from vehicle_link.frames import Array, enu_of, enu_to_geodetic, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
 from vehicle_link.laws.envelope import apply_envelope, apply_envelope_row
-from vehicle_link.laws.staging import station_integral
+from vehicle_link.laws.staging import station_integral, station_reference, within_reach
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
 from vehicle_link.mavlink_units import GlobalPosition, degrees_of_e7, is_armed, no_fix
 from vehicle_link.mission.schema import Origin
@@ -714,18 +715,23 @@ class Agent:
                 return
             if action is Action.FORMATION and self.command is not None:
                 swarm = local_swarm(own, self.neighbours, self.config.control)
+                integral = self._station_integral(own) if staging else None
                 out = formation_setpoint(
                     own,
                     self.command,
                     self.neighbours,
                     self.config.control,
                     self._turn,
-                    self._station_integral(own) if staging else None,
+                    integral,
                     swarm,
                 )
                 self._turn = out.turn
                 v, a = out.v[0], out.a[0]
-                if not staging:
+                if staging:
+                    at = self._held_station(own, swarm, out.steered, integral)
+                    if at is not None:  # the autopilot holds the start position itself
+                        v, a = np.zeros(3), np.zeros(3)
+                else:
                     at = self._anchored(own, swarm, v, out.steered)
             if not staging:
                 self._station = None
@@ -755,20 +761,51 @@ class Agent:
         params = self.config.control
         if params.anchor is None:
             return None
-        p, u = swarm
+        p = swarm[0]
         reference = p[0]
         if self._reference is not None:
             previous, since, sent = self._reference
             reference = anchored_reference(previous, p[0], sent, own.t - since, params.anchor)
-        reference = released(
-            reference[None, :],
-            p[:1],
-            v[None, :],
-            steered,
-            lambda f: np.any(apply_envelope_row(p, 0, f, params.envelope, u).clipped, axis=1),
-        )[0]
+        reference = released(reference[None, :], p[:1], v[None, :], steered, self._clips(swarm))[0]
         self._reference = (reference, own.t, v)
-        lat, lon, alt = enu_to_geodetic(reference[None, :], self.config.origin)
+        return self._geodetic(reference)
+
+    def _held_station(
+        self,
+        own: OwnState,
+        swarm: tuple[np.ndarray, np.ndarray],
+        steered: NDArray[np.bool_],
+        integral: np.ndarray | None,
+    ) -> tuple[float, float, float] | None:
+        """Staging: the position that holds the start position (`station_reference` of the
+        hold's integral), sent with no velocity, as latitude, longitude (deg) and altitude
+        (m AMSL); where the mission's vehicle takes position setpoints, it is within the
+        anchor's reach (`within_reach`) and the autopilot's flight to it needs no release
+        (`must_release`: steered, or out of the envelope). Else None: the staging velocity
+        setpoint flies alone."""
+        params = self.config.control
+        if params.anchor is None or params.station is None or integral is None:
+            return None
+        p, station = swarm[0][:1], np.array(params.station)[None, :]
+        reference = station_reference(station, integral)
+        if (
+            not within_reach(p, station, params.anchor)[0]
+            or must_release(reference, p, np.zeros((1, 3)), steered, self._clips(swarm))[0]
+        ):
+            return None
+        self._reference = (reference[0], own.t, np.zeros(3))  # the formation's anchor starts here
+        return self._geodetic(reference[0])
+
+    def _clips(self, swarm: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+        """Which of this vehicle's velocities (1, 3) m/s the envelope would change, among
+        the step's `local_swarm`."""
+        p, u = swarm
+        envelope = self.config.control.envelope
+        return lambda v: np.any(apply_envelope_row(p, 0, v, envelope, u).clipped, axis=1)
+
+    def _geodetic(self, p: np.ndarray) -> tuple[float, float, float]:
+        """A mission-frame position (3,) m as latitude, longitude (deg), altitude (m AMSL)."""
+        lat, lon, alt = enu_to_geodetic(p[None, :], self.config.origin)
         return float(lat[0]), float(lon[0]), float(alt[0])
 
     def _station_integral(self, own: OwnState) -> np.ndarray:

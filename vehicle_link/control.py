@@ -74,14 +74,26 @@ def released(
     steered: NDArray[np.bool_],
     clipped: Callable[[Array], NDArray[np.bool_]],
 ) -> Array:
-    """The reference (m, (N, 3)) with the rows re-anchored at p where the setpoint v (m/s)
-    was steered (avoidance or the envelope changed it), or where what the autopilot flies
-    on it, v + AUTOPILOT_POSITION_GAIN (reference - p), is not within the envelope
-    (`clipped(flown)` gives the rows the envelope would change): a position setpoint never
-    takes a vehicle where its velocity setpoint would not."""
-    flown = v + AUTOPILOT_POSITION_GAIN * (reference - p)
-    release = steered | clipped(flown)
+    """The reference (m, (N, 3)) with the rows re-anchored at p where `must_release`."""
+    release = must_release(reference, p, v, steered, clipped)
     return np.where(release[:, None], p, reference)
+
+
+def must_release(
+    reference: Array,
+    p: Array,
+    v: Array,
+    steered: NDArray[np.bool_],
+    clipped: Callable[[Array], NDArray[np.bool_]],
+) -> NDArray[np.bool_]:
+    """Which rows of a position reference (m, (N, 3)) sent with velocity setpoints v (m/s)
+    must not be sent: where the setpoint was steered (avoidance or the envelope changed
+    it), or where what the autopilot flies on it, v + AUTOPILOT_POSITION_GAIN
+    (reference - p), is not within the envelope (`clipped(flown)` gives the rows the
+    envelope would change). A position setpoint never takes a vehicle where its velocity
+    setpoint would not."""
+    flown = v + AUTOPILOT_POSITION_GAIN * (reference - p)
+    return np.asarray(steered | clipped(flown))
 
 
 @dataclass(frozen=True)
@@ -156,7 +168,8 @@ def formation_setpoint(
     the obstacle count changes). A leader flies the centre command; a vehicle that is
     neither the leader nor in `command.members` holds (zero velocity) until the ground
     station takes it in. While `staging` (the formation has not taken the vehicle in yet)
-    a vehicle with a station flies to it instead (`station_velocity`), leader included.
+    a vehicle with a station flies to it instead (`station_velocity`, `staging` its hold's
+    integral), leader included.
     Avoiding and enveloped as always. `swarm`: `local_swarm(own, neighbours, params)`
     where the caller has it already.
     """

@@ -23,6 +23,7 @@ from tests.agent.support import (
 )
 from vehicle_link.agent import Agent
 from vehicle_link.bus.schema import VehicleState
+from vehicle_link.laws.staging import STATION_GAIN, STATION_INTEGRAL_SPEED
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(120)
@@ -75,3 +76,58 @@ def test_anchored_setpoints_carry_a_position_near_the_vehicle() -> None:
         offsets.append(float(np.linalg.norm(setpoint.position - p)))
     assert max(offsets) <= REACH + 0.1  # + a tick's motion
     assert max(offsets) > 0.01  # the reference runs with the setpoints, not pinned to p
+
+
+async def _stage(station: tuple[float, float, float]) -> list[tuple[Setpoint, np.ndarray]]:
+    """The agent staging (a formation that has not taken it in) with `station` as its
+    start position; the setpoints the vehicle received and its position, until it has
+    been within 5 cm of the station for 20 states."""
+    stop = asyncio.Event()
+    seen: list[tuple[Setpoint, np.ndarray]] = []
+    async with emulated("px4", 1, SCENARIO) as (emulator, urls):
+        config = agent_config(1, urls[0], MISSION, SCENARIO)
+        control = dataclasses.replace(config.control, anchor=REACH, station=station)
+        config = dataclasses.replace(config, control=control)
+        vehicle, fleet = emulator.vehicles[0], emulator.fleet
+        async with (
+            ground_and_agent_buses() as (gcs_bus, agent_bus),
+            asyncio.TaskGroup() as tasks,
+        ):
+            states = watch(gcs_bus, MISSION, 1, "state", VehicleState)
+            tasks.create_task(Agent(config, agent_bus).run(stop))
+            centre = Centre((0.0, 0.0, 10.0))
+            publisher = tasks.create_task(publish_formation(gcs_bus, MISSION, [], centre))
+            try:
+                held = 0
+                async with asyncio.timeout(60):
+                    while held < 20:
+                        state = await states.get()
+                        near = np.linalg.norm(np.subtract(state.p, station)) < 0.05
+                        held = held + 1 if near and state.status == "staging" else 0
+                        setpoint = vehicle.last_setpoint
+                        if isinstance(setpoint, Setpoint):
+                            seen.append((setpoint, fleet.p[0].copy()))
+            finally:
+                publisher.cancel()
+                stop.set()
+    return seen
+
+
+def test_a_staging_vehicle_holds_its_start_position_by_position_setpoints() -> None:
+    """Far from its start position the vehicle flies velocity setpoints to it; within the
+    anchor's reach it is sent the position that holds it there (the start position, moved
+    by the hold's integral) with no velocity, and the autopilot's own position loop holds
+    it within 5 cm."""
+    start = SCENARIO.start_positions()[0]
+    station = (float(start[0]) + 2.5, float(start[1]), float(start[2]))
+    seen = asyncio.run(_stage(station))
+    far = [s for s, p in seen if np.linalg.norm(p - station) > REACH + 0.2]
+    near = [s for s, p in seen if np.linalg.norm(p - station) < REACH - 0.2]
+    assert far and near
+    assert all(s.position is None for s in far), {s.kind for s in far}
+    bound = STATION_INTEGRAL_SPEED / STATION_GAIN  # the integral's share of the position
+    for setpoint in near:
+        assert setpoint.kind.startswith("pos+vel"), setpoint.kind
+        assert setpoint.position is not None and setpoint.velocity is not None
+        assert np.linalg.norm(setpoint.position - station) <= bound + 1e-6
+        np.testing.assert_allclose(setpoint.velocity, 0.0, atol=1e-6)

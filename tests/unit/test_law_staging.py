@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given
 
 from tests.strategies import SETTINGS, vec
+from vehicle_link.control import AUTOPILOT_POSITION_GAIN
 from vehicle_link.laws.staging import (
     STAGED_SPEED,
     STATION_GAIN,
@@ -16,6 +17,7 @@ from vehicle_link.laws.staging import (
     held_motion,
     staged,
     station_integral,
+    station_reference,
     station_velocity,
 )
 
@@ -39,13 +41,24 @@ def test_staged_needs_both_nearness_and_rest():
     np.testing.assert_array_equal(staged(p, v, station, 0.1), [True, False, False, True])
 
 
-def _hold(bias: np.ndarray, integral: bool, seconds: float = 30.0, dt: float = 0.05):
+def _hold(
+    bias: np.ndarray,
+    integral: bool,
+    seconds: float = 30.0,
+    dt: float = 0.05,
+    by_position: bool = False,
+):
     """A point mass at its station's side whose autopilot flies the commanded velocity
-    minus `bias` (it tracks a biased velocity estimate): where the hold leaves it."""
+    minus `bias` (it tracks a biased velocity estimate): where the hold leaves it. By
+    position: the autopilot is sent `station_reference` and flies its position loop,
+    AUTOPILOT_POSITION_GAIN (r - p)."""
     station = np.array([[0.0, 0.0, 10.0]])
     p, summed = station + np.array([[0.4, 0.0, 0.0]]), np.zeros((1, 3))
     for _ in range(int(seconds / dt)):
-        v = station_velocity(p, station, summed if integral else None)
+        if by_position:
+            v = AUTOPILOT_POSITION_GAIN * (station_reference(station, summed) - p)
+        else:
+            v = station_velocity(p, station, summed if integral else None)
         if integral:
             summed = station_integral(summed, p, station, dt)
         p = p + (v - bias) * dt
@@ -60,13 +73,25 @@ def test_the_integral_removes_the_offset_of_a_biased_velocity_loop():
     assert _hold(bias, integral=True) < 0.01
 
 
-def test_the_integral_is_bounded_and_only_near_the_station():
+def test_the_autopilot_position_loop_flies_the_same_hold_on_the_station_reference():
+    """Sent as a position (`station_reference`), the hold is the same law, its
+    proportional part flown by the autopilot's own position loop."""
+    assert AUTOPILOT_POSITION_GAIN == STATION_GAIN
+    bias = np.array([[0.3, -0.2, 0.0]])
+    for seconds in (1.0, 5.0, 30.0):
+        by_velocity = _hold(bias, integral=True, seconds=seconds)
+        by_position = _hold(bias, integral=True, seconds=seconds, by_position=True)
+        assert abs(by_velocity - by_position) < 1e-9
+    assert _hold(bias, integral=True, by_position=True) < 0.01
+
+
+def test_the_integral_is_bounded_and_sums_only_near_the_station():
     station = np.zeros((3, 3))
     p = np.array([[0.1, 0.0, 0.0], [2 * STATION_INTEGRAL_RADIUS, 0.0, 0.0], [np.nan, 0.0, 0.0]])
     summed = np.ones((3, 3))
     out = station_integral(summed, p, station, 0.5)
     np.testing.assert_allclose(out[0], [1.0 - 0.05, 1.0, 1.0])
-    np.testing.assert_array_equal(out[1:], 0.0)  # far away, or no position: reset
+    np.testing.assert_array_equal(out[1:], 1.0)  # far away, or no position: kept
     for _ in range(1000):
         out = station_integral(out, p, station, 1.0)
     bound = STATION_INTEGRAL_SPEED / STATION_INTEGRAL_GAIN

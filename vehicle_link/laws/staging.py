@@ -20,6 +20,8 @@ STATION_SPEED = 2.0
 #: and the distance (m) within which it integrates: it removes the steady offset a vehicle
 #: holds when its autopilot tracks a biased velocity estimate (PX4 SIH's EKF: 0.2-0.35 m/s
 #: off the truth for seconds after the climb, the vehicle stalled 0.3-0.5 m off the start).
+#: Farther out it keeps what it has learnt: the bias outlasts an excursion (reset there,
+#: PX4 SIH vehicles pushed past 0.5 m drifted back with their whole offset).
 STATION_INTEGRAL_GAIN = 0.25
 STATION_INTEGRAL_SPEED = 0.6
 STATION_INTEGRAL_RADIUS = 0.5
@@ -40,14 +42,36 @@ def station_velocity(p: Array, station: Array, integral: Array | None = None) ->
 
 def station_integral(integral: Array, p: Array, station: Array, dt: float) -> Array:
     """I + (s - p) dt for the drones within STATION_INTEGRAL_RADIUS m of their start
-    positions s (N, 3), the others' I reset to 0; K_i I bounded to STATION_INTEGRAL_SPEED
-    m/s (no wind-up). I, p, s: (N, 3) m·s, m, m; dt in s."""
+    positions s (N, 3); the others' I (farther out, or with no finite position) kept as it
+    is; K_i I bounded to STATION_INTEGRAL_SPEED m/s (no wind-up). I, p, s: (N, 3) m·s, m,
+    m; dt in s."""
+    integral = np.atleast_2d(np.asarray(integral, dtype=float))
     offset = np.atleast_2d(np.asarray(station, dtype=float)) - np.atleast_2d(
         np.asarray(p, dtype=float)
     )
-    near = np.linalg.norm(offset, axis=1, keepdims=True) <= STATION_INTEGRAL_RADIUS
-    summed = np.where(near, np.atleast_2d(np.asarray(integral, dtype=float)) + offset * dt, 0.0)
+    with np.errstate(invalid="ignore"):
+        near = np.linalg.norm(offset, axis=1, keepdims=True) <= STATION_INTEGRAL_RADIUS
+    summed = np.where(near, integral + np.where(near, offset, 0.0) * dt, integral)
     return saturate(summed, STATION_INTEGRAL_SPEED / STATION_INTEGRAL_GAIN)
+
+
+def station_reference(station: Array, integral: Array) -> Array:
+    """r = s + (K_i / K_p) I: the position (N, 3) m whose autopilot position loop, of gain
+    K_p (AUTOPILOT_POSITION_GAIN, equal to STATION_GAIN), flies `station_velocity`'s hold
+    K_p (s - p) + K_i I, from the start positions s (N, 3) m and `station_integral`'s I
+    (N, 3) m·s."""
+    s, integral = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (station, integral))
+    reference: Array = s + (STATION_INTEGRAL_GAIN / STATION_GAIN) * integral
+    return reference
+
+
+def within_reach(p: Array, station: Array, reach: float) -> NDArray[np.bool_]:
+    """Which drones (N,) at p (N, 3) m are within `reach` m of their start positions s
+    (N, 3). A vehicle that takes position setpoints holds its start position there with
+    its autopilot's own position loop (`station_reference`, no velocity): that loop runs
+    at the autopilot's rate on its own estimate, with no link delay inside it."""
+    p, station = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (p, station))
+    return np.asarray(np.linalg.norm(p - station, axis=1) <= reach)
 
 
 def held_motion(t: Array, p: Array) -> tuple[Array, Array]:
