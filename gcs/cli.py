@@ -22,6 +22,7 @@ EXIT_BAD_INPUT = 2
 COMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("gcs.scenarios_command", "list the built-in scenarios"),
     "check": ("gcs.check_command", "preflight: validate a mission file without flying"),
+    "scale": ("gcs.scale_command", "write a mission for N vehicles, scaled from a scenario"),
     "sim": ("gcs.sim_command", "run a scenario headless, faster than real time"),
     "agent": ("vehicle_link.agent_command", "run one vehicle's agent, or every agent (--all)"),
     "gcs": ("gcs.gcs_command", "run the ground station (formation command) on the bus"),
