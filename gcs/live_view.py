@@ -243,6 +243,16 @@ def events_table(snap: StationSnapshot, shown: int = EVENTS_SHOWN) -> Table:
     return table
 
 
+def alarms_line(snap: StationSnapshot) -> Text | None:
+    """The active alarms (`gcs.alarms`) on one line, cut to the width; None without any."""
+    if not snap.alarms:
+        return None
+    line = Text(f"ALARM ({len(snap.alarms)}): ", style="bold red")
+    line.append(" · ".join(a.text for a in snap.alarms), style="red")
+    line.no_wrap, line.overflow = True, "ellipsis"
+    return line
+
+
 def prompt_line(snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool) -> Text:
     if prompt.pending == QUIT:
         return Text(quit_question(len(airborne(snap.states))), style="bold yellow")
@@ -263,8 +273,8 @@ class View:
     """The whole view of one snapshot, laid out in the width it is drawn in and `height`
     lines (None: any): everything when it fits; else the panels shrink to `summary_lines`,
     the events to what is left (at least EVENTS_MIN), and the vehicle table, when even then
-    too long, loses its edges, then gives way to `fleet_text`. The header and the key or
-    question line always show."""
+    too long, loses its edges, then gives way to `fleet_text`. The header (with the active
+    alarms) and the key or question line always show."""
 
     snap: StationSnapshot
     prompt: KeyPrompt
@@ -273,10 +283,12 @@ class View:
 
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
         snap, width, height = self.snap, options.max_width, self.height
-        header = Text.assemble(
+        title = Text.assemble(
             ("swarm gcs ", "bold"),
             f"mission {snap.mission} · {_clock(snap.t)} UTC · {len(known_ids(snap))} vehicles",
         )
+        alarms = alarms_line(snap)
+        header = title if alarms is None else Group(title, alarms)
         line = prompt_line(snap, self.prompt, self.keys_enabled)
         table = vehicles_table(snap, width)
         if height is None:

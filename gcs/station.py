@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator import Estimate, TargetTracker, TrackerConfig, TrackStatus
+from gcs.alarms import Alarm, AlarmLog
 from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -65,6 +67,7 @@ MEMBER_STATUSES = ("staging", "flying", "holding")
 GUIDANCE_MODES = ("staging", "waiting", "tracking", "cued", "holding", "searching")
 EVENTS_KEPT = 50
 RATE_WINDOW = 20  # commands over which the command rate is measured
+ALARM_PERIOD = 0.5  # s between two checks of the alarms
 #: An estimate's `fused_up_to` before the tracker took any observation (observer ids >= 1).
 NONE_FUSED = (0, 0)
 
@@ -78,7 +81,7 @@ class StationSnapshot:
     searching; command_rate: Hz over the last RATE_WINDOW commands, rate: the one the
     station is configured for (Hz); drops: bus payloads
     dropped, ((key, reason), count) sorted by key; events: the latest status events, oldest
-    first."""
+    first; alarms: those active at the last check (`gcs.alarms`), by key."""
 
     t: float
     mission: str
@@ -97,6 +100,7 @@ class StationSnapshot:
     rate: float
     drops: tuple[tuple[tuple[str, str], int], ...]
     events: tuple[StatusEvent, ...]
+    alarms: tuple[Alarm, ...] = ()
 
 
 def tracker_config(scenario: Scenario) -> TrackerConfig:
@@ -149,6 +153,7 @@ class GroundStation:
         s = config.scenario
         self.leader = s.formation.leader + 1 if s.formation.mode == "leader" else None
         self._obstacles = tuple((*o.centre, *o.half_extents) for o in s.obstacles)
+        self.alarm_log = AlarmLog(s.alarms)
 
     # --- bus inputs ------------------------------------------------------------------------
     def _on_state(self, _key: str, state: VehicleState) -> None:
@@ -346,6 +351,7 @@ class GroundStation:
             rate=self.config.rate,
             drops=tuple(sorted(self.bus.drops.items())),
             events=tuple(self.events),
+            alarms=tuple(self.alarm_log.active.values()),
         )
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -358,9 +364,13 @@ class GroundStation:
         self.bus.watch_presence(keys.vehicle_presence(mission, "*"), self._on_presence)
         self.bus.declare_presence(keys.gcs_presence(mission))
         period = 1.0 / self.config.rate
+        checked = -math.inf
         while not stop.is_set():
             self._wake.clear()
             self.step()
+            if self.clock() - checked >= ALARM_PERIOD:
+                checked = self.clock()
+                self.alarm_log.update(self.snapshot())
             with contextlib.suppress(TimeoutError):
                 await clock().wait_for(self._wake.wait(), period)
 

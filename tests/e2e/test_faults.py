@@ -95,17 +95,19 @@ def test_ground_station_killed_and_restarted(tmp_path: Path) -> None:
 
 
 def test_one_agent_killed_in_five(tmp_path: Path) -> None:
-    """SIGKILL one agent of five: its vehicle brakes on the autopilot's setpoint timeout,
-    the other four re-form the tetrahedron within 15 s and keep orbiting."""
+    """SIGKILL one agent of five: the ground station raises its alarm for the silent
+    vehicle, which brakes on the autopilot's setpoint timeout; the other four re-form the
+    tetrahedron within 15 s and keep orbiting."""
     path, _ = five_vehicles(tmp_path)
     five, four = (1, 2, 3, 4, 5), (1, 2, 3, 4)
     with swarm_run(tmp_path, path) as run:
-        run.gcs()
+        gcs = run.gcs()
         run.emulator()
         run.agents(4)
         fifth = run.agent(5)
         _formed_first(run, five)
         t_kill = run.kill(fifth)
+        alarm = gcs.wait_for_match(r"alarm: vehicle 5 silent for", 30, stream="stderr")
         t_formed = run.formed(four, t_kill, 40, "the four re-formed")
         t_orbit = run.orbiting(four, t_formed, 30)
         arc = _arc([s for s in run.watcher.since(t_orbit) if s.t <= t_orbit + HOLD])
@@ -119,6 +121,11 @@ def test_one_agent_killed_in_five(tmp_path: Path) -> None:
     )
     assert t_formed - t_kill <= 15.0
     assert t_still - t_kill <= GUID_TIMEOUT + 3.0
+    # the ground station's alarm: after link_timeout, within its next check (0.5 s)
+    silent = log_time(alarm) - t_kill
+    assert (
+        run.scenario.alarms.link_timeout <= silent + 0.1 <= run.scenario.alarms.link_timeout + 2.0
+    )
     assert arc > 1.0, "the centre does not orbit"
     check_flight(run.flights[0], run.scenario)
 
@@ -152,16 +159,19 @@ def test_vehicle_added_mid_run(tmp_path: Path) -> None:
 
 
 def test_emulator_killed_and_restarted(tmp_path: Path) -> None:
-    """SIGKILL the emulator: every agent reports link-lost within 3.5 s; the emulator again
-    on the same ports: the agents reconnect, fly again and re-form."""
+    """SIGKILL the emulator: every agent reports link-lost within 3.5 s, and the ground
+    station raises an alarm for each; the emulator again on the same ports: the agents
+    reconnect, fly again and re-form."""
     path, ids = _paper_1(tmp_path)
     with swarm_run(tmp_path, path) as run:
-        run.gcs()
+        gcs = run.gcs()
         emulator = run.emulator()
         run.agents()
         _formed_first(run, ids)
         t_kill = run.kill(emulator)
         lost = run.each(ids, "link-lost", t_kill, 15)
+        for vid in ids:  # each agent's word raises the ground station's alarm
+            gcs.wait_for_match(f"alarm: vehicle {vid}'s agent lost its autopilot", 5, "stderr")
         t_restart = bus_clock()
         run.emulator()
         flying = run.each(ids, "flying", t_restart, 60)

@@ -267,6 +267,25 @@ class MetricsConfig:
 
 
 @dataclass(frozen=True)
+class AlarmConfig:
+    """The ground station's alarms (`gcs.alarms`), shown and logged. battery: raised for a
+    vehicle whose remaining charge is below this fraction (0..1); link_timeout: raised for
+    an airborne vehicle not heard from for this long (s); rate_floor: raised when the
+    formation commands go out at under this fraction of the station's command rate."""
+
+    battery: float = 0.25
+    link_timeout: float = 2.0
+    rate_floor: float = 0.8
+
+    def __post_init__(self) -> None:
+        require_positive(self, "link_timeout")
+        for name in ("battery", "rate_floor"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name}: must be a fraction 0..1, got {value!r}")
+
+
+@dataclass(frozen=True)
 class TrackingConfig:
     """cue: where the operator tells the ground station the target is (x, y, m, mission
     frame) before any camera has seen it; the centre flies to orbit the cue until the first
@@ -301,6 +320,7 @@ class Scenario:
     obstacles: tuple[ObstacleConfig, ...] = ()
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    alarms: AlarmConfig = field(default_factory=AlarmConfig)
 
     def __post_init__(self) -> None:
         require_positive(self, "duration")
