@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from dataclasses import fields
 
 import msgpack
 import pytest
@@ -17,6 +18,7 @@ from vehicle_link.bus.schema import (
     ActionRequest,
     BusDecodeError,
     FormationCommand,
+    Message,
     Observation,
     StatusEvent,
     TargetEstimate,
@@ -75,6 +77,14 @@ def test_round_trip(message: object) -> None:
     assert decode(encode(message), type(message)) == message  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_wire_map_holds_the_fields_in_order_also_after_a_decode(message: Message) -> None:
+    packed = encode(message)
+    names = [f.name for f in fields(message)]
+    assert list(msgpack.unpackb(packed)) == ["_schema", "_type", *names]
+    assert encode(decode(packed, type(message))) == packed  # type: ignore[type-var]
+
+
 @SETTINGS
 @given(
     p=st.tuples(*[st.floats(-1e5, 1e5)] * 3),
@@ -101,6 +111,7 @@ BAD = [
     (encode(STATE)[:-5], "not msgpack"),
     (msgpack.packb([1, 2, 3]), "not a map"),
     (_payload(_schema=2), "wrong version"),
+    (_payload(_schema=True), "wrong version"),
     (_payload(_type="observation"), "wrong type"),
     (_payload(id=0), "id: vehicle ids are 1..65535"),
     (_payload(p=[1.0, 2.0]), "p: expected an array of 3 numbers, got 2 items"),
@@ -128,6 +139,16 @@ def test_missing_field_is_named() -> None:
     del data["mode"]
     with pytest.raises(BusDecodeError, match=r"^mode: missing required key"):
         decode(msgpack.packb(data), VehicleState)
+
+
+def test_a_pair_of_integers_takes_integers_only() -> None:
+    """TargetEstimate.fused_up_to, (observer, seq): each item an integer, kept as one."""
+    data = {"_schema": SCHEMA_VERSION, "_type": "target-estimate", "t": 1.0, "seq": 1}
+    data |= {"x": [0.0, 0.0, 0.0, 0.0], "cov": [1.0] * 16, "status": "confirmed"}
+    estimate = decode(msgpack.packb({**data, "fused_up_to": [2, 5]}), TargetEstimate)
+    assert estimate.fused_up_to == (2, 5) and all(type(n) is int for n in estimate.fused_up_to)
+    with pytest.raises(BusDecodeError, match=r"^fused_up_to\[1\]: expected an integer"):
+        decode(msgpack.packb({**data, "fused_up_to": [2, 1.5]}), TargetEstimate)
 
 
 def test_unknown_extra_fields_are_ignored() -> None:

@@ -10,17 +10,18 @@ Unknown extra fields are ignored, so fields may be added within a version; anyth
 changes the meaning of a field needs a new version.
 
 Why msgpack: for a vehicle state (the most frequent message) the bare codec measured
-2.4 µs to encode and 3.7 µs to decode, 176 bytes, against JSON's 11.3 µs, 9.6 µs and
-232 bytes on the development machine (`bench/bus_encoding.py` repeats the measurement);
-unlike a fixed struct layout it lets fields be added without breaking older readers. The
-schema validation of `decode` costs more than the codec itself (about 80 µs a state).
+1.5 µs to encode and 2.2 µs to decode, 216 bytes, against JSON's 6.7 µs, 6.8 µs and
+287 bytes on the development machine (`bench/bus_encoding.py` repeats the measurement);
+unlike a fixed struct layout it lets fields be added without breaking older readers.
+`encode` costs 2.3 µs a state and `decode` with all its validation 7.0 µs (3.2 times the
+bare decode), the checks compiled once per message type (`vehicle_link.records`).
 """
 
 from __future__ import annotations
 
 import math
 import typing
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Final, TypeVar
 
 import msgpack
@@ -85,6 +86,12 @@ def _check_header(obj: Any) -> None:
 def _check_id(name: str, value: int) -> None:
     if not 1 <= value <= MAX_ID:
         raise ValueError(f"{name}: vehicle ids are 1..{MAX_ID}, got {value!r}")
+
+
+def _check_ids(name: str, values: tuple[int, ...]) -> None:
+    bad = [value for value in values if not 1 <= value <= MAX_ID]
+    if bad:
+        _check_id(name, bad[0])
 
 
 def _check_norm(name: str, vec: tuple[float, ...], limit: float) -> None:
@@ -187,8 +194,7 @@ class FormationCommand:
         _check_norm("centre", self.centre, MAX_COORD)
         _check_norm("v_c", self.v_c, MAX_SPEED)
         _check_norm("a_c", self.a_c, MAX_ACCEL)
-        for member in self.members:
-            _check_id("members", member)
+        _check_ids("members", self.members)
         if len(set(self.members)) != len(self.members):
             raise ValueError("members: repeated vehicle id")
         if self.leader is not None:
@@ -271,8 +277,7 @@ class ActionRequest:
         _check_header(self)
         if self.action not in ACTIONS:
             raise ValueError(f"action: one of {', '.join(ACTIONS)}, got {self.action!r}")
-        for vid in self.vehicles:
-            _check_id("vehicles", vid)
+        _check_ids("vehicles", self.vehicles)
         if len(self.origin) > 100:
             raise ValueError("origin: longer than 100 characters")
 
@@ -298,16 +303,13 @@ MESSAGE_TYPES = (
     StatusEvent,
     ActionRequest,
 )
-_FIELD_NAMES = {kind.TYPE: tuple(f.name for f in fields(kind)) for kind in MESSAGE_TYPES}
 _KINDS: dict[str, type[Message]] = {kind.TYPE: kind for kind in MESSAGE_TYPES}
 
 
 def encode(message: Message) -> bytes:
-    """The wire form of a message."""
-    data: dict[str, Any] = {"_schema": SCHEMA_VERSION, "_type": message.TYPE}
-    for name in _FIELD_NAMES[message.TYPE]:
-        data[name] = getattr(message, name)
-    return bytes(msgpack.packb(data))
+    """The wire form of a message (its fields in declaration order: a message's __dict__
+    holds exactly its fields, whether made by its class or by `decode`)."""
+    return bytes(msgpack.packb({"_schema": SCHEMA_VERSION, "_type": message.TYPE, **vars(message)}))
 
 
 def _unpack(payload: bytes) -> dict[str, Any]:
@@ -319,15 +321,15 @@ def _unpack(payload: bytes) -> dict[str, Any]:
         raise BusDecodeError("not msgpack") from None
     if not isinstance(data, dict):
         raise BusDecodeError("not a map")
-    if data.get("_schema") != SCHEMA_VERSION:
+    version = data.get("_schema")
+    if type(version) is not int or version != SCHEMA_VERSION:  # true is not 1
         raise BusDecodeError("wrong version")
     return data
 
 
 def _build(data: dict[str, Any], kind: type[Any]) -> Any:
-    fields = {k: v for k, v in data.items() if not k.startswith("_")}
     try:
-        return build_record(kind, fields, strict=False)
+        return build_record(kind, data, strict=False)  # ignores the reserved keys too
     except RecordError as exc:
         raise BusDecodeError(f"{exc.key}: {exc.reason}") from None
 

@@ -13,9 +13,9 @@ What is kept from the base and what changes (mission frame, ENU metres):
 - the formation altitude: at least r_a' + 1 m above the altitude floor, the ceiling at
   least r_a' + 1 m above it, the geofence grown by the radius and the grid;
 - the starts: a square grid, `start_spacing` apart (default twice the envelope's
-  separation, 1 m without one), centred where the base's starts are, at the formation altitude with a
-  stagger of ±ALTITUDE_STAGGER m so that no two start level in a plane; a leader (leader
-  mode) keeps its index and is one of the grid's points.
+  separation, 1 m without one), centred where the base's starts are, at the formation
+  altitude with a stagger of ±ALTITUDE_STAGGER m so that no two start level in a plane; a
+  leader (leader mode) keeps its index and is one of the grid's points.
 
 Everything else (targets, obstacles, cameras, envelope speeds, metrics bands) is the
 base's. The result is a scenario file like any other: `swarm check` judges it.
