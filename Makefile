@@ -4,7 +4,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+CHROMIUM := /usr/bin/chromium
+
+.PHONY: demo test lint bench clean browser docs-screenshot
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -12,11 +14,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The web console's tests drive Debian's chromium headless (never a browser build of
+# Playwright's own): installed once, when missing; sudo only when not root.
+browser:
+	@test -x $(CHROMIUM) || { sudo=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
+	  $$sudo apt-get update -qq && \
+	  $$sudo apt-get install -y -qq --no-install-recommends chromium; }
+
 demo: $(STAMP)
 	$(BIN)/swarm up paper-2 --out runs/demo
 
 # pytest exits 5 when it collected no test: a failure here, never a pass.
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
@@ -26,7 +35,7 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check gcs vehicle_link estimator sim_vehicle tests bench docs
 	$(BIN)/mypy
 
-bench: $(STAMP)
+bench: $(STAMP) browser
 	$(BIN)/python bench/run.py
 	$(BIN)/python bench/bus_encoding.py
 	$(BIN)/python bench/agent_step.py
@@ -38,6 +47,12 @@ bench: $(STAMP)
 	$(BIN)/python -m bench.gcs_load
 	$(BIN)/python -m bench.latency
 	$(BIN)/python -m bench.startup
+	$(BIN)/python -m bench.web_console
+
+# The web console's picture in docs/, taken during a real flight by its browser test.
+docs-screenshot: $(STAMP) browser
+	WEB_CONSOLE_SCREENSHOT=docs/web-console.png $(BIN)/python -m pytest -q \
+	  tests/gcs/test_web_flight.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

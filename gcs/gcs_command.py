@@ -1,5 +1,6 @@
-"""`swarm gcs --mission S [--headless]`: the ground station on the bus, with the live
-terminal view (and its action keys) unless --headless, where it logs instead.
+"""`swarm gcs --mission S [--headless] [--web [HOST:]PORT]`: the ground station on the bus,
+with the live terminal view (and its action keys) unless --headless, where it logs instead;
+with --web, the live map page too, served by this process (gcs.web, loaded only then).
 
 The bus session opens first and the station (with its tracker: filterpy and scipy, about a
 second to import) is imported once it listens, so that a restarted ground station is back
@@ -16,7 +17,8 @@ from pathlib import Path
 from rich.console import Console
 from rich.logging import RichHandler
 
-from gcs.recording import BusRecorder, start_flight_folder
+from gcs.recording import TRUTH_LOG, BusRecorder, start_flight_folder
+from gcs.web.address import WebAddress, parse_web_address
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
@@ -50,6 +52,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FOLDER",
         help="write the flight folder here: the scenario and every bus message (bus.jsonl)",
     )
+    p.add_argument(
+        "--web",
+        metavar="[HOST:]PORT",
+        help="serve the live map page (view only: it cannot command the swarm) at "
+        "http://HOST:PORT/; HOST defaults to 127.0.0.1, this machine only. Another host "
+        "(0.0.0.0: every interface) shows the mission's positions to whoever can reach the "
+        "port, without login: give it only on a network you trust",
+    )
     add_bus_arguments(p)
     add_clock_arguments(p)
 
@@ -60,9 +70,12 @@ async def _main(
     bus_config: BusConfig,
     console: Console | None,
     recorder: BusRecorder | None = None,
+    web: WebAddress | None = None,
+    truth: Path | None = None,
 ) -> None:
-    """Run the station (rate: Hz), and the view when given a console, until SIGINT or
-    SIGTERM (or q in the view)."""
+    """Run the station (rate: Hz), the view when given a console and the web console at
+    `web` (the emulator's truth log read from `truth`, when it is written there), until
+    SIGINT or SIGTERM (or q in the view)."""
     stop = stop_event()
     async with Bus(bus_config) as bus:
         log.info("on the bus, listening on %s", ", ".join(bus_config.listen) or "no endpoint")
@@ -72,10 +85,25 @@ async def _main(
         from gcs.station import GroundStation, StationConfig
 
         station = GroundStation(StationConfig(scenario=scenario, rate=rate), bus)
-        async with asyncio.TaskGroup() as tasks:
-            tasks.create_task(station.run(stop))
-            if console is not None:
-                tasks.create_task(run_live_view(station, stop, console))
+        page, tail = None, None
+        if web is not None:
+            from gcs.web.server import StationSource, WebConsole  # aiohttp: with --web only
+            from gcs.web.truth import TruthTail
+
+            tail = None if truth is None else TruthTail(truth)
+            page = WebConsole(StationSource(station, tail), web)
+            url = await page.start()
+            print(f"swarm gcs: web console on {url} (view only)", file=sys.stderr, flush=True)
+        try:
+            async with asyncio.TaskGroup() as tasks:
+                tasks.create_task(station.run(stop))
+                if page is not None:
+                    tasks.create_task(page.run(stop))
+                if console is not None:
+                    tasks.create_task(run_live_view(station, stop, console))
+        finally:
+            if tail is not None:
+                tail.close()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         require_positive(args, "rate")  # as StationConfig does, before the bus opens
         use_clock(clock_of(args))
         bus_config = bus_config_of(args)
+        web = None if args.web is None else parse_web_address(args.web)
     except ValueError as exc:
         raise OptionError.of(exc) from None
     console = None if args.headless or not sys.stdout.isatty() else Console()
@@ -93,12 +122,13 @@ def run(args: argparse.Namespace) -> int:
             log.warning("stdout is not a terminal: running headless")
     else:  # warnings only, drawn by the view's console
         logging.basicConfig(level=logging.WARNING, handlers=[RichHandler(console=console)])
-    recorder = None
+    recorder, truth = None, None
     if args.record is not None:
         start_flight_folder(args.record, args.mission)
         recorder = BusRecorder(args.record, scenario.name)
+        truth = args.record / TRUTH_LOG  # where `swarm up` has the emulator write it
     try:
-        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder))
+        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder, web, truth))
     finally:
         if recorder is not None:
             recorder.close()

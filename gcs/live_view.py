@@ -31,6 +31,7 @@ from rich.table import Table
 from rich.text import Text
 
 from gcs.keeping_up import RATE_FLOOR
+from gcs.metrics import sphere_error
 from gcs.operator_actions import (
     ACTION_KEYS,
     QUIT,
@@ -75,12 +76,12 @@ def known_ids(snap: StationSnapshot) -> list[int]:
     return sorted({s.id for s in snap.states} | snap.present)
 
 
+ROLE_STYLES = {"leader": "bold cyan", "member": "green"}
+
+
 def _role(snap: StationSnapshot, vid: int) -> Text:
-    if vid == snap.leader:
-        return Text("leader", style="bold cyan")
-    if vid in snap.members:
-        return Text("member", style="green")
-    return Text("-" if vid in snap.present else "gone", style="dim")
+    role = snap.role(vid)
+    return Text(role, style=ROLE_STYLES.get(role, "dim"))
 
 
 def _status(status: str) -> Text:
@@ -92,8 +93,7 @@ def _vehicle_row(snap: StationSnapshot, vid: int, state: VehicleState | None) ->
     if state is None:
         return [Text(str(vid)), _role(snap, vid), *[_dash()] * 7, Text("no state", "dim")]
     age = snap.t - state.t
-    rel = np.asarray(state.p) - np.asarray(snap.centre)
-    form = abs(float(np.linalg.norm(rel)) - snap.r_a)
+    form = float(sphere_error(np.asarray(state.p), np.asarray(snap.centre), snap.r_a))
     battery = f"{100 * state.battery:.0f} %" if state.battery is not None else None
     return [
         Text(str(vid)),

@@ -60,17 +60,23 @@ class ErrorTraces:
     ratio: Array | None
 
 
+def sphere_error(p: Array, p_c: Array, r_a: float) -> Array:
+    """| |p_n - p_c| - r_a | (m): how far each drone at p (..., 3) is off the sphere of
+    radius r_a (m) around the centre p_c (broadcast against p)."""
+    return np.asarray(np.abs(np.linalg.norm(np.asarray(p) - np.asarray(p_c), axis=-1) - r_a))
+
+
 def error_traces(traj: Trajectory) -> ErrorTraces:
     """The traces of a trajectory; NaN at the samples where an input they need is NaN."""
     rel = traj.p_c[:, :2] - traj.p_t[:, :2]
     orbit = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - traj.r_d)
     members = traj.p[:, traj.sphere, :]
-    dist = np.linalg.norm(members - traj.p_c[:, None, :], axis=-1)
     ratio = thomson_ratio(members, traj.p_c) if members.shape[1] > 0 else None
     if ratio is not None:
         known = np.isfinite(members).all(axis=(1, 2)) & np.isfinite(traj.p_c).all(axis=1)
         ratio = np.where(known, ratio, np.nan)
-    return ErrorTraces(orbit=orbit, sphere=np.abs(dist - traj.r_a), ratio=ratio)
+    sphere = sphere_error(members, traj.p_c[:, None, :], traj.r_a)
+    return ErrorTraces(orbit=orbit, sphere=sphere, ratio=ratio)
 
 
 def traces_known(traces: ErrorTraces) -> bool:

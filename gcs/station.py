@@ -102,6 +102,15 @@ class StationSnapshot:
     events: tuple[StatusEvent, ...]
     alarms: tuple[Alarm, ...] = ()
 
+    def role(self, vid: int) -> str:
+        """Vehicle vid's part: "leader", "member", "-" (present, not in the formation) or
+        "gone"."""
+        if vid == self.leader:
+            return "leader"
+        if vid in self.members:
+            return "member"
+        return "-" if vid in self.present else "gone"
+
 
 def tracker_config(scenario: Scenario) -> TrackerConfig:
     """The target tracker's settings for a mission (its [tracking] table)."""
@@ -153,7 +162,7 @@ class GroundStation:
         s = config.scenario
         self.leader = s.formation.leader + 1 if s.formation.mode == "leader" else None
         self._obstacles = tuple((*o.centre, *o.half_extents) for o in s.obstacles)
-        self.alarm_log = AlarmLog(s.alarms)
+        self.alarm_log = AlarmLog(s.alarms, s.formation.setpoint_rate)
 
     # --- bus inputs ------------------------------------------------------------------------
     def _on_state(self, _key: str, state: VehicleState) -> None:

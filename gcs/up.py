@@ -2,7 +2,8 @@
 
 Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
 
-    gcs       `swarm gcs --headless`, the bus hub (it listens), recording bus.jsonl
+    gcs       `swarm gcs --headless`, the bus hub (it listens), recording bus.jsonl (and
+              serving the web console with `web`)
     emulator  `swarm emulate` (the scenario's vehicles, ground truth to truth.jsonl; the
               target waits at its start until SIGUSR1, sent when the formation starts)
     agents    `swarm agent --all`, MAVLink tlogs to tlogs/
@@ -62,6 +63,7 @@ from gcs.recording import (
     TRUTH_LOG,
     start_flight_folder,
 )
+from gcs.web.address import parse_web_address
 from sim_vehicle.sitl import SITL_MISSION, free_offset
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -101,7 +103,8 @@ SPEEDUP_VEHICLES = ("emulator", "ardupilot-sitl")
 class UpOptions:
     """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
     take off and join the formation; keys: the fleet's keys folder (None: no security);
-    vehicles: one of VEHICLES (on SITL, `flavour` is the SITL's autopilot)."""
+    vehicles: one of VEHICLES (on SITL, `flavour` is the SITL's autopilot); web: the gcs's
+    `--web [HOST:]PORT` (None: no page)."""
 
     @property
     def join_within(self) -> float:
@@ -124,8 +127,11 @@ class UpOptions:
     keys: Path | None = None
     vehicles: str = "emulator"
     speedup: float = 1.0
+    web: str | None = None
 
     def __post_init__(self) -> None:
+        if self.web is not None and parse_web_address(self.web).port == 0:
+            raise ValueError("web: give a port (0 would pick one nobody is told)")
         if self.duration is not None and not self.duration > 0:
             raise ValueError(f"duration: must be > 0 s, got {self.duration}")
         require_nonnegative(self, "seed")
@@ -201,6 +207,7 @@ def child_commands(
                 "--truth-log", str(folder / TRUTH_LOG), "--targets-wait-signal",
             ],
         }  # fmt: skip
+    web = [] if options.web is None else ["--web", options.web]
     timing: list[str] = []
     if options.speedup != 1.0:  # one clock for every process (vehicle_link.clock)
         timing = ["--speedup", repr(options.speedup), "--clock-epoch", repr(clock().epoch)]
@@ -209,7 +216,7 @@ def child_commands(
     return {
         "gcs": [
             "gcs", "--mission", mission, "--headless",
-            "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys, *timing,
+            "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys, *web, *timing,
         ],
         **vehicles,
         "agents": [
@@ -373,6 +380,10 @@ async def fly(options: UpOptions, folder: Path) -> float:
             followers = [asyncio.ensure_future(follow()), asyncio.ensure_future(watch_truth())]
             try:
                 _say(f"flight folder {folder}; waiting for the formation to form")
+                if options.web is not None:  # said once it answers
+                    address = parse_web_address(options.web)
+                    await _wait_listening(f"tcp/{address.host}:{address.port}", supervisor)
+                    _say(f"web console on http://{address.host}:{address.port}/ (view only)")
                 await supervisor.wait_or_fail(
                     formed, options.join_within, "the vehicles did not all join the formation"
                 )

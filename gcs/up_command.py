@@ -62,6 +62,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "with access control, every vehicle link signed with its vehicle's key",
     )
 
+    p.add_argument(
+        "--web",
+        metavar="[HOST:]PORT",
+        help="the ground station serves the live map page there (view only; HOST defaults "
+        "to 127.0.0.1, this machine only: see `swarm gcs --help`)",
+    )
+
 
 def run(args: argparse.Namespace) -> int:
     from gcs.up import UpOptions, up  # the whole system: imported to fly, not to parse
@@ -78,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
             keys=args.keys,
             vehicles=args.vehicles,
             speedup=args.speedup,
+            web=args.web,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

@@ -86,13 +86,18 @@ def _check(argv: list[str], timeout: float, cwd: Path | None = None) -> str:
 
 
 def _source_files() -> set[str]:
-    """The package files of the tree, as paths in a wheel: every module and scenario file."""
+    """The package files of the tree, as paths in a wheel: every module, scenario file and
+    file of the web console's page."""
     out = set()
     for package in PACKAGES:
         for path in (ROOT / package).rglob("*"):
             if "__pycache__" in path.parts or not path.is_file():
                 continue
-            if path.suffix == ".py" or path.match("mission/scenarios/*.toml"):
+            if (
+                path.suffix == ".py"
+                or path.match("mission/scenarios/*.toml")
+                or path.match("web/static/*")
+            ):
                 out.add(path.relative_to(ROOT).as_posix())
     return out
 

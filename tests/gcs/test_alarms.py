@@ -13,6 +13,7 @@ from rich.console import Console
 from gcs.alarms import AlarmLog, alarms_in
 from gcs.live_view import render
 from gcs.operator_actions import KeyPrompt
+from gcs.station import StationSnapshot
 from tests.gcs.test_live_view import T, _snapshot, _state
 from vehicle_link.bus.schema import StatusEvent
 from vehicle_link.mission.schema import AlarmConfig
@@ -45,7 +46,7 @@ def test_each_condition_raises_its_alarm() -> None:
     assert alarms == {
         "battery/1": "vehicle 1 battery 18%, under 25%",
         "link/2": "vehicle 2 silent for 3.5 s (staging)",
-        "link/4": "vehicle 4's agent lost its autopilot link",
+        "autopilot/4": "vehicle 4's agent lost its autopilot link",
         "held/5": "vehicle 5 held in place (OFFBOARD)",
         "failsafe/6": "vehicle 6 flown by its autopilot or a pilot in AUTO.RTL",
         "failsafe/7": "vehicle 7 disarmed by its autopilot",
@@ -59,28 +60,45 @@ def test_the_rate_is_judged_once_its_window_is_full() -> None:
     assert _keys(command_rate=2.0, commands_sent=30) == ["rate"]
 
 
+def _at(k: int, **kw: object) -> StationSnapshot:
+    """The snapshot k half-seconds after T, vehicle 1's state 0.1 s old."""
+    state = _state(1, (12.5, 0.0, 10.0), 0.1 - 0.5 * k, **kw)
+    return _snapshot(t=T + 0.5 * k, states=(state,))
+
+
 def test_the_log_raises_and_clears_each_alarm_once(caplog: pytest.LogCaptureFixture) -> None:
-    log = AlarmLog(CONFIG)
-    calm = _snapshot()
-    low = _snapshot(states=(_state(1, (12.5, 0.0, 10.0), 0.2, battery=0.1),))
-    late = _snapshot(states=(_state(1, (12.5, 0.0, 10.0), 0.2, battery=0.1, missed=12),))
+    """Over snapshots every 0.5 s: the battery alarm while the charge is low; the agent's
+    missed deadlines judged over BEHIND_WINDOW s at 50 Hz (a few late steps are not yet an
+    alarm, over MISSED_LIMIT of them are, until the window has passed them)."""
+    log = AlarmLog(CONFIG, 50.0)
+    missed = [0] * 6 + [3] * 6 + [40] * 16  # 3 late steps in 5 s: 1.2 %; then 37 more: 16 %
+    keys = []
     with caplog.at_level(logging.INFO, logger="gcs.alarms"):
-        assert log.update(calm) == ()
-        assert [a.key for a in log.update(low)] == ["battery/1"]
-        assert [a.key for a in log.update(late)] == ["battery/1", "behind/1"]
-        assert log.active["behind/1"].text == (
-            "vehicle 1's agent missed 12 control deadlines (it fell behind)"
-        )
-        assert [a.key for a in log.update(late)] == ["battery/1"]  # no more missed since
-        assert log.update(calm) == ()
+        for k, count in enumerate(missed):
+            battery = 0.1 if 4 <= k < 8 else 0.8
+            keys.append([a.key for a in log.update(_at(k, battery=battery, missed=count))])
+    assert keys[:4] == [[]] * 4 and keys[4:8] == [["battery/1"]] * 4
+    assert keys[8:12] == [[]] * 4  # the 3 missed steps are under MISSED_LIMIT
+    assert keys[12:22] == [["behind/1"]] * 10 and keys[22:] == [[]] * 6
     lines = [r.getMessage() for r in caplog.records]
     assert lines == [
         "alarm: vehicle 1 battery 10%, under 25%",
-        "alarm: vehicle 1's agent missed 12 control deadlines (it fell behind)",
-        "alarm cleared: vehicle 1's agent missed 12 control deadlines (it fell behind)",
         "alarm cleared: vehicle 1 battery 10%, under 25%",
+        "alarm: vehicle 1's agent missed 16% of its control deadlines over 5 s "
+        "(its process did not run in time)",
+        "alarm cleared: vehicle 1's agent missed 15% of its control deadlines over 5 s "
+        "(its process did not run in time)",
     ]
     assert log.raised == 2
+
+
+def test_a_newer_status_event_is_the_vehicle_s_status() -> None:
+    """An agent that lost its autopilot says so in a status event, after its last state."""
+    lost = StatusEvent(id=1, t=T - 0.1, seq=9, status="link-lost", detail="no heartbeat")
+    old = StatusEvent(id=1, t=T - 5, seq=2, status="link-lost", detail="no heartbeat")
+    states = (_state(1, (12.5, 0.0, 10.0), 1.0),)
+    assert _keys(states=states, events=(lost,)) == ["autopilot/1"]
+    assert _keys(states=states, events=(old,)) == []  # the state is newer
 
 
 @pytest.mark.parametrize("width", [80, 160])
