@@ -5,8 +5,6 @@ stiffness, fit their altitude band and fence, pass the preflight, and fly a form
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +12,7 @@ import pytest
 
 from gcs.metrics import pairwise_min_distance
 from gcs.simulate import SimOptions, simulate
+from tests.test_cli import _swarm
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mission.generate import grid_starts, scaled_scenario, sphere_radius
 from vehicle_link.mission.loader import builtin_names, load_scenario
@@ -67,24 +66,14 @@ def test_a_scaled_swarm_flies_its_formation(tmp_path: Path) -> None:
     np.testing.assert_allclose(radius, scaled.laws.r_a, atol=0.2)
 
 
-def _swarm(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-        cwd=cwd,
-    )
-
-
 def test_swarm_scale_writes_a_mission_that_swarm_check_accepts(tmp_path: Path) -> None:
-    done = _swarm("scale", "paper-2", "--count", "30", "--out", str(tmp_path), cwd=tmp_path)
+    out = ("--out", str(tmp_path))
+    done = _swarm("scale", "paper-2", "--count", "30", *out)
     assert done.returncode == 0, done.stderr
     assert "paper-2-30.toml: 0 errors" in done.stdout
-    checked = _swarm("check", str(tmp_path / "paper-2-30.toml"), cwd=tmp_path)
+    checked = _swarm("check", str(tmp_path / "paper-2-30.toml"))
     assert checked.returncode == 0, checked.stdout
-    bad = _swarm("scale", "paper-2", "--count", "1", cwd=tmp_path)
+    bad = _swarm("scale", "paper-2", "--count", "1", *out)
     assert bad.returncode == 2 and bad.stderr.startswith("swarm: error: --count: "), bad.stderr
-    tight = _swarm("scale", "paper-2", "--count", "10", "--spacing", "0.3", cwd=tmp_path)
+    tight = _swarm("scale", "paper-2", "--count", "10", "--spacing", "0.3", *out)
     assert tight.returncode == 1 and "ERROR laws.r_a" in tight.stdout, tight.stdout
