@@ -41,6 +41,7 @@ import json
 import math
 import signal
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,6 +82,7 @@ from vehicle_link.fleet_secrets import GCS, fleet_keys, vehicle_identity
 from vehicle_link.laws.checks import require_nonnegative
 from vehicle_link.layouts import LAYOUTS, SITL_AUTOPILOT, VEHICLES
 from vehicle_link.loopback import free_port, free_port_block
+from vehicle_link.mission.generate import scaled_scenario
 from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
@@ -104,7 +106,8 @@ class UpOptions:
     """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
     take off and join the formation; keys: the fleet's keys folder (None: no security);
     vehicles: one of VEHICLES (on SITL, `flavour` is the SITL's autopilot); web: the gcs's
-    `--web [HOST:]PORT` (None: no page)."""
+    `--web [HOST:]PORT` (None: no page); count: fly the scenario scaled to this many
+    vehicles (`vehicle_link.mission.generate`; None: as it is)."""
 
     @property
     def join_within(self) -> float:
@@ -128,8 +131,11 @@ class UpOptions:
     vehicles: str = "emulator"
     speedup: float = 1.0
     web: str | None = None
+    count: int | None = None
 
     def __post_init__(self) -> None:
+        if self.count is not None and self.count < 2:
+            raise ValueError(f"count: a swarm needs at least 2 vehicles, got {self.count}")
         if self.web is not None and parse_web_address(self.web).port == 0:
             raise ValueError("web: give a port (0 would pick one nobody is told)")
         if self.duration is not None and not self.duration > 0:
@@ -406,14 +412,19 @@ def _say(text: str) -> None:
 
 
 def flight_folder(options: UpOptions) -> Path:
-    """A new folder OUT/SCENARIO-YYYYmmdd-HHMMSS (with the scenario file in it)."""
-    name = load_scenario(options.scenario).name
-    folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    suffix = 1
-    while folder.exists():
-        suffix += 1
-        folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{suffix}"
-    start_flight_folder(folder, options.scenario)
+    """A new folder OUT/SCENARIO-YYYYmmdd-HHMMSS (with the scenario file in it: with
+    `count`, the scenario scaled to that many vehicles, `scaled_scenario`)."""
+    with tempfile.TemporaryDirectory() as scratch:
+        source: str | Path = options.scenario
+        if options.count is not None:
+            source, _ = scaled_scenario(options.scenario, options.count, Path(scratch))
+        name = load_scenario(source).name
+        folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        suffix = 1
+        while folder.exists():
+            suffix += 1
+            folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{suffix}"
+        start_flight_folder(folder, source)
     if options.vehicles in SITL_MISSION:
         copy = folder / SCENARIO_FILE
         text = copy.read_text(encoding="utf-8")

@@ -63,6 +63,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
     p.add_argument(
+        "--count",
+        type=int,
+        metavar="N",
+        help="fly the scenario scaled to N vehicles (as `swarm scale SCENARIO --count N` "
+        "writes it; the flight folder keeps that mission)",
+    )
+    p.add_argument(
         "--web",
         metavar="[HOST:]PORT",
         help="the ground station serves the live map page there (view only; HOST defaults "
@@ -86,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
             vehicles=args.vehicles,
             speedup=args.speedup,
             web=args.web,
+            count=args.count,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

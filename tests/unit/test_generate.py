@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from gcs.metrics import pairwise_min_distance
+from gcs.recording import SCENARIO_FILE
 from gcs.simulate import SimOptions, simulate
+from gcs.up import UpOptions, flight_folder
 from tests.test_cli import _swarm
 from vehicle_link.laws.formation import thomson_ratio
 from vehicle_link.mission.generate import grid_starts, scaled_scenario, sphere_radius
@@ -77,3 +79,14 @@ def test_swarm_scale_writes_a_mission_that_swarm_check_accepts(tmp_path: Path) -
     assert bad.returncode == 2 and bad.stderr.startswith("swarm: error: --count: "), bad.stderr
     tight = _swarm("scale", "paper-2", "--count", "10", "--spacing", "0.3", *out)
     assert tight.returncode == 1 and "ERROR laws.r_a" in tight.stdout, tight.stdout
+
+
+def test_swarm_up_count_flies_the_scaled_mission(tmp_path: Path) -> None:
+    """`swarm up SCENARIO --count N`: the flight folder holds the scenario scaled to N (what
+    every process of the flight reads); a count under 2 is refused as an option."""
+    folder = flight_folder(UpOptions(scenario="paper-1", out=tmp_path, count=7))
+    assert folder.name.startswith("paper-1-7-")
+    mission = load_scenario(folder / SCENARIO_FILE)
+    assert mission == scaled_scenario("paper-1", 7, tmp_path)[1]
+    with pytest.raises(ValueError, match=r"^count: a swarm needs at least 2 vehicles"):
+        UpOptions(scenario="paper-1", count=1)
