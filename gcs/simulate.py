@@ -56,7 +56,8 @@ def _enveloped(
     return rows
 
 
-def _clip_bits(clipped: np.ndarray) -> np.ndarray:
+def _clip_bits(clipped: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """The envelope flags (..., len(Clip)) as bits, bit i = Clip(i)."""
     weights = 1 << np.arange(len(Clip))
     return np.asarray(clipped.astype(np.int64) @ weights)
 
@@ -84,6 +85,7 @@ def simulate(
     a = np.zeros_like(p)
     rng = np.random.default_rng(options.seed)
     gust = np.zeros_like(p)
+    windy = scenario.vehicle.wind_sigma > 0.0  # calm: no gusts to draw or add
     p_c = np.array(scenario.formation.centre_start, dtype=float)
     turn = np.zeros((scenario.n_vehicles, len(laws.obstacles)), dtype=np.int8)
     anchor = scenario.vehicle.anchor
@@ -93,7 +95,7 @@ def simulate(
     rec_t = np.empty(n_updates + 1)
     rec_p, rec_v, rec_cmd = (np.empty((n_updates + 1, n, 3)) for _ in range(3))
     rec_pc, rec_pt, rec_vt = (np.empty((n_updates + 1, 3)) for _ in range(3))
-    rec_clips = np.zeros((n_updates + 1, n), dtype=np.int64)
+    rec_clipped = np.zeros((n_updates + 1, n, len(Clip)), dtype=bool)
 
     for k in range(n_updates + 1):
         t = k * control_period
@@ -123,13 +125,22 @@ def simulate(
 
         rec_t[k], rec_pc[k], rec_pt[k], rec_vt[k] = t, p_c, p_t, v_t
         rec_p[k], rec_v[k], rec_cmd[k] = p, v, command.v
-        rec_clips[k] = _clip_bits(command.clipped)
+        rec_clipped[k] = command.clipped
         if k == n_updates:
             break
         for _ in range(substeps):
-            gust = gust_step(gust, scenario.vehicle, dt, rng)
+            if windy:
+                gust = gust_step(gust, scenario.vehicle, dt, rng)
             p, v, a = vehicle_step(
-                p, v, a, answered.v, scenario.vehicle, dt, scenario.terrain_height, answered.a, gust
+                p,
+                v,
+                a,
+                answered.v,
+                scenario.vehicle,
+                dt,
+                scenario.terrain_height,
+                answered.a,
+                gust if windy else None,
             )
         if leader is None:
             p_c = centre.p_next
@@ -146,7 +157,7 @@ def simulate(
         p_t=rec_pt,
         v_t=rec_vt,
         sphere=sphere,
-        clips=rec_clips,
+        clips=_clip_bits(rec_clipped),
         obstacle_centres=obstacles.centres,
         obstacle_half_extents=obstacles.half_extents,
         r_a=scenario.laws.r_a,

@@ -39,10 +39,10 @@ class DelayLine(Generic[T]):
 def _limit_horizontal(x: Array, limit: float | Array) -> None:
     """Scale rows of x (N, 3) in place so that |(x, y)| <= limit (a number, or one per row)."""
     norm = np.hypot(x[:, 0], x[:, 1])
-    limits = np.broadcast_to(limit, norm.shape)
-    over = norm > limits
+    over = norm > limit
     if over.any():
-        x[over, :2] *= (limits[over] / norm[over])[:, None]
+        allowed = limit[over] if isinstance(limit, np.ndarray) else limit
+        x[over, :2] *= (allowed / norm[over])[:, None]
 
 
 def _limit(x: Array, horizontal: float | Array, vertical: float | Array) -> None:

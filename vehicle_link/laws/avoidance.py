@@ -131,17 +131,23 @@ def tangent_points(P: Array, ab: Array) -> tuple[Array, Array]:
     Returns (T_ccw, T_cw), each (..., 2), relative to the centre; T_ccw takes +arccos.
     Degenerate input: for R <= 1 (on or inside) both are the boundary point at t = φ.
     """
+    ab, phi, alpha = _tangent_angles(P, ab)
+    return _ellipse_point(ab, phi + alpha), _ellipse_point(ab, phi - alpha)
+
+
+def _tangent_angles(P: Array, ab: Array) -> tuple[Array, Array, Array]:
+    """The semi-axes broadcast to P (..., 2), and the angles φ = atan2(P_y/b, P_x/a) and
+    arccos(1/R) (0 for R <= 1) of `tangent_points`."""
     P = np.asarray(P, dtype=float)
     ab = np.broadcast_to(np.asarray(ab, dtype=float), P.shape)
     q = P / ab
     R = np.hypot(q[..., 0], q[..., 1])
-    phi = np.arctan2(q[..., 1], q[..., 0])
-    alpha = np.arccos(1.0 / np.maximum(R, 1.0))
+    return ab, np.arctan2(q[..., 1], q[..., 0]), np.arccos(1.0 / np.maximum(R, 1.0))
 
-    def point(t: Array) -> Array:
-        return np.stack([ab[..., 0] * np.cos(t), ab[..., 1] * np.sin(t)], axis=-1)
 
-    return point(phi + alpha), point(phi - alpha)
+def _ellipse_point(ab: Array, t: Array) -> Array:
+    """(a cos t, b sin t): the ellipse's point at parameter t, (..., 2)."""
+    return np.stack([ab[..., 0] * np.cos(t), ab[..., 1] * np.sin(t)], axis=-1)
 
 
 def turn_direction(P: Array, v: Array) -> NDArray[np.int8]:
@@ -174,16 +180,22 @@ def tangent_direction(P: Array, ab: Array, turn: NDArray[np.int8]) -> Array:
 
     Where the drone is on the ellipse (the tangent point coincides with it), the ellipse's
     own tangent (−a sin φ, b cos φ)·turn is returned."""
-    t_ccw, t_cw = tangent_points(P, ab)
-    target = np.where((turn > 0)[..., None], t_ccw, t_cw)
-    d = target - P
+    ab, phi, alpha = _tangent_angles(P, ab)
+    d = _ellipse_point(ab, phi + np.where(turn > 0, alpha, -alpha)) - P  # to T_ccw or T_cw
     norm = np.hypot(d[..., 0], d[..., 1])
-    q = P / ab
-    phi = np.arctan2(q[..., 1], q[..., 0])
     tangent = np.stack([-ab[..., 0] * np.sin(phi), ab[..., 1] * np.cos(phi)], -1)
     along = turn[..., None] * tangent / np.hypot(tangent[..., 0], tangent[..., 1])[..., None]
     safe = np.where(norm > _TANGENT_EPS, norm, 1.0)[..., None]
     return np.asarray(np.where((norm > _TANGENT_EPS)[..., None], d / safe, along), dtype=float)
+
+
+def _out_of_reach(R: Array, ab: Array, v: Array, lookahead: float) -> BoolArray:
+    """(N, K): where a drone at scaled radius R (N, K) outside each ellipse of semi-axes
+    ab (1, K, 2) m is farther from it than its horizontal velocity v (N, 3) m/s carries it
+    within lookahead s, (R - 1)·min(a, b) (a lower bound of the distance) by a margin: it
+    cannot be active for that obstacle."""
+    reach = np.hypot(v[:, 0], v[:, 1]) * (lookahead * (1.0 + 1e-6))
+    return np.asarray((R - 1.0) * ab.min(axis=-1) > reach[:, None] + 1e-9)
 
 
 def avoidance_velocity(
@@ -212,9 +224,11 @@ def avoidance_velocity(
         return v, np.zeros((n, 0), dtype=np.int8)
     ab = obstacle_ellipse(obstacles.half_extents, params.margin)[None, :, :]  # (1, K, 2)
     P = obstacle_offsets(p, obstacles)  # (N, K, 2)
-    u = np.broadcast_to(v[:, None, :2], P.shape)
-    band = in_band(p, obstacles, params.margin)
     R = ellipse_radius(P, ab)
+    if not turn_prev.any() and _out_of_reach(R, ab, v, params.lookahead).all():
+        return v, np.zeros(turn_prev.shape, dtype=np.int8)
+    u = v[:, None, :2]  # (N, 1, 2): broadcasts against the K obstacles
+    band = in_band(p, obstacles, params.margin)
     tau = time_to_contact(P, u, ab)
     crossing = band & (R > 1.0) & np.isfinite(tau)
     active = crossing & ((tau <= params.lookahead) | (turn_prev != 0))
@@ -231,7 +245,7 @@ def avoidance_velocity(
     rows = np.arange(n)
     chosen_active = active[rows, choice]
     chosen_inside = inside[rows, choice]
-    Pc, abc = P[rows, choice], np.broadcast_to(ab, P.shape)[rows, choice]
+    Pc, abc = P[rows, choice], ab[0, choice]
     speed = np.hypot(v[:, 0], v[:, 1])
 
     tangent = tangent_direction(Pc, abc, np.where(turn[rows, choice] != 0, turn[rows, choice], 1))
@@ -240,7 +254,7 @@ def avoidance_velocity(
     flat = grad_norm < 1e-300  # at the very centre: leave east
     normal = np.where(flat[:, None], [1.0, 0.0], grad / np.where(flat, 1.0, grad_norm)[:, None])
 
-    tilt = np.clip((1.0 + params.guard - R[rows, choice]) / params.guard, 0.0, 1.0)
+    tilt = np.minimum(np.maximum((1.0 + params.guard - R[rows, choice]) / params.guard, 0.0), 1.0)
     tilted = tangent + tilt[:, None] * normal
     tilted /= np.hypot(tilted[:, 0], tilted[:, 1])[:, None]
     v[:, :2] = np.where(chosen_active[:, None], tilted * speed[:, None], v[:, :2])

@@ -27,6 +27,7 @@ from vehicle_link.laws.formation import (
     scale_radial,
     sphere_attraction,
 )
+from vehicle_link.laws.neighbours import NeighbourSearch
 
 Array = NDArray[np.float64]
 
@@ -57,21 +58,27 @@ class Command:
 
 
 def formation_velocity(
-    p: Array, p_c: Array, v_c: Array, sphere: NDArray[np.bool_], gains: FormationGains
+    p: Array,
+    p_c: Array,
+    v_c: Array,
+    sphere: NDArray[np.bool_],
+    gains: FormationGains,
+    neighbours: NeighbourSearch | None = None,
 ) -> Array:
     """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others; the
     radial part of F_s + F_r scaled by gains.radial_scale (`scale_radial`).
 
     p: (N, 3) positions; p_c, v_c: (3,) centre position and velocity; sphere: (N,) mask of
     the drones that form the sphere (a leader flying the centre command is not one). Every
-    drone repels the members, so a leader still keeps them clear.
+    drone repels the members, so a leader still keeps them clear. neighbours: a search over
+    p the repulsion cut-off shares (`NeighbourSearch`).
     """
     p = np.asarray(p, dtype=float)
     force = sphere_attraction(p, p_c, gains.r_a, gains.k_s)
     if gains.r_cut is None:
         force += coulomb_repulsion(p, gains.k_r)
     else:
-        force += coulomb_repulsion_cutoff(p, gains.k_r, gains.r_cut)
+        force += coulomb_repulsion_cutoff(p, gains.k_r, gains.r_cut, neighbours)
     force = scale_radial(force, p, p_c, gains.radial_scale)
     return _centre_plus_correction(force, v_c, sphere, gains)
 
@@ -90,8 +97,10 @@ def formation_velocity_row(
 def _centre_plus_correction(
     force: Array, v_c: Array, sphere: NDArray[np.bool_], gains: FormationGains
 ) -> Array:
-    correction = saturate(force, gains.saturation) * sphere[:, None]
-    return np.asarray(np.asarray(v_c, dtype=float)[None, :] + correction, dtype=float)
+    correction = saturate(force, gains.saturation)
+    correction *= sphere[:, None]
+    correction += np.asarray(v_c, dtype=float)
+    return correction
 
 
 def velocity_command(
@@ -112,9 +121,11 @@ def velocity_command(
     envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
     changed (for the others the formation's motion is not what they fly)."""
     p = np.asarray(p, dtype=float)
-    v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains)
+    neighbours = NeighbourSearch(p)  # one k-d tree for the repulsion cut-off and separation
+    v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains, neighbours)
     v_avoid, turn = avoidance_velocity(p, v_form, laws.obstacles, laws.avoidance, turn_prev)
-    return _command(v_form, v_avoid, turn, apply_envelope(p, v_avoid, laws.envelope, u), laws, a_c)
+    safe = apply_envelope(p, v_avoid, laws.envelope, u, neighbours)
+    return _command(v_form, v_avoid, turn, safe, laws, a_c)
 
 
 def velocity_command_row(
@@ -148,8 +159,8 @@ def _command(
 ) -> Command:
     """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
     a = np.zeros_like(safe.v)
-    steered = np.any(safe.clipped, axis=1) | np.any(v_avoid != v_form, axis=1)
-    if a_c is not None and np.all(np.isfinite(a_c)):
+    steered = safe.clipped.any(axis=1) | (v_avoid != v_form).any(axis=1)
+    if a_c is not None and np.isfinite(a_c).all():
         a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)
         a[steered] = 0.0
     return Command(safe.v, a, turn, safe.clipped, v_form, steered)

@@ -24,14 +24,16 @@ harder limits allow.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vehicle_link.laws.checks import require_finite, require_nonnegative, require_positive
-from vehicle_link.laws.neighbours import close_pairs
+from vehicle_link.laws.neighbours import DENSE_LIMIT, NeighbourSearch, ordered_pairs
 
 #: Rounds of cyclic projection before two fences at once fall back to bisection.
 _PROJECTION_ROUNDS = 4
@@ -132,7 +134,7 @@ class EnvelopeResult:
     clipped: NDArray[np.bool_]
 
 
-def closing_limit(r: Array, min_sep: float, horizon: float) -> Array:
+def closing_limit(r: Array | float, min_sep: float, horizon: float) -> Array:
     """c (m/s): the largest speed at which one drone may close on neighbours at distances
     r (m), relative to the pair's mean velocity: half the gap above the minimum separation
     min_sep (m) over horizon (s)."""
@@ -141,32 +143,76 @@ def closing_limit(r: Array, min_sep: float, horizon: float) -> Array:
 
 
 def _pair_bounds(
-    p: Array, u: Array, v: Array, n: NDArray[np.intp], m: NDArray[np.intp], env: Envelope
-) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """For the ordered pairs (n_k, m_k) (drone n_k with setpoint v[n_k], neighbour m_k;
-    indices into p, u and v, u the current velocities): unit vectors e (K, 3) from n_k
-    towards m_k (exactly coincident drones are split along ∓x by index order), the bounds
-    b (K,) on v_n·e (closing limit plus the pair's mean velocity along e), and which bounds
-    can bind (b < |v_n| + |w|)."""
-    d = p[m] - p[n]
+    p: Array,
+    u: Array | None,
+    v: Array,
+    speed: Array,
+    i: NDArray[np.intp],
+    j: NDArray[np.intp],
+    env: Envelope,
+    mutual: bool,
+) -> tuple[Array, Array, Array, Array]:
+    """For the pairs (i_k, j_k) (setpoints v of norms speed; u the current velocities,
+    None: at rest): unit vectors e (K, 3) from i_k towards j_k (exactly coincident drones
+    are split along ∓x by index order); and, for drone i_k bounded by neighbour j_k, then
+    (mutual) for j_k bounded by i_k along -e, concatenated: the bounds b on v_n·e (closing
+    limit plus the pair's mean velocity w along e), v_n·e itself, and |v_n| + |w|, which a
+    bound must be below to bind."""
+    d = p[j] - p[i]
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
-    split = np.column_stack([np.where(n < m, 1.0, -1.0), np.zeros((len(m), 2))])
-    e = np.where((r > 0)[:, None], d / np.where(r > 0, r, 1.0)[:, None], split)
-    w = 0.5 * (u[n] + u[m])
-    b = closing_limit(r, env.min_separation, env.horizon) + np.einsum("ij,ij->i", w, e)
-    reach = np.sqrt(np.einsum("ij,ij->i", v[n], v[n])) + np.sqrt(np.einsum("ij,ij->i", w, w))
-    return e, b, b < reach
+    coincident = r == 0.0
+    if coincident.any():
+        d[coincident] = 0.0
+        d[coincident, 0] = np.where(i[coincident] < j[coincident], 1.0, -1.0)
+    e = d / np.where(coincident, 1.0, r)[:, None]
+    b = b_back = closing_limit(r, env.min_separation, env.horizon)
+    reach, reach_back = speed[i], speed[j]
+    if u is not None:
+        w = 0.5 * (u[i] + u[j])
+        along_w = np.einsum("ij,ij->i", w, e)
+        b, b_back = b + along_w, b - along_w
+        w_speed = np.sqrt(np.einsum("ij,ij->i", w, w))
+        reach, reach_back = reach + w_speed, reach_back + w_speed
+    along = np.einsum("ij,ij->i", e, v[i])
+    if not mutual:
+        return e, b, along, reach
+    back = -np.einsum("ij,ij->i", e, v[j])
+    return (
+        e,
+        np.concatenate([b, b_back]),
+        np.concatenate([along, back]),
+        np.concatenate([reach, reach_back]),
+    )
 
 
 #: The faces an active-set step may land on: subsets of (the up to three active bounds,
-#: slots 0-2, and the most violated one, slot 3) that contain the most violated one.
+#: slots 0-2, and the most violated one, slot 3) that contain the most violated one, by
+#: size; a step takes the nearest, the first of equals in this order.
 _FACES = ((3,), (0, 3), (1, 3), (2, 3), (0, 1, 3), (0, 2, 3), (1, 2, 3))
+
+
+@lru_cache(maxsize=16)
+def _faces_of(present: tuple[bool, ...]) -> tuple[tuple[NDArray[np.intp], ...], NDArray[np.intp]]:
+    """The faces whose slots some row fills (present: per slot), grouped by size as (G, size)
+    slot arrays, and all of them as a (faces, 3) table padded with -1."""
+    faces = [face for face in _FACES if all(present[s] for s in face)]
+    groups = tuple(np.array([face for face in faces if len(face) == size]) for size in (1, 2, 3))
+    table = np.full((len(faces), 3), -1, dtype=np.intp)
+    for row, face in enumerate(faces):
+        table[row, : len(face)] = face
+    return tuple(g for g in groups if g.size), table
+
+
+def _dots(e: Array, v: Array) -> Array:
+    """e[l, k]·v[l] for stacked vectors e (L, K, 3) and v (L, 3): (L, K)."""
+    dots: Array = np.einsum("lkj,lj->lk", e, v)
+    return dots
 
 
 def _face_points(v0: Array, e: Array, b: Array) -> tuple[Array, NDArray[np.bool_]]:
     """Projections of v0 (L, 3) onto the planes' intersections e (L, F, 3) · v = b (L, F)
     (F <= 3 planes of unit normals), and which exist (the normals are independent)."""
-    r = np.einsum("lfj,lj->lf", e, v0) - b
+    r = _dots(e, v0) - b
     if e.shape[1] == 1:
         return v0 - r * e[:, 0], np.ones(v0.shape[0], dtype=bool)
     if e.shape[1] == 2:  # the 2 x 2 Gram matrix [[1, c], [c, 1]] inverted in closed form
@@ -183,6 +229,25 @@ def _face_points(v0: Array, e: Array, b: Array) -> tuple[Array, NDArray[np.bool_
     return v0 - np.einsum("lfj,lf->lj", e, lam), solvable
 
 
+def _face_candidates(
+    v0: Array, e_s: Array, b_s: Array, filled: NDArray[np.bool_]
+) -> tuple[Array, NDArray[np.bool_], NDArray[np.intp]]:
+    """The projections (faces, L, 3) of v0 (L, 3) onto every face of its slots' planes
+    e_s (L, 4, 3) · v = b_s (L, 4) that some row fills (`filled` (L, 4)), which exist for
+    each row (faces, L), and the faces' slots (faces, 3), padded with -1."""
+    groups, table = _faces_of(tuple(np.any(filled, axis=0).tolist()))
+    points, exists = [], []
+    for faces in groups:  # (G, size) slot indices
+        n_faces, size = faces.shape
+        e = e_s[:, faces].transpose(1, 0, 2, 3).reshape(-1, size, 3)
+        b = b_s[:, faces].transpose(1, 0, 2).reshape(-1, size)
+        start = np.broadcast_to(v0, (n_faces, *v0.shape)).reshape(-1, 3)
+        point, solvable = _face_points(start, e, b)
+        points.append(point.reshape(n_faces, *v0.shape))
+        exists.append(filled[:, faces].all(axis=2).T & solvable.reshape(n_faces, -1))
+    return np.concatenate(points), np.concatenate(exists), table
+
+
 def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
     """The nearest point v to each v0[i] (R, 3) with v·e[i, k] <= b[i, k] for every k
     (e (R, K, 3) unit vectors, b (R, K); padding slots have b = +inf).
@@ -196,85 +261,160 @@ def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
     v = np.array(v0, dtype=float)
     active = np.full((v.shape[0], 3), -1, dtype=np.intp)
     live = np.arange(v.shape[0])
+    met = np.zeros(v.shape[0], dtype=bool)  # left with every bound but the active ones met
     for _ in range(_SEPARATION_ROUNDS):
         every = live.size == v.shape[0]  # no copies of e and b while every row is live
         e_l, b_l = (e, b) if every else (e[live], b[live])
-        excess = np.einsum("lkj,lj->lk", e_l, v[live]) - b_l
+        excess = _dots(e_l, v[live]) - b_l
         held_row, held_slot = np.nonzero(active[live] >= 0)
         excess[held_row, active[live][held_row, held_slot]] = -np.inf  # on their planes
         worst = np.argmax(excess, axis=1)
         keep = excess[np.arange(live.size), worst] > _SEPARATION_TOLERANCE
+        met[live[~keep]] = True
         live, worst = live[keep], worst[keep]
         if live.size == 0:
             break
-        slots = np.column_stack([active[live], worst])  # (L, 4), -1: no bound
-        index = np.where(slots >= 0, slots, 0)
+        if held_row.size == 0:  # the first step: onto the plane of the most violated bound
+            e_w, b_w = e[live, worst][:, None], b[live, worst][:, None]
+            point, _ = _face_points(v0[live], e_w, b_w)
+            moved = (_dots(e_w, point) - b_w <= _SEPARATION_TOLERANCE)[:, 0]
+            v[live[moved]] = point[moved]
+            active[live, 0] = np.where(moved, worst, -1)
+            live = live[moved]
+            continue
+        slots = np.concatenate([active[live], worst[:, None]], axis=1)  # (L, 4), -1: none
+        filled = slots >= 0
+        index = np.where(filled, slots, 0)
         e_s, b_s = e[live[:, None], index], b[live[:, None], index]
-        b_met = np.where(slots >= 0, b_s, np.inf)
-        best, best_gap = v[live], np.full(live.size, np.inf)
-        best_face = np.full((live.size, 3), -1, dtype=np.intp)
-        for face in _FACES:
-            ok = np.all(slots[:, face] >= 0, axis=1)
-            if not ok.any():
-                continue
-            point, solvable = _face_points(v0[live], e_s[:, face], b_s[:, face])
-            ok &= solvable
-            meets = np.einsum("lsj,lj->ls", e_s, point) - b_met <= _SEPARATION_TOLERANCE
-            gap = np.sum((point - v0[live]) ** 2, axis=1)
-            better = ok & np.all(meets, axis=1) & (gap < best_gap)
-            best = np.where(better[:, None], point, best)
-            best_gap = np.where(better, gap, best_gap)
-            chosen = np.full((live.size, 3), -1, dtype=np.intp)
-            chosen[:, : len(face)] = slots[:, face]
-            best_face = np.where(better[:, None], chosen, best_face)
-        moved = np.isfinite(best_gap)  # no face meets them all: the bounds cannot be met
-        v[live], active[live] = best, best_face
+        point, ok, table = _face_candidates(v0[live], e_s, b_s, filled)
+        # the nearest candidate meeting the slots' bounds, the first of equals
+        count, lanes = point.shape[0], np.arange(live.size)
+        flat = point.reshape(-1, 3)
+        tiled_e = np.broadcast_to(e_s, (count, *e_s.shape)).reshape(-1, 4, 3)
+        tiled_b = np.broadcast_to(np.where(filled, b_s, np.inf), (count, *b_s.shape))
+        meets = _dots(tiled_e, flat) - tiled_b.reshape(-1, 4) <= _SEPARATION_TOLERANCE
+        gap = np.sum((point - v0[live]) ** 2, axis=2)
+        gap = np.where(ok & meets.all(axis=1).reshape(ok.shape), gap, np.inf)
+        pick = np.argmin(gap, axis=0)
+        moved = np.isfinite(gap[pick, lanes])  # no face meets them all: they cannot be met
+        face = table[pick]
+        chosen = np.where(face >= 0, slots[lanes[:, None], np.maximum(face, 0)], -1)
+        v[live[moved]] = point[pick, lanes][moved]
+        active[live] = np.where(moved[:, None], chosen, -1)
         live = live[moved]
-    worst_excess = np.max(np.einsum("ikj,ij->ik", e, v) - b, axis=1, initial=0.0)
-    tolerated = np.maximum(np.max(-b, axis=1, initial=0.0), _SEPARATION_TOLERANCE)
-    return np.where((worst_excess <= tolerated)[:, None], v, 0.0)
+    # The worst excess over every bound; where the others were met, over the active ones.
+    rows = np.arange(v.shape[0])[:, None]
+    held = np.where(active >= 0, active, 0)
+    b_held = np.where(active >= 0, b[rows, held], np.inf)
+    worst_excess = np.max(_dots(e[rows, held], v) - b_held, axis=1, initial=0.0)
+    rest = np.flatnonzero(~met)
+    worst_excess[rest] = np.max(_dots(e[rest], v[rest]) - b[rest], axis=1, initial=0.0)
+    over = np.flatnonzero(worst_excess > _SEPARATION_TOLERANCE)
+    tolerated = np.maximum(np.max(-b[over], axis=1, initial=0.0), _SEPARATION_TOLERANCE)
+    v[over[worst_excess[over] > tolerated]] = 0.0
+    return v
 
 
 def _separate(
-    p: Array, v: Array, u: Array, n: NDArray[np.intp], m: NDArray[np.intp], env: Envelope
+    p: Array,
+    v: Array,
+    u: Array | None,
+    i: NDArray[np.intp],
+    j: NDArray[np.intp],
+    env: Envelope,
+    mutual: bool,
 ) -> tuple[Array, NDArray[np.bool_]]:
-    """The setpoints v (N, 3) with every drone closing on its candidate neighbours (the
-    ordered pairs (n_k, m_k), sorted by n then m) at most at their `closing_limit` in each
-    pair's mean frame; and which setpoints changed."""
-    flags = np.zeros(p.shape[0], dtype=bool)
-    e, b, binding = _pair_bounds(p, u, v, n, m, env)
-    n, e, b = n[binding], e[binding], b[binding]
-    # Where a hold meets every bound, the nearest point is no farther from v_n than the
-    # hold, |v_n|: a bound that no velocity within |v_n| of v_n exceeds cannot matter.
-    lowest = np.full(p.shape[0], np.inf)
-    np.minimum.at(lowest, n, b)
+    """The setpoints v (N, 3) with every drone closing on its candidate neighbours at most
+    at their `closing_limit` in each pair's mean frame (u: current velocities, None: at
+    rest); and which setpoints changed. The candidates: drone i_k is bounded by neighbour
+    j_k, and (mutual) j_k by i_k.
+
+    Only a drone with a violated bound changes: one meeting every bound is its own nearest
+    point. Of its bounds, those at or above |v_n| + |w| are left out; and where a hold
+    meets every bound the nearest point is no farther from v_n than the hold, |v_n|, so a
+    bound that no velocity within |v_n| of v_n exceeds cannot matter either."""
+    count = p.shape[0]
+    flags = np.zeros(count, dtype=bool)
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-    reached = np.einsum("ij,ij->i", e, v[n]) + speed[n] >= b - _SEPARATION_TOLERANCE
-    keep = reached | (lowest[n] < 0.0)
-    n, e, b = n[keep], e[keep], b[keep]
-    if n.size == 0:
+    e, b, along, reach = _pair_bounds(p, u, v, speed, i, j, env, mutual)
+    violated = along - b > _SEPARATION_TOLERANCE
+    if not violated.any():
         return v, flags
-    rows, first, count = np.unique(n, return_index=True, return_counts=True)
-    slot = np.arange(n.size) - np.repeat(first, count)
-    row = np.repeat(np.arange(rows.size), count)
-    e_rk = np.zeros((rows.size, int(count.max()), 3))
-    b_rk = np.full((rows.size, int(count.max())), np.inf)
-    e_rk[row, slot], b_rk[row, slot] = e, b
+    n, m = (np.concatenate([i, j]), np.concatenate([j, i])) if mutual else (i, j)
+    binding = b < reach
+    moving = np.zeros(count, dtype=bool)
+    moving[n[violated]] = True
+    hold_unsafe = np.zeros(count, dtype=bool)  # some binding bound excludes the hold
+    hold_unsafe[n[binding & (b < 0.0)]] = True
+    reached = along + speed[n] >= b - _SEPARATION_TOLERANCE
+    keep = np.flatnonzero(binding & moving[n] & (reached | hold_unsafe[n]))
+    keep = keep[np.argsort(n[keep] * count + m[keep])]  # by drone, then by neighbour
+    e_kept = e[keep % i.size]
+    if mutual:  # j_k bounded by i_k along -e
+        np.negative(e_kept, out=e_kept, where=(keep >= i.size)[:, None])
+    rows, first, per_row = np.unique(n[keep], return_index=True, return_counts=True)
+    width = int(per_row.max())
+    slot = np.arange(keep.size) + np.repeat(np.arange(rows.size) * width - first, per_row)
+    e_rk = np.zeros((rows.size * width, 3))
+    b_rk = np.full(rows.size * width, np.inf)
+    e_rk[slot], b_rk[slot] = e_kept, b[keep]
     out = v.copy()
-    out[rows] = _project_halfspaces(v[rows], e_rk, b_rk)
+    shape = (rows.size, width)
+    out[rows] = _project_halfspaces(v[rows], e_rk.reshape(*shape, 3), b_rk.reshape(shape))
     flags[rows] = np.any(out[rows] != v[rows], axis=1)
     return out, flags
 
 
-def _candidate_pairs(p: Array, v: Array, u: Array, env: Envelope) -> tuple[NDArray[np.intp], ...]:
-    """Ordered pairs (n, m), sorted by n then m, of drones near enough for a bound to bind
-    (`close_pairs`, a k-d tree for large N, within d_min + 2·horizon·(max|v| + 2·max|u|))."""
-    fastest = float(np.linalg.norm(v, axis=1).max() + 2.0 * np.linalg.norm(u, axis=1).max())
-    pairs = close_pairs(p, env.min_separation + 2.0 * env.horizon * fastest)
-    n = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    m = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    order = np.argsort(n * p.shape[0] + m)
-    return n[order], m[order]
+def _closing_bound(v: Array, u: Array | None) -> float:
+    """S (m/s): no drone with setpoint v_n closes on a neighbour faster than this in their
+    pair's mean frame: |v_n - w| <= |v_n - u_n| + |u_n - u_m|/2 <= max|v - u| + max|u - u_0|
+    (u: current velocities, u_0 drone 0's; max|v| at rest)."""
+    if u is None:
+        return math.sqrt(np.einsum("ij,ij->i", v, v).max())
+    closing, spread = v - u, u - u[0]
+    fastest = math.sqrt(np.einsum("ij,ij->i", closing, closing).max())
+    return fastest + math.sqrt(np.einsum("ij,ij->i", spread, spread).max())
+
+
+def _separate_swarm(
+    p: Array, v: Array, u: Array | None, env: Envelope, search: NeighbourSearch
+) -> tuple[Array, NDArray[np.bool_]]:
+    """`_separate` over the pairs that matter. A bound can be exceeded only where its
+    closing limit c(r) is below S (`_closing_bound`): none where the nearest pair's is, up
+    to DENSE_LIMIT drones (then every ordered pair is taken); beyond, the pairs within
+    d_min + 2·horizon·S (a k-d tree), and, if one is exceeded, every pair of its drones that
+    can bind, within d_min + 2·horizon·(max|v| + 2·max|u|) (b = c + w·e binds below
+    |v_n| + |w|, so only where c < |v_n| + 2|w|)."""
+    count = p.shape[0]
+    unchanged = v, np.zeros(count, dtype=bool)
+    speed_bound = _closing_bound(v, u)
+    if count <= DENSE_LIMIT:
+        d = p[:, None, :] - p[None, :, :]
+        gaps = np.einsum("ijk,ijk->ij", d, d)
+        gaps.flat[:: count + 1] = np.inf  # not a drone and itself
+        if closing_limit(math.sqrt(gaps.min()), env.min_separation, env.horizon) > speed_bound:
+            return unchanged
+        return _separate(p, v, u, *ordered_pairs(count), env, mutual=False)
+    near = env.min_separation + 2.0 * env.horizon * speed_bound
+    pairs = search.pairs(near)
+    fastest = math.sqrt(np.einsum("ij,ij->i", v, v).max())
+    if u is not None:
+        fastest += 2.0 * math.sqrt(np.einsum("ij,ij->i", u, u).max())
+    binding = env.min_separation + 2.0 * env.horizon * fastest
+    if pairs.size and binding > near:
+        i, j = pairs[:, 0], pairs[:, 1]
+        speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+        _, b, along, _ = _pair_bounds(p, u, v, speed, i, j, env, mutual=True)
+        exceeded = np.concatenate([i, j])[along - b > _SEPARATION_TOLERANCE]
+        if exceeded.size == 0:
+            return unchanged
+        moving = np.zeros(count, dtype=bool)
+        moving[exceeded] = True
+        pairs = search.pairs(binding)
+        pairs = pairs[moving[pairs[:, 0]] | moving[pairs[:, 1]]]
+    if pairs.size == 0:
+        return unchanged
+    return _separate(p, v, u, pairs[:, 0], pairs[:, 1], env, mutual=True)
 
 
 def _project_disc(q: Array, centre: tuple[float, float], radius: float) -> Array:
@@ -329,17 +469,23 @@ def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_]]
     return v, flags
 
 
-def _velocities(u: Array | None, shape: tuple[int, ...]) -> Array:
-    """Current velocities (N, 3); None or non-finite entries count as at rest."""
+def _velocities(u: Array | None, shape: tuple[int, ...]) -> Array | None:
+    """Current velocities (N, 3), non-finite entries counted as at rest; None: all at rest."""
     if u is None:
-        return np.zeros(shape)
+        return None
     u = np.asarray(u, dtype=float).reshape(shape)
-    return np.where(np.isfinite(u), u, 0.0)
+    return u if np.isfinite(u).all() else np.where(np.isfinite(u), u, 0.0)
 
 
-def apply_envelope(p: Array, v: Array, env: Envelope, u: Array | None = None) -> EnvelopeResult:
+def apply_envelope(
+    p: Array,
+    v: Array,
+    env: Envelope,
+    u: Array | None = None,
+    neighbours: NeighbourSearch | None = None,
+) -> EnvelopeResult:
     """Clip velocity setpoints v (N, 3) of drones at p (N, 3), flying at u (N, 3; default
-    at rest), into the envelope."""
+    at rest), into the envelope; neighbours: a search over p to share (`NeighbourSearch`)."""
     p = np.asarray(p, dtype=float)
     v = np.array(v, dtype=float)
     u = _velocities(u, p.shape)
@@ -347,7 +493,7 @@ def apply_envelope(p: Array, v: Array, env: Envelope, u: Array | None = None) ->
     if not (np.isfinite(v).all() and np.isfinite(p).all()):
         bad = ~(np.all(np.isfinite(v), axis=1) & np.all(np.isfinite(p), axis=1))
         good = ~bad
-        inner = apply_envelope(p[good], v[good], env, u[good])
+        inner = apply_envelope(p[good], v[good], env, None if u is None else u[good])
         v[bad] = 0.0
         v[good] = inner.v
         clipped[good] = inner.clipped
@@ -355,8 +501,8 @@ def apply_envelope(p: Array, v: Array, env: Envelope, u: Array | None = None) ->
         return EnvelopeResult(v=v, clipped=clipped)
 
     if env.min_separation > 0 and p.shape[0] > 1:
-        n, m = _candidate_pairs(p, v, u, env)
-        v, clipped[:, Clip.SEPARATION] = _separate(p, v, u, n, m, env)
+        search = neighbours or NeighbourSearch(p)
+        v, clipped[:, Clip.SEPARATION] = _separate_swarm(p, v, u, env, search)
     return _limits(p, v, clipped, env)
 
 
@@ -380,7 +526,8 @@ def apply_envelope_row(
         if ms.size:
             full = np.zeros_like(p)
             full[n] = v[0]
-            new, changed = _separate(p, full, _velocities(u, p.shape), np.full_like(ms, n), ms, env)
+            u_all = _velocities(u, p.shape)
+            new, changed = _separate(p, full, u_all, np.full_like(ms, n), ms, env, mutual=False)
             clipped[0, Clip.SEPARATION] = changed[n]
             v[0] = new[n]
     return _limits(own, v, clipped, env)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vehicle_link.laws.checks import require_nonnegative, require_positive
-from vehicle_link.laws.neighbours import close_pairs
+from vehicle_link.laws.neighbours import NeighbourSearch
 
 Array = NDArray[np.float64]
 
@@ -101,9 +101,8 @@ def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:
     d = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)
     r2 = np.einsum("ij,ij->i", d, d)
     force = -k_s * d * (r2 - r_a**2)[:, None]
-    at_centre = r2 == 0.0
-    if np.any(at_centre):
-        force[at_centre] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
+    if not r2.all():
+        force[r2 == 0.0] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
     return np.asarray(force, dtype=float)
 
 
@@ -114,10 +113,16 @@ def _coincident_offsets(i: NDArray[np.intp], j: NDArray[np.intp]) -> Array:
     return np.asarray(MIN_PAIR_DISTANCE * sign * _COINCIDENT_AXIS, dtype=float)
 
 
-def _pair_terms(d: Array, r: Array, k_r: float) -> Array:
-    """k_r d / (r max(r, MIN_PAIR_DISTANCE)^2) for pair offsets d (..., 3) of length r > 0."""
-    scale = k_r / (np.maximum(r, MIN_PAIR_DISTANCE) ** 2 * r)
-    return np.asarray(d * scale[..., None], dtype=float)
+def _pair_scale(r2: Array, k_r: float) -> Array:
+    """k_r / (r max(r, MIN_PAIR_DISTANCE)^2) for squared pair distances r2 = r^2 > 0 (any
+    shape; +inf gives 0): the factor of the offset d in each pair term k_r d / r^3."""
+    scale = np.maximum(r2, MIN_PAIR_DISTANCE**2)
+    scale *= np.sqrt(r2)
+    return np.divide(k_r, scale, out=scale)
+
+
+#: Rows of the exact repulsion summed at a time: its (3, rows, N) pair arrays stay in cache.
+_REPULSION_BLOCK = 64
 
 
 def coulomb_repulsion(p: Array, k_r: float) -> Array:
@@ -126,26 +131,38 @@ def coulomb_repulsion(p: Array, k_r: float) -> Array:
     p: (N, 3) positions; returns (N, 3). Degenerate input: a pair closer than
     MIN_PAIR_DISTANCE gets the finite magnitude k_r / MIN_PAIR_DISTANCE^2 (the command
     saturation then bounds it); an exactly coincident pair is split along ∓x by index
-    order. The law stays antisymmetric (Newton's third law) in every case.
+    order. The law stays antisymmetric (Newton's third law) in every case: each pair term
+    is computed once, in a block of rows against the drones from that block on, and
+    added to its row and subtracted from its column.
     """
     p = np.asarray(p, dtype=float)
     n = p.shape[0]
     if n < 2:
         return np.zeros_like(p)
-    d = p[:, None, :] - p[None, :, :]
-    r = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
-    np.fill_diagonal(r, np.inf)
-    coincident = r == 0.0
-    if np.any(coincident):
-        i, j = np.nonzero(coincident)
-        d[i, j] = _coincident_offsets(i, j)
-        r = np.where(coincident, MIN_PAIR_DISTANCE, r)
-    terms = _pair_terms(d, r, k_r)
-    return np.asarray(terms.sum(axis=1), dtype=float)
+    planes = np.ascontiguousarray(p.T)  # (3, N): one contiguous row per axis
+    force = np.zeros((3, n))
+    for start in range(0, n, _REPULSION_BLOCK):
+        stop = min(start + _REPULSION_BLOCK, n)
+        d = planes[:, start:stop, None] - planes[:, None, start:]  # p_i - p_j, j >= start
+        r2 = (d * d).sum(axis=0)
+        own = np.arange(stop - start)
+        r2[own, own] = np.inf  # i = j
+        if not r2.all():
+            i, j = np.nonzero(r2 == 0.0)
+            d[:, i, j] = _coincident_offsets(i + start, j + start).T
+            r2[i, j] = MIN_PAIR_DISTANCE**2
+        d *= _pair_scale(r2, k_r)
+        force[:, start:stop] += d.sum(axis=2)
+        if stop < n:
+            force[:, stop:] -= d[:, :, stop - start :].sum(axis=1)
+    return np.ascontiguousarray(force.T)
 
 
-def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
-    """F_r(n) restricted to neighbours closer than r_cut (m), O(N log N) with a k-d tree.
+def coulomb_repulsion_cutoff(
+    p: Array, k_r: float, r_cut: float, neighbours: NeighbourSearch | None = None
+) -> Array:
+    """F_r(n) restricted to neighbours closer than r_cut (m), O(N log N) with a k-d tree
+    (`neighbours`: a search over p to share, default a new one).
 
     Error bound: each omitted neighbour contributes at most k_r / r_cut^2, so
     |F_r(n) - F_r_cutoff(n)| <= k_r * N_far(n) / r_cut^2 <= k_r (N - 1) / r_cut^2,
@@ -153,22 +170,23 @@ def coulomb_repulsion_cutoff(p: Array, k_r: float, r_cut: float) -> Array:
     Degenerate inputs are handled as in `coulomb_repulsion`.
     """
     p = np.asarray(p, dtype=float)
+    n = p.shape[0]
     force = np.zeros_like(p)
-    if p.shape[0] < 2:
+    if n < 2:
         return force
-    pairs = close_pairs(p, r_cut)
+    pairs = (neighbours or NeighbourSearch(p)).pairs(r_cut)
     if pairs.size == 0:
         return force
     i, j = pairs[:, 0], pairs[:, 1]
     d = p[i] - p[j]
-    r = np.sqrt(np.einsum("ij,ij->i", d, d))
-    coincident = r == 0.0
-    if np.any(coincident):
+    r2 = np.einsum("ij,ij->i", d, d)
+    coincident = r2 == 0.0
+    if coincident.any():
         d[coincident] = _coincident_offsets(i[coincident], j[coincident])
-        r[coincident] = MIN_PAIR_DISTANCE
-    terms = _pair_terms(d, r, k_r)
-    np.add.at(force, i, terms)
-    np.add.at(force, j, -terms)
+        r2[coincident] = MIN_PAIR_DISTANCE**2
+    terms = d * _pair_scale(r2, k_r)[:, None]
+    for axis in range(3):  # each term added to drone i and subtracted from drone j
+        force[:, axis] = np.bincount(i, terms[:, axis], n) - np.bincount(j, terms[:, axis], n)
     return force
 
 
@@ -183,15 +201,16 @@ def coulomb_repulsion_row(p: Array, n: int, k_r: float, r_cut: float | None = No
     p = np.asarray(p, dtype=float)
     others = np.delete(np.arange(p.shape[0]), n)
     d = p[n] - p[others]
-    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    r2 = np.einsum("ij,ij->i", d, d)
     if r_cut is not None:
-        near = r <= r_cut
-        others, d, r = others[near], d[near], r[near]
-    coincident = r == 0.0
-    if np.any(coincident):
+        near = np.sqrt(r2) <= r_cut
+        others, d, r2 = others[near], d[near], r2[near]
+    coincident = r2 == 0.0
+    if coincident.any():
         d[coincident] = _coincident_offsets(np.full(int(coincident.sum()), n), others[coincident])
-        r[coincident] = MIN_PAIR_DISTANCE
-    return np.asarray(_pair_terms(d, r, k_r).sum(axis=0, keepdims=True), dtype=float)
+        r2[coincident] = MIN_PAIR_DISTANCE**2
+    terms = d * _pair_scale(r2, k_r)[:, None]
+    return np.asarray(terms.sum(axis=0, keepdims=True), dtype=float)
 
 
 def saturate(v: Array, limit: float) -> Array:

@@ -5,6 +5,7 @@ Horizontal vectors are (x east, y north) in the mission frame, metres and m/s.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,14 +46,19 @@ def motion_ahead(v_c: Array, a_c: Array, lead: float) -> tuple[Array, Array]:
     the centre orbiting the target turns at |v_c|/r_d), vertically v_z + a_z·lead. The
     feed-forward for a vehicle that answers its setpoints `lead` s late (its response
     delay), which otherwise trails a turning centre by about |v_c|·lead."""
-    v, a = np.asarray(v_c, dtype=float), np.asarray(a_c, dtype=float)
-    speed2 = v[0] * v[0] + v[1] * v[1]
-    omega = (v[0] * a[1] - v[1] * a[0]) / speed2 if speed2 > 1e-6 else 0.0
-    c, s = np.cos(omega * lead), np.sin(omega * lead)
-    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    v_ahead, a_ahead = turn @ v, turn @ a
-    v_ahead[2] = v[2] + a[2] * lead
-    return v_ahead, a_ahead
+    vx, vy, vz = np.asarray(v_c, dtype=float).tolist()
+    ax, ay, az = np.asarray(a_c, dtype=float).tolist()
+    speed2 = vx * vx + vy * vy
+    omega = (vx * ay - vy * ax) / speed2 if speed2 > 1e-6 else 0.0
+    c, s = math.cos(omega * lead), math.sin(omega * lead)
+    v_ahead = np.array([c * vx - s * vy, s * vx + c * vy, vz + az * lead])
+    return v_ahead, np.array([c * ax - s * ay, s * ax + c * ay, az])
+
+
+#: The least positive double: max(r_t, _LEAST) is r_t itself for every r_t > 0.
+_LEAST = 5e-324
+#: (u_y, u_x) * _ROTATE = (u_y, -u_x): the unit vector turned clockwise by 90°.
+_ROTATE = np.array([1.0, -1.0])
 
 
 def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) -> Array:
@@ -67,20 +73,16 @@ def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) ->
     """
     rel = np.asarray(p_c, dtype=float)[..., :2] - np.asarray(p_t, dtype=float)[..., :2]
     r_t = np.hypot(rel[..., 0], rel[..., 1])
-    on_target = r_t == 0.0
     # (v0/r_t)(x, y) = v0 (u_x, u_y): written with the unit vector u, no term overflows
-    # for tiny r_t; at r_t = 0, u = +x.
-    u = rel / np.where(on_target, 1.0, r_t)[..., None]
-    if on_target.any():
-        u[on_target] = (1.0, 0.0)
-    den = r_t * r_t + r_d * r_d
-    radial = (r_t * r_t - r_d * r_d) / den
-    circ = (2.0 * r_d) * r_t / den
-    f = np.empty(rel.shape)
-    f[..., 0] = u[..., 0] * radial + u[..., 1] * circ
-    f[..., 1] = u[..., 1] * radial - u[..., 0] * circ
-    f *= -k_a * v0
-    return f
+    # for tiny r_t; at r_t = 0, u = +x (0 / the least positive double, then set).
+    u = rel / np.maximum(r_t, _LEAST)[..., None]
+    if not r_t.all():
+        u[r_t == 0.0] = (1.0, 0.0)
+    r2 = r_t * r_t
+    den = r2 + r_d * r_d
+    radial = (r2 - r_d * r_d) / den
+    circ = ((2.0 * r_d) * r_t / den)[..., None] * _ROTATE
+    return np.asarray((u * radial[..., None] + u[..., ::-1] * circ) * (-k_a * v0), dtype=float)
 
 
 def centre_velocity(p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains) -> Array:
@@ -93,7 +95,7 @@ def centre_velocity(p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains) ->
     p_c = np.asarray(p_c, dtype=float)
     pc = p_c.reshape(-1, 3)
     v_c = np.empty(pc.shape)
-    f = lyapunov_field(pc, np.asarray(p_t, dtype=float), gains.r_d, gains.v0, gains.k_a)
+    f = lyapunov_field(pc, p_t, gains.r_d, gains.v0, gains.k_a)
     v_c[:, :2] = saturate(f + np.asarray(v_t, dtype=float)[:2], gains.max_speed)
     climb = gains.k_z * (gains.altitude - pc[:, 2])
     v_c[:, 2] = np.minimum(np.maximum(climb, -gains.max_climb), gains.max_climb)
@@ -130,8 +132,8 @@ def centre_step(
     v_c = centre_velocity(p_c, p_t, v_t, gains)
     w = v_c.copy()
     w[:2] -= v_t
-    probes = np.stack([p_c + h * w, p_c - h * w, p_c + dt * v_c])
-    targets = np.stack([p_t, p_t, p_t + dt * v_t])
+    probes = p_c + np.array([[h], [-h], [dt]]) * np.array([w, w, v_c])
+    targets = np.array([p_t, p_t, p_t + dt * v_t])
     ahead, behind, k2 = centre_velocity(probes, targets, v_t, gains)
     return CentreStep(
         v_c=v_c, a_c=(ahead - behind) / (2.0 * h), p_next=p_c + (0.5 * dt) * (v_c + k2)

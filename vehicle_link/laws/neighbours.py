@@ -2,24 +2,68 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 #: Up to this many drones a dense distance matrix is cheaper than building a k-d tree.
 DENSE_LIMIT = 64
 
+IndexPairs = tuple[NDArray[np.intp], NDArray[np.intp]]
 
-def close_pairs(p: NDArray[np.float64], radius: float) -> NDArray[np.intp]:
-    """Index pairs (i, j), i < j, of the points p (N, 3) closer than or at `radius` (m).
 
-    Returns an (M, 2) array. Dense O(N^2) for small N, a k-d tree (O(N log N)) beyond."""
-    n = p.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.intp)
-    if n <= DENSE_LIMIT:
-        d = p[:, None, :] - p[None, :, :]
-        i, j = np.nonzero(np.triu((d * d).sum(axis=-1) <= radius * radius, k=1))
-        return np.column_stack([i, j]).astype(np.intp)
-    from scipy.spatial import cKDTree  # only past DENSE_LIMIT: scipy costs a start 0.5 s
+@lru_cache(maxsize=DENSE_LIMIT)
+def upper_pairs(n: int) -> IndexPairs:
+    """Every index pair (i, j), i < j, of n points, sorted by i then j (read-only arrays)."""
+    i, j = np.triu_indices(n, k=1)
+    return _frozen(i), _frozen(j)
 
-    return np.asarray(cKDTree(p).query_pairs(radius, output_type="ndarray"), dtype=np.intp)
+
+@lru_cache(maxsize=DENSE_LIMIT)
+def ordered_pairs(n: int) -> IndexPairs:
+    """Every ordered index pair (i, j), i != j, of n points, sorted by i then j (read-only)."""
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    return _frozen(i), _frozen(j)
+
+
+def _frozen(a: NDArray[np.intp]) -> NDArray[np.intp]:
+    a = a.astype(np.intp)
+    a.flags.writeable = False
+    return a
+
+
+class NeighbourSearch:
+    """Pairs of the points p (N, 3), m, within radii, for the laws of one step to share:
+    a dense distance matrix up to DENSE_LIMIT points, beyond a k-d tree (O(N log N)) built
+    at the first query. A query within the widest radius searched so far filters its pairs
+    by distance instead of searching again."""
+
+    def __init__(self, p: NDArray[np.float64]) -> None:
+        self._p = p
+        self._tree: Any = None
+        self._widest: tuple[float, NDArray[np.intp], NDArray[np.float64]] | None = None
+
+    def pairs(self, radius: float) -> NDArray[np.intp]:
+        """Index pairs (i, j), i < j, closer than or at `radius` (m), (M, 2): sorted by i
+        then j up to DENSE_LIMIT points, in no particular order beyond."""
+        if self._widest is not None and radius <= self._widest[0]:
+            _, pairs, gaps = self._widest
+            return pairs[gaps <= radius * radius]
+        n = self._p.shape[0]
+        if n < 2:
+            return np.zeros((0, 2), dtype=np.intp)
+        if n <= DENSE_LIMIT:
+            pairs = np.column_stack(upper_pairs(n))
+        else:
+            if self._tree is None:
+                from scipy.spatial import cKDTree  # past DENSE_LIMIT: scipy costs a start 0.5 s
+
+                self._tree = cKDTree(self._p, balanced_tree=False, compact_nodes=False)
+            pairs = np.asarray(self._tree.query_pairs(radius, output_type="ndarray"), dtype=np.intp)
+        d = self._p[pairs[:, 0]] - self._p[pairs[:, 1]]
+        gaps = np.einsum("ij,ij->i", d, d)
+        near = gaps <= radius * radius
+        self._widest = radius, pairs[near], gaps[near]
+        return self._widest[1]
