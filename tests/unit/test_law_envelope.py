@@ -412,14 +412,15 @@ def test_separation_two_obeying_drones_never_predict_nearer_than_min_separation(
     gap, closing, drift, min_sep
 ):
     """Head-on at any speed, both drones enveloped: the pair's predicted gap after the
-    horizon stays at least min_separation (or, already nearer, does not shrink)."""
+    horizon stays at least min_separation (or, already nearer, does not shrink), to the
+    1e-9 m/s by which the stage lets each drone exceed its bound."""
     env = wide(min_separation=min_sep, horizon=1.0)
     p = np.array([[0.0, 0.0, 10.0], [gap, 0.0, 10.0]])
     head_on = np.array([closing, 0.0, 0.0])
     v = np.array([drift + head_on, drift - head_on])
     out = apply_envelope(p, v, env, v)
     predicted = (p[1] + out.v[1] * env.horizon) - (p[0] + out.v[0] * env.horizon)
-    assert predicted[0] >= min(gap, min_sep) - 1e-9
+    assert predicted[0] >= min(gap, min_sep) - 2e-9 * env.horizon - 1e-12
 
 
 def test_separation_does_not_slow_a_formation_flying_together():

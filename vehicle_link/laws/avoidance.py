@@ -190,10 +190,10 @@ def tangent_direction(P: Array, ab: Array, turn: NDArray[np.int8]) -> Array:
 
 
 def _out_of_reach(R: Array, ab: Array, v: Array, lookahead: float) -> BoolArray:
-    """(N, K): where a drone at scaled radius R (N, K) outside each ellipse of semi-axes
-    ab (1, K, 2) m is farther from it than its horizontal velocity v (N, 3) m/s carries it
-    within lookahead s, (R - 1)·min(a, b) (a lower bound of the distance) by a margin: it
-    cannot be active for that obstacle."""
+    """(N, K): where a drone at scaled radius R (N, K) of each ellipse of semi-axes
+    ab (1, K, 2) m is farther from it, at least (R - 1)·min(a, b) m, than its horizontal
+    velocity v (N, 3) m/s carries it within lookahead s (with a margin): it cannot be
+    active for that obstacle."""
     reach = np.hypot(v[:, 0], v[:, 1]) * (lookahead * (1.0 + 1e-6))
     return np.asarray((R - 1.0) * ab.min(axis=-1) > reach[:, None] + 1e-9)
 
