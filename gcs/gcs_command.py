@@ -1,6 +1,8 @@
-"""`swarm gcs --mission S [--headless] [--web [HOST:]PORT]`: the ground station on the bus,
-with the live terminal view (and its action keys) unless --headless, where it logs instead;
-with --web, the live map page too, served by this process (gcs.web, loaded only then).
+"""`swarm gcs --mission S [--headless] [--web [HOST:]PORT [--web-control]]`: the ground
+station on the bus, with the live terminal view (and its action keys) unless --headless,
+where it logs instead; with --web, the live map page too, served by this process (gcs.web,
+loaded only then), view only unless --web-control (commands with the console's key:
+gcs.web.control).
 
 The bus session opens first and the station (with its tracker: filterpy and scipy, about a
 second to import) is imported once it listens, so that a restarted ground station is back
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -18,7 +21,7 @@ from rich.console import Console
 from rich.logging import RichHandler
 
 from gcs.recording import TRUTH_LOG, BusRecorder, start_flight_folder
-from gcs.web.address import WebAddress, parse_web_address
+from gcs.web.address import WEB_KEY_ENV, WebAddress, console_key, parse_web_address
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.clock import add_clock_arguments, clock_of, use_clock
@@ -60,6 +63,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(0.0.0.0: every interface) shows the mission's positions to whoever can reach the "
         "port, without login: give it only on a network you trust",
     )
+    p.add_argument(
+        "--web-control",
+        action="store_true",
+        help="let the page command the vehicles (arm-takeoff, start, hold, land, rtl, each "
+        "confirmed on the page): only a browser given the console's key, printed in its "
+        "address (#key=...), can; the key is new at every start",
+    )
     add_bus_arguments(p)
     add_clock_arguments(p)
 
@@ -72,10 +82,12 @@ async def _main(
     recorder: BusRecorder | None = None,
     web: WebAddress | None = None,
     truth: Path | None = None,
+    web_key: tuple[str, bool] | None = None,
 ) -> None:
     """Run the station (rate: Hz), the view when given a console and the web console at
-    `web` (the emulator's truth log read from `truth`, when it is written there), until
-    SIGINT or SIGTERM (or q in the view)."""
+    `web` (the emulator's truth log read from `truth`, when it is written there; commanding
+    with `web_key`, (key, whether to print it), else view only), until SIGINT or SIGTERM
+    (or q in the view)."""
     stop = stop_event()
     async with Bus(bus_config) as bus:
         log.info("on the bus, listening on %s", ", ".join(bus_config.listen) or "no endpoint")
@@ -87,13 +99,21 @@ async def _main(
         station = GroundStation(StationConfig(scenario=scenario, rate=rate), bus)
         page, tail = None, None
         if web is not None:
-            from gcs.web.server import StationSource, WebConsole  # aiohttp: with --web only
+            from gcs.web.control import ActionDesk  # aiohttp: with --web only
+            from gcs.web.server import StationSource, WebConsole
             from gcs.web.truth import TruthTail
 
             tail = None if truth is None else TruthTail(truth)
-            page = WebConsole(StationSource(station, tail), web)
+            desk = None if web_key is None else ActionDesk(station, web_key[0])
+            page = WebConsole(StationSource(station, tail, desk), web, desk=desk)
             url = await page.start()
-            print(f"swarm gcs: web console on {url} (view only)", file=sys.stderr, flush=True)
+            if web_key is None:
+                said = f"{url} (view only)"
+            elif web_key[1]:
+                said = f"{url}#key={web_key[0]} (control: this address can command the swarm)"
+            else:
+                said = f"{url} (control: with the key of its address as it was handed out)"
+            print(f"swarm gcs: web console on {said}", file=sys.stderr, flush=True)
         try:
             async with asyncio.TaskGroup() as tasks:
                 tasks.create_task(station.run(stop))
@@ -106,6 +126,16 @@ async def _main(
                 tail.close()
 
 
+def _web_key(args: argparse.Namespace) -> tuple[str, bool] | None:
+    """The console's key with --web-control, and whether it was made here (else handed down:
+    not printed again); None without. ValueError for --web-control alone or a bad key."""
+    if not args.web_control:
+        return None
+    if args.web is None:
+        raise ValueError("--web-control: give --web [HOST:]PORT too")
+    return console_key(), WEB_KEY_ENV not in os.environ
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     try:
@@ -113,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         use_clock(clock_of(args))
         bus_config = bus_config_of(args)
         web = None if args.web is None else parse_web_address(args.web)
+        web_key = _web_key(args)
     except ValueError as exc:
         raise OptionError.of(exc) from None
     console = None if args.headless or not sys.stdout.isatty() else Console()
@@ -128,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         recorder = BusRecorder(args.record, scenario.name)
         truth = args.record / TRUTH_LOG  # where `swarm up` has the emulator write it
     try:
-        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder, web, truth))
+        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder, web, truth, web_key))
     finally:
         if recorder is not None:
             recorder.close()

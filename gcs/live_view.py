@@ -20,7 +20,7 @@ import sys
 import termios
 import tty
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 
 import numpy as np
@@ -34,10 +34,15 @@ from gcs.keeping_up import RATE_FLOOR
 from gcs.metrics import sphere_error
 from gcs.operator_actions import (
     ACTION_KEYS,
+    ALL_KEY,
     QUIT,
     QUIT_KEY,
+    ActionLog,
     ActionPublisher,
     KeyPrompt,
+    Tracked,
+    addressed_ids,
+    addressed_text,
     airborne,
     on_key,
     question,
@@ -45,7 +50,8 @@ from gcs.operator_actions import (
 )
 from gcs.station import GroundStation, StationSnapshot
 from gcs.view_fit import EVENTS_MIN, fit_columns, fleet_cells
-from vehicle_link.bus.schema import VehicleState
+from vehicle_link.bus import keys
+from vehicle_link.bus.schema import StatusEvent, VehicleState
 
 REFRESH_HZ = 4.0
 EVENTS_SHOWN = 8
@@ -254,17 +260,25 @@ def alarms_line(snap: StationSnapshot) -> Text | None:
 
 
 def prompt_line(snap: StationSnapshot, prompt: KeyPrompt, keys_enabled: bool) -> Text:
+    """The key lines (the actions for the selection; how to select, the id being typed and
+    the latest outcome), or the pending question."""
+    n_all = len(known_ids(snap))
     if prompt.pending == QUIT:
         return Text(quit_question(len(airborne(snap.states))), style="bold yellow")
     if prompt.pending is not None:
-        n_all = len(known_ids(snap))
-        return Text(question(prompt.pending, (), n_all, snap.mission), style="bold yellow")
+        ask = question(prompt.pending, prompt.selected, n_all, snap.mission)
+        return Text(ask, style="bold yellow")
     if not keys_enabled:
         return Text("actions: `swarm action` (no keyboard here) · Ctrl-C quits", style="dim")
     bindings = " · ".join(f"{k} {a}" for k, a in ACTION_KEYS.items())
-    line = Text(f"keys (all vehicles): {bindings} · {QUIT_KEY} quit", style="dim")
+    whom = addressed_text(prompt.selected, n_all) if prompt.selected else "all vehicles"
+    line = Text(f"keys: {bindings} · {QUIT_KEY} quit\n", style="dim")
+    line.append(f"for {whom} · select: an id, Enter · {ALL_KEY} all", style="dim")
+    if prompt.typed:
+        line.append(f"   id {prompt.typed}_", style="bold")
     if prompt.message:
         line.append(f"   {prompt.message}", style="bold")
+    line.no_wrap, line.overflow = True, "ellipsis"
     return line
 
 
@@ -324,21 +338,38 @@ def render(
 
 
 class LiveView:
-    """The view's state: the action prompt; keys go through `press`."""
+    """The view's state: the action prompt and the outcomes of the requests it sent; keys
+    go through `press`, `shown()` is the prompt to draw (the last request's outcomes in
+    its message until another key changes it)."""
 
     def __init__(self, station: GroundStation, stop: asyncio.Event) -> None:
         self.station, self.stop = station, stop
         self.prompt = KeyPrompt()
-        self.publisher = ActionPublisher(station.bus, station.config.scenario.name, "swarm gcs")
+        mission = station.config.scenario.name
+        self.publisher = ActionPublisher(station.bus, mission, "swarm gcs")
+        self.log = ActionLog()
+        self._told: Tracked | None = None  # the request whose outcomes the message shows
+        station.bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, self.log.on_status)
 
     def press(self, key: str) -> None:
-        in_air = key == QUIT_KEY and bool(airborne(self.station.snapshot().states))
+        snap = self.station.snapshot()
+        in_air = key == QUIT_KEY and bool(airborne(snap.states))
         self.prompt, action = on_key(self.prompt, key, airborne=in_air)
+        self._told = None
         if action == QUIT:
             self.stop.set()
         elif action is not None:
-            request = self.publisher.send(action)
-            self.prompt = KeyPrompt(message=f"sent {action} to all (request {request.seq})")
+            vehicles = self.prompt.selected
+            request = self.publisher.send(action, vehicles)
+            n = self.station.config.scenario.n_vehicles
+            self._told = self.log.sent(request, addressed_ids(vehicles, known_ids(snap), n))
+            message = f"sent {action} (request {request.seq})"  # its vehicles: on the line
+            self.prompt = replace(self.prompt, message=message)
+
+    def shown(self) -> KeyPrompt:
+        if self._told is None or not self._told.outcomes:
+            return self.prompt
+        return replace(self.prompt, message=self._told.summary())
 
 
 @contextlib.contextmanager
@@ -379,6 +410,6 @@ async def run_live_view(
     ):
         while not stop.is_set():
             snap = station.snapshot()
-            live.update(render(snap, view.prompt, keys_enabled, console.height), refresh=True)
+            live.update(render(snap, view.shown(), keys_enabled, console.height), refresh=True)
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), 1.0 / refresh)

@@ -39,6 +39,7 @@ import asyncio
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -64,7 +65,7 @@ from gcs.recording import (
     TRUTH_LOG,
     start_flight_folder,
 )
-from gcs.web.address import parse_web_address
+from gcs.web.address import WEB_KEY_ENV, console_key, parse_web_address
 from sim_vehicle.sitl import SITL_MISSION, free_offset
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -106,8 +107,10 @@ class UpOptions:
     """out: parent folder of the flight folder; join_timeout: s allowed for every vehicle to
     take off and join the formation; keys: the fleet's keys folder (None: no security);
     vehicles: one of VEHICLES (on SITL, `flavour` is the SITL's autopilot); web: the gcs's
-    `--web [HOST:]PORT` (None: no page); count: fly the scenario scaled to this many
-    vehicles (`vehicle_link.mission.generate`; None: as it is)."""
+    `--web [HOST:]PORT` (None: no page), web_control: the page may command (with a key made
+    for the run, handed to the gcs in WEB_KEY_ENV and said in the page's address); count:
+    fly the scenario scaled to this many vehicles (`vehicle_link.mission.generate`; None:
+    as it is)."""
 
     @property
     def join_within(self) -> float:
@@ -132,8 +135,11 @@ class UpOptions:
     speedup: float = 1.0
     web: str | None = None
     count: int | None = None
+    web_control: bool = False
 
     def __post_init__(self) -> None:
+        if self.web_control and self.web is None:
+            raise ValueError("web_control: give web [HOST:]PORT too")
         if self.count is not None and self.count < 2:
             raise ValueError(f"count: a swarm needs at least 2 vehicles, got {self.count}")
         if self.web is not None and parse_web_address(self.web).port == 0:
@@ -214,6 +220,7 @@ def child_commands(
             ],
         }  # fmt: skip
     web = [] if options.web is None else ["--web", options.web]
+    web += ["--web-control"] if options.web_control else []
     timing: list[str] = []
     if options.speedup != 1.0:  # one clock for every process (vehicle_link.clock)
         timing = ["--speedup", repr(options.speedup), "--clock-epoch", repr(clock().epoch)]
@@ -244,14 +251,16 @@ class Supervisor:
         self.failure: ChildFailedError | None = None
         self._watchers: set[asyncio.Task[None]] = set()
 
-    async def start(self, name: str, argv: list[str]) -> Child:
+    async def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Child:
+        """Start `swarm ARGV` as child `name` (its output in the flight folder's process
+        logs), with this environment plus `env`."""
         log = self.folder / PROCESS_LOG_DIR / f"{name}.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         with log.open("wb") as out:
             proc = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "gcs.cli", *argv,
                 stdin=asyncio.subprocess.DEVNULL, stdout=out, stderr=asyncio.subprocess.STDOUT,
-                preexec_fn=die_with_parent,
+                preexec_fn=die_with_parent, env=None if env is None else {**os.environ, **env},
             )  # fmt: skip
         child = Child(name, proc, log)
         self.children.append(child)
@@ -350,8 +359,10 @@ async def fly(options: UpOptions, folder: Path) -> float:
     supervisor = Supervisor(folder)
     flight = Flight(scenario=scenario)
     progress = LazyProgress(duration, f"up {scenario.name}", unit="s flown")
+    web_key = console_key({}) if options.web_control else None  # a new one for the run
     try:
-        await supervisor.start("gcs", commands["gcs"])  # the vehicles start alongside it,
+        gcs_env = None if web_key is None else {WEB_KEY_ENV: web_key}
+        await supervisor.start("gcs", commands["gcs"], gcs_env)  # the vehicles start alongside it,
         vehicles = [name for name in commands if name not in ("gcs", "agents")]
         started_vehicles = [await supervisor.start(name, commands[name]) for name in vehicles]
         truth_writer = started_vehicles[-1]  # the emulator, or the SITL's camera
@@ -389,7 +400,12 @@ async def fly(options: UpOptions, folder: Path) -> float:
                 if options.web is not None:  # said once it answers
                     address = parse_web_address(options.web)
                     await _wait_listening(f"tcp/{address.host}:{address.port}", supervisor)
-                    _say(f"web console on http://{address.host}:{address.port}/ (view only)")
+                    url = f"http://{address.host}:{address.port}/"
+                    if web_key is None:
+                        _say(f"web console on {url} (view only)")
+                    else:
+                        _say(f"web console on {url}#key={web_key} (control: this address can "
+                             "command the swarm)")  # fmt: skip
                 await supervisor.wait_or_fail(
                     formed, options.join_within, "the vehicles did not all join the formation"
                 )

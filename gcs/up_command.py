@@ -75,6 +75,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the ground station serves the live map page there (view only; HOST defaults "
         "to 127.0.0.1, this machine only: see `swarm gcs --help`)",
     )
+    p.add_argument(
+        "--web-control",
+        action="store_true",
+        help="the page may command the vehicles, each action confirmed on it; its address, "
+        "said once it answers, carries a key made for the run (#key=...) without which "
+        "nothing is accepted",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             speedup=args.speedup,
             web=args.web,
             count=args.count,
+            web_control=args.web_control,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

@@ -47,12 +47,12 @@ def metres_per_degree(origin: Origin) -> tuple[float, float]:
     return 1.0 / float(lat[1] - lat[0]), 1.0 / float(lon[1] - lon[0])
 
 
-def layout(scenario: Scenario, update_hz: float) -> Json:
+def layout(scenario: Scenario, update_hz: float, control: bool = False) -> Json:
     """The mission's fixed geometry: origin, r_d and r_a, the geofence (circle and polygon,
     either may be null), the altitude band [floor, ceiling], the obstacles (box centre and
     half-extents; avoidance ellipse semi-axes √2 l + margin; vertical band z_o ± (l3 +
     margin)), the start positions and the targets' start; view_only: the page cannot
-    command (item for later: per-vehicle actions); update_hz: the frames' rate."""
+    command (not `control`, gcs.web.control); update_hz: the frames' rate."""
     s = scenario
     env, obstacles, margin = s.envelope, s.obstacle_set(), s.avoidance.margin
     ellipses = obstacle_ellipse(obstacles.half_extents, margin)
@@ -89,7 +89,7 @@ def layout(scenario: Scenario, update_hz: float) -> Json:
         "starts": [_r(p) for p in s.start_positions()],
         "targets_start": [_r(t.position) for t in s.targets],
         "centre_start": _r(s.formation.centre_start),
-        "view_only": True,
+        "view_only": not control,
         "update_hz": update_hz,
     }
 

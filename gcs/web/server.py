@@ -8,15 +8,18 @@ when `--web` is given).
                       replay only, `gcs.web.replay`)
     GET /api/stream   text/event-stream: one `layout` event, then a `frame` event
                       UPDATE_HZ times a second
+    POST /api/action  an operator action for some vehicles (`gcs.web.control`), only when
+                      the console was started with control; else 403
 
 Frames are built once per tick for every client, and only while a client is connected; a
 client that reads slower than the ticks gets the newest frame each time it is ready (never
-a backlog), and one that does not read for WRITE_TIMEOUT s is dropped. The page is view
-only: nothing a client sends is acted on; every route is a GET. Protection: it listens on
-loopback unless told otherwise; a request whose Host header is not this machine's is
-refused while it does (a web page elsewhere cannot read the stream through a DNS name
-pointed at 127.0.0.1); every response forbids loading anything from elsewhere (CSP) and
-being framed; at most MAX_CLIENTS streams at once.
+a backlog), and one that does not read for WRITE_TIMEOUT s is dropped. Without control the
+page is view only: nothing a client sends is acted on. With it, a command needs the
+console's key and its own Origin (`gcs.web.control`). Protection: it listens on loopback
+unless told otherwise; a request whose Host header is not this machine's is refused while
+it does (a web page elsewhere cannot read the stream through a DNS name pointed at
+127.0.0.1); every response forbids loading anything from elsewhere (CSP) and being framed;
+at most MAX_CLIENTS streams at once; a command's body is at most MAX_BODY bytes.
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ from typing import Any, Protocol
 from aiohttp import web
 
 from gcs.station import GroundStation
-from gcs.web.address import WebAddress
+from gcs.web.address import KEY_HEADER, WebAddress
+from gcs.web.control import ActionDesk
 from gcs.web.frames import frame, layout
 from gcs.web.truth import TruthTail
 from vehicle_link.errors import EndpointError
@@ -43,6 +47,7 @@ log = logging.getLogger(__name__)
 #: Frames a second sent to each page (the page's own counter measures what arrives).
 UPDATE_HZ = 20.0
 MAX_CLIENTS = 16
+MAX_BODY = 4096  # bytes of a command
 WRITE_TIMEOUT = 5.0  # s a client may take to read one frame
 STATIC = Path(__file__).parent / "static"
 LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1", "[::1]"})
@@ -68,25 +73,37 @@ class FrameSource(Protocol):
 
 
 class StationSource:
-    """Frames of a live ground station (its snapshots) and, when given, the truth log."""
+    """Frames of a live ground station (its snapshots) and, when given, the truth log and
+    the page's commands with their outcomes (`desk`: the console commands)."""
 
-    def __init__(self, station: GroundStation, truth: TruthTail | None = None) -> None:
-        self.station, self.truth = station, truth
+    def __init__(
+        self, station: GroundStation, truth: TruthTail | None = None, desk: ActionDesk | None = None
+    ) -> None:
+        self.station, self.truth, self.desk = station, truth, desk
         self.scenario = station.config.scenario
 
     def layout(self) -> Json:
-        return layout(self.scenario, UPDATE_HZ)
+        return layout(self.scenario, UPDATE_HZ, control=self.desk is not None)
 
     def frame(self, t: float | None = None) -> Json:
         if t is not None:
             raise ValueError("t: a live ground station shows only its present")
         truth = self.truth.latest() if self.truth is not None else None
-        return frame(self.station.snapshot(), self.scenario.origin, truth)
+        record = frame(self.station.snapshot(), self.scenario.origin, truth)
+        if self.desk is not None:
+            record["actions"] = self.desk.records()
+        return record
 
 
 def encode_json(record: Json) -> str:
     """Compact JSON; ValueError for a NaN or an infinity (the page could not parse it)."""
     return json.dumps(record, separators=(",", ":"), allow_nan=False)
+
+
+def _refused(status: int, reason: str) -> web.Response:
+    """A refusal whose body is the reason (one line)."""
+    log.warning("web console: command refused (%d): %s", status, reason)
+    return web.Response(status=status, text=f"{reason}\n")
 
 
 def _host_name(host_header: str) -> str:
@@ -99,18 +116,25 @@ def _host_name(host_header: str) -> str:
 class WebConsole:
     """`url = await console.start()`, then `await console.run(stop)` until stop is set."""
 
-    def __init__(self, source: FrameSource, address: WebAddress, rate: float = UPDATE_HZ):
-        self.source, self.address, self.period = source, address, 1.0 / rate
+    def __init__(
+        self,
+        source: FrameSource,
+        address: WebAddress,
+        rate: float = UPDATE_HZ,
+        desk: ActionDesk | None = None,
+    ):
+        self.source, self.address, self.period, self.desk = source, address, 1.0 / rate, desk
         self.clients = 0
         self.encode_failures = 0  # frames not sent: a value JSON cannot carry
         self._message = b""  # the newest frame as an event
         self._tick = asyncio.Event()  # replaced at every frame: set wakes the streams
         self._closing = False
-        app = web.Application(middlewares=[self._guard])
+        app = web.Application(middlewares=[self._guard], client_max_size=MAX_BODY)
         app.router.add_get("/", self._index)
         app.router.add_get("/api/layout", self._layout)
         app.router.add_get("/api/frame", self._frame)
         app.router.add_get("/api/stream", self._stream)
+        app.router.add_post("/api/action", self._action)
         app.router.add_static("/static", STATIC, show_index=False, follow_symlinks=False)
         self._runner = web.AppRunner(app, access_log=None, shutdown_timeout=1.0)
 
@@ -129,8 +153,9 @@ class WebConsole:
         if not self.address.loopback:
             log.warning(
                 "web console on %s is reachable from other hosts: whoever reaches it sees "
-                "the mission (view only, no login)",
+                "the mission (%s)",
                 url,
+                "commands need the key" if self.desk else "view only, no login",
             )
         return url
 
@@ -200,6 +225,27 @@ class WebConsole:
         except ValueError as exc:  # a time this source has not
             return web.Response(status=400, text=f"{exc}\n")
         return web.json_response(record, dumps=encode_json)
+
+    async def _action(self, request: web.Request) -> web.StreamResponse:
+        """A command (`gcs.web.control`): 403 without control, with a foreign Origin or a
+        wrong key; 415 unless JSON; 400 naming the field; else the request sent."""
+        if self.desk is None:
+            return _refused(403, "view only: start the console with --web-control to command")
+        if request.headers.get("Origin") != f"{request.scheme}://{request.host}":
+            return _refused(403, "Origin: commands come from the console's own page")
+        if not self.desk.allows(request.headers.get(KEY_HEADER)):
+            return _refused(403, f"{KEY_HEADER}: not this console's key (see its address)")
+        if request.content_type != "application/json":
+            return _refused(415, "Content-Type: application/json")
+        try:
+            body = json.loads(await request.text())
+        except (ValueError, UnicodeDecodeError):
+            return _refused(400, "body: not JSON")
+        try:
+            sent = self.desk.command(body)
+        except ValueError as exc:
+            return _refused(400, str(exc))
+        return web.json_response(sent, dumps=encode_json)
 
     async def _stream(self, request: web.Request) -> web.StreamResponse:
         if self.clients >= MAX_CLIENTS:

@@ -193,7 +193,7 @@ def test_live_view_keys_publish_the_action_after_confirmation() -> None:
             assert await gcs_bus.wait_matching(keys.action(MISSION), 10.0)
             for key in "ln" + "ry":  # land, cancelled; rtl, confirmed
                 view.press(key)
-            assert view.prompt.message == "sent rtl to all (request 1)"
+            assert view.prompt.message == "sent rtl (request 1)"
             async with asyncio.timeout(10):
                 return [await received.get()]
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 from rich.console import Console
@@ -16,6 +17,7 @@ from gcs.live_view import orbit_error, render
 from gcs.operator_actions import (
     ACTION_KEYS,
     QUIT,
+    ActionLog,
     KeyPrompt,
     Outcome,
     airborne,
@@ -191,12 +193,70 @@ def test_a_short_narrow_terminal_keeps_ids_status_events_and_the_key_line() -> N
         lines = text.splitlines()
         assert len(lines) <= 24 and max(len(line) for line in lines) <= 80
         assert shows(text, {state.id: state.status for state in states}), text
-        assert "event 9" in text and lines[-1].startswith("keys (all vehicles): t arm-takeoff")
+        assert "event 9" in text and lines[-2].startswith("keys: t arm-takeoff")
+        assert lines[-1] == "for all vehicles · select: an id, Enter · a all"
         assert "confirmed" in text and "orbit error" in text
     assert "target confirmed · orbit error 1.50 m" in text  # the panels, in a line
     assert "vehicles (id status)" in text and "29 landed" in text and "30 flying" in text
     quit_prompt = _screen(snap, KeyPrompt(pending=QUIT)).splitlines()[-1]
     assert quit_prompt == "quit? 30 vehicles are airborne and get no more commands [y/N]"
+
+
+def _typed(keys: str, prompt: KeyPrompt | None = None) -> KeyPrompt:
+    prompt = prompt or KeyPrompt()
+    for key in keys:
+        prompt, action = on_key(prompt, key)
+        assert action is None
+    return prompt
+
+
+def test_ids_typed_then_enter_select_the_vehicles_an_action_is_for() -> None:
+    picked = _typed("2\r12\n")
+    assert (picked.selected, picked.typed) == ((2, 12), "")
+    assert _typed("2\r", picked).selected == (12,)  # again: unselected
+    assert _typed("a", picked).selected == ()  # all again
+    assert _typed("7\x1b\r", picked).selected == (2, 12)  # Escape forgets the digits
+    assert _typed("0\r").message == "no vehicle 0: ids are 1..65535"
+    assert _typed("1234567").typed == "34567"  # at most an id's digits
+    asked, action = on_key(picked, "h")
+    assert (asked.pending, asked.selected, action) == ("hold", (2, 12), None)
+    snap = _snapshot()
+    assert _screen(snap, asked).splitlines()[-1] == (
+        "hold vehicles 2, 12 of mission paper-1? [y/N]"
+    )
+    sent, action = on_key(asked, "y")
+    assert (action, sent.selected, sent.message) == ("hold", (2, 12), "sent hold")
+    lines = _screen(snap, _typed("3", sent)).splitlines()
+    assert lines[-2] == "keys: t arm-takeoff · s start · h hold · l land · r rtl · q quit"
+    assert lines[-1] == "for vehicles 2, 12 · select: an id, Enter · a all   id 3_   sent hold"
+
+
+def test_an_action_log_tells_each_addressed_vehicles_outcome() -> None:
+    log = ActionLog()
+    early = StatusEvent(id=2, t=1.0, seq=1, status="holding", detail="hold from swarm gcs: held")
+    log.on_status("k", early)  # before any request: no answer to it
+    request = ActionRequest(t=2.0, seq=1, action="hold", vehicles=(2, 3), origin="swarm gcs")
+    tracked = log.sent(request, (2, 3))
+    assert tracked.summary() == "hold vehicles 2, 3: 0 of 2 told"
+    log.on_status("k", early)
+    assert tracked.summary() == "hold vehicles 2, 3: 1 of 2 told"
+    refusal = "hold from swarm gcs: refused, vehicle is on the ground"
+    log.on_status("k", StatusEvent(id=3, t=2.5, seq=2, status="landed", detail=refusal))
+    log.on_status("k", StatusEvent(id=4, t=2.5, seq=2, status="landed", detail=refusal))
+    assert tracked.summary() == (
+        "hold vehicles 2, 3: 1 done, 1 failed (vehicle 3: refused, vehicle is on the ground)"
+    )
+    record = tracked.record()
+    assert record["outcomes"] == {
+        "2": {"done": True, "detail": "held"},
+        "3": {"done": False, "detail": "refused, vehicle is on the ground"},
+    }
+    assert (record["addressed"], record["vehicles"], record["seq"]) == ([2, 3], [2, 3], 1)
+    every = log.sent(replace(request, seq=2, vehicles=()), (1, 2))
+    log.on_status("k", StatusEvent(id=1, t=3.0, seq=3, status="holding", detail="hold: held"))
+    log.on_status("k", StatusEvent(id=2, t=3.0, seq=3, status="holding", detail="hold: held"))
+    assert every.summary() == "hold all 2 vehicles: 2 done"
+    assert log.latest() is every and tracked.summary().startswith("hold vehicles 2, 3: 1 done")
 
 
 def test_q_asks_while_a_vehicle_is_airborne_else_quits() -> None:

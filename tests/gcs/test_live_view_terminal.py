@@ -21,13 +21,14 @@ import pytest
 from tests.gcs.screen_check import shows
 from tests.netutil import zenoh_endpoint
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import VehicleState, bus_clock
+from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 
 pytestmark = pytest.mark.timeout(120)
 MISSION = "paper-1"
 ROWS, COLS = 24, 80
-KEY_LINE = "keys (all vehicles): t arm-takeoff · s start · h hold · l land · r rtl · q quit"
+KEY_LINE = "keys: t arm-takeoff · s start · h hold · l land · r rtl · q quit"
+FOR_ALL = "for all vehicles · select: an id, Enter · a all"
 FLIGHT = ("flying", "staging", "holding", "taking-off", "landing", "flying")
 GROUND = ("landed", "ready")
 
@@ -73,10 +74,10 @@ def fleet(n: int, flying: bool = True) -> dict[int, str]:
 
 @contextlib.asynccontextmanager
 async def gcs_on_a_terminal() -> AsyncIterator[
-    tuple[Terminal, dict[int, str], asyncio.subprocess.Process]
+    tuple[Terminal, dict[int, str], asyncio.subprocess.Process, Bus]
 ]:
-    """`swarm gcs` on an 80x24 terminal, and the statuses (by id) the test agents publish
-    four times a second: change them to change the fleet."""
+    """`swarm gcs` on an 80x24 terminal, the statuses (by id) the test agents publish four
+    times a second (change them to change the fleet), and the agents' bus session."""
     endpoint = zenoh_endpoint()
     term = Terminal()
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
@@ -109,7 +110,7 @@ async def gcs_on_a_terminal() -> AsyncIterator[
             assert await agents.wait_matching(keys.vehicle(MISSION, 1, "state"), 30.0)
             publisher = asyncio.create_task(publish())
             try:
-                yield term, statuses, proc
+                yield term, statuses, proc, agents
             finally:
                 publisher.cancel()
     finally:
@@ -126,7 +127,7 @@ async def _exits(proc: asyncio.subprocess.Process, timeout: float = 15.0) -> int
 
 def test_4_then_12_vehicles_ids_status_keys_and_questions_fit_80x24() -> None:
     async def run() -> str:
-        async with gcs_on_a_terminal() as (term, statuses, proc):
+        async with gcs_on_a_terminal() as (term, statuses, proc, agents):
             statuses.update(fleet(4))
             await term.until("4 vehicles", lambda t: "4 vehicles" in t and shows(t, statuses))
             text = await term.until("the key line", lambda t: KEY_LINE in t)
@@ -136,6 +137,26 @@ def test_4_then_12_vehicles_ids_status_keys_and_questions_fit_80x24() -> None:
                              "paper-1? [y/N]" in t)  # fmt: skip
             term.press("n")
             await term.until("the cancel", lambda t: "hold cancelled" in t and KEY_LINE in t)
+            requests: asyncio.Queue[ActionRequest] = asyncio.Queue()
+            agents.subscribe(
+                keys.action(MISSION), ActionRequest, lambda _k, r: requests.put_nowait(r)
+            )
+            term.press("2\r")  # vehicle 2 selected, then held
+            await term.until("the selection", lambda t: "for vehicle 2 · select" in t)
+            term.press("h")
+            await term.until("the question for 2", lambda t: "hold vehicle 2 of mission "
+                             "paper-1? [y/N]" in t)  # fmt: skip
+            term.press("y")
+            await term.until("sent", lambda t: "sent hold (request 1)" in t)
+            async with asyncio.timeout(10):
+                request = await requests.get()
+            assert (request.action, request.vehicles, request.origin) == ("hold", (2,), "swarm gcs")
+            answer = StatusEvent(id=2, t=bus_clock(), seq=1, status="holding",
+                                 detail="hold from swarm gcs: holding position")  # fmt: skip
+            agents.publish(keys.vehicle(MISSION, 2, "status"), answer)
+            await term.until("the outcome", lambda t: "hold vehicle 2: done" in t)
+            term.press("a")
+            await term.until("all again", lambda t: FOR_ALL in t)
             statuses.update(fleet(12))
             screen = await term.until("12 vehicles", lambda t: "12 vehicles" in t
                                       and shows(t, statuses) and KEY_LINE in t)  # fmt: skip
@@ -161,7 +182,7 @@ def test_4_then_12_vehicles_ids_status_keys_and_questions_fit_80x24() -> None:
 
 def test_q_quits_at_once_with_every_vehicle_on_the_ground() -> None:
     async def run() -> None:
-        async with gcs_on_a_terminal() as (term, statuses, proc):
+        async with gcs_on_a_terminal() as (term, statuses, proc, _):
             statuses.update(fleet(4, flying=False))
             await term.until("4 landed vehicles", lambda t: shows(t, statuses) and KEY_LINE in t)
             term.press("q")

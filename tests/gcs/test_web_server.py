@@ -1,8 +1,10 @@
 """The web console's server in a real ground station on real Zenoh peers (a test publisher
 plays the agents): the event stream carries the layout, then frames of the states the
 station heard; bad clients (garbage, a foreign Host, writes, path tricks, too many
-streams) get an error and the station goes on; the web library is loaded only with --web;
-a busy or malformed --web is a one-line error."""
+streams) get an error and the station goes on; commands only with control, the key and
+the console's own Origin, each one-line refusal naming what was wrong, and a good one
+published on the bus with its outcome in the frames; the web library is loaded only with
+--web; a busy or malformed --web is a one-line error."""
 
 from __future__ import annotations
 
@@ -20,12 +22,13 @@ import aiohttp
 import pytest
 
 from gcs.station import GroundStation, StationConfig
-from gcs.web.address import WebAddress
-from gcs.web.server import MAX_CLIENTS, SECURITY_HEADERS, StationSource, WebConsole
+from gcs.web.address import KEY_HEADER, WebAddress
+from gcs.web.control import ActionDesk
+from gcs.web.server import MAX_BODY, MAX_CLIENTS, SECURITY_HEADERS, StationSource, WebConsole
 from tests.netutil import free_port, zenoh_endpoint
 from tests.procs import swarm
 from vehicle_link.bus import keys
-from vehicle_link.bus.schema import VehicleState, bus_clock
+from vehicle_link.bus.schema import ActionRequest, StatusEvent, VehicleState, bus_clock
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
 from vehicle_link.mission.loader import load_scenario
 
@@ -33,6 +36,7 @@ pytestmark = pytest.mark.timeout(90)
 SCENARIO = load_scenario("paper-1")
 MISSION = SCENARIO.name
 WAIT = 20.0  # s allowed for any one thing the tests wait on
+KEY = "k3y-of-the-test-console_0123456789"
 
 
 @dataclass
@@ -41,6 +45,7 @@ class Served:
     console: WebConsole
     url: str
     published: dict[tuple[int, float], tuple[float, float, float]]  # (id, t) -> p
+    agents: Bus
 
 
 async def _agents(bus: Bus, published: dict[tuple[int, float], tuple[float, float, float]],
@@ -68,8 +73,9 @@ async def _agents(bus: Bus, published: dict[tuple[int, float], tuple[float, floa
 
 
 @contextlib.asynccontextmanager
-async def _served() -> AsyncIterator[Served]:
-    """A station with the web console on a free loopback port, and two agents."""
+async def _served(key: str | None = None) -> AsyncIterator[Served]:
+    """A station with the web console on a free loopback port (commanding with `key`, else
+    view only), and two agents."""
     endpoint = zenoh_endpoint()
     stop = asyncio.Event()
     published: dict[tuple[int, float], tuple[float, float, float]] = {}
@@ -78,7 +84,10 @@ async def _served() -> AsyncIterator[Served]:
         Bus(BusConfig(connect=(endpoint,))) as agent_bus,
     ):
         station = GroundStation(StationConfig(scenario=SCENARIO), station_bus)
-        console = WebConsole(StationSource(station), WebAddress("127.0.0.1", 0))
+        desk = None if key is None else ActionDesk(station, key)
+        console = WebConsole(
+            StationSource(station, desk=desk), WebAddress("127.0.0.1", 0), desk=desk
+        )
         url = await console.start()
         tasks = [
             asyncio.create_task(station.run(stop)),
@@ -86,7 +95,7 @@ async def _served() -> AsyncIterator[Served]:
             asyncio.create_task(_agents(agent_bus, published, stop)),
         ]
         try:
-            yield Served(station, console, url, published)
+            yield Served(station, console, url, published, agent_bus)
         finally:
             stop.set()
             await asyncio.gather(*tasks)
@@ -195,6 +204,76 @@ async def _bad_clients() -> None:
 
 def test_bad_clients_get_an_error_and_the_station_goes_on() -> None:
     asyncio.run(_bad_clients())
+
+
+async def _commands() -> None:
+    async with _served(KEY) as served, aiohttp.ClientSession() as http:
+        url, origin = served.url, served.url.rstrip("/")
+        heard: asyncio.Queue[ActionRequest] = asyncio.Queue()
+
+        def answer(_key: str, request: ActionRequest) -> None:  # vehicle 2's agent
+            heard.put_nowait(request)
+            if request.applies_to(2):
+                detail = f"hold from {request.origin}: holding position"
+                event = StatusEvent(id=2, t=bus_clock(), seq=1, status="holding", detail=detail)
+                served.agents.publish(keys.vehicle(MISSION, 2, "status"), event)
+
+        served.agents.subscribe(keys.action(MISSION), ActionRequest, answer)
+        assert await served.station.bus.wait_matching(keys.action(MISSION), WAIT)
+        async with http.get(url + "api/layout") as response:
+            assert (await response.json())["view_only"] is False
+        good = {"action": "hold", "vehicles": [2], "confirmed": True}
+        fine = {KEY_HEADER: KEY, "Origin": origin, "Content-Type": "application/json"}
+        for headers, body, status, says in (
+            ({**fine, KEY_HEADER: ""}, good, 403, f"{KEY_HEADER}: not this console's key"),
+            ({**fine, KEY_HEADER: KEY[:-1]}, good, 403, f"{KEY_HEADER}: not this console's key"),
+            ({k: v for k, v in fine.items() if k != KEY_HEADER}, good, 403, KEY_HEADER),
+            ({**fine, "Origin": "http://evil.example"}, good, 403, "Origin: commands come from"),
+            ({k: v for k, v in fine.items() if k != "Origin"}, good, 403, "Origin:"),
+            ({**fine, "Content-Type": "text/plain"}, good, 415, "Content-Type: application/json"),
+            (fine, "{not json", 400, "body: not JSON"),
+            (fine, [1], 400, "body: a JSON object"),
+            (fine, {**good, "action": "fly-away"}, 400, "action: one of arm-takeoff, start"),
+            (fine, {**good, "vehicles": [0]}, 400, "vehicles: a list of vehicle ids 1..65535"),
+            (fine, {**good, "vehicles": [2.0]}, 400, "vehicles: a list of vehicle ids"),
+            (fine, {**good, "vehicles": "2"}, 400, "vehicles: a list of vehicle ids"),
+            (fine, {**good, "confirmed": "yes"}, 400, "confirmed: must be true"),
+            (fine, {**good, "extra": 1}, 400, "extra: unknown field"),
+            (fine, {**good, "pad": "x" * MAX_BODY}, 413, ""),
+        ):
+            data = body if isinstance(body, str) else json.dumps(body)
+            async with http.post(url + "api/action", data=data, headers=headers) as response:
+                text = await response.text()
+                assert response.status == status and says in text, (status, says, text)
+                assert status == 413 or text.count("\n") == 1, text  # one line
+        assert heard.empty()  # nothing refused reached the bus
+        async with http.post(url + "api/action", json=good, headers=fine) as response:
+            sent = await response.json()
+            assert response.status == 200, sent
+        assert (sent["action"], sent["vehicles"], sent["addressed"]) == ("hold", [2], [2])
+        async with asyncio.timeout(WAIT):
+            request = await heard.get()
+        assert (request.action, request.vehicles, request.origin) == ("hold", (2,), "web console")
+        assert request.seq == sent["seq"]
+        async with asyncio.timeout(WAIT):
+            while True:  # the outcome reaches the frames
+                async with http.get(url + "api/frame") as response:
+                    (told,) = (await response.json())["actions"]
+                if told["outcomes"]:
+                    break
+                await asyncio.sleep(0.05)
+        assert told["outcomes"] == {"2": {"done": True, "detail": "holding position"}}
+        assert told["summary"] == "hold vehicle 2: done"
+    async with _served() as served, aiohttp.ClientSession() as http:  # view only
+        async with http.post(served.url + "api/action", json=good, headers=fine) as response:
+            assert response.status == 403
+            assert "view only: start the console with --web-control" in await response.text()
+        async with http.get(served.url + "api/frame") as response:
+            assert "actions" not in await response.json()
+
+
+def test_commands_need_control_the_key_and_the_own_origin_and_report_outcomes() -> None:
+    asyncio.run(_commands())
 
 
 def test_only_web_loads_the_web_library() -> None:

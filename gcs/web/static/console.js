@@ -1,6 +1,7 @@
 // The web console's page: one server-sent event stream from the ground station (a `layout`
-// event, then `frame` events), drawn by the views and panels. View only: nothing here
-// sends anything to the station.
+// event, then `frame` events), drawn by the views and panels. It sends nothing to the
+// station but the operator's confirmed commands, and those only when the console was
+// started with control (control.js).
 //
 // A replay (`swarm replay FOLDER --web`) draws the frames it asks for at the times of its
 // slider instead (replay.js).
@@ -9,6 +10,7 @@
 // frame (the last received), selected (vehicle ids picked in the table), stats (frames
 // received and their rate, measured here), replay (its time, playing, speed) in a replay.
 import { PlanView, SideView } from "./map.js";
+import { ControlPanel } from "./control.js";
 import { AlarmBar, EventLog, FormationPanel, TargetPanel, VehicleTable } from "./panels.js";
 import { Replay } from "./replay.js";
 import { utc } from "./svg.js";
@@ -69,6 +71,7 @@ class Console {
       new VehicleTable(document.getElementById("vehicles"), this),
       new EventLog(document.getElementById("events")),
       new AlarmBar(document.getElementById("alarms")),
+      new ControlPanel(document.getElementById("control"), document.getElementById("control-badge"), this),
     ];
     document.getElementById("follow").addEventListener("click", () => {
       this.plan.setFollow(true);
@@ -130,6 +133,11 @@ class Console {
   toggleSelected(id) {
     if (this.selected.has(id)) this.selected.delete(id);
     else this.selected.add(id);
+    this.redraw();
+  }
+
+  clearSelected() {
+    this.selected.clear();
     this.redraw();
   }
 
