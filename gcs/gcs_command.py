@@ -58,7 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--web",
         metavar="[HOST:]PORT",
-        help="serve the live map page (view only: it cannot command the swarm) at "
+        help="serve the live map page (view only unless --web-control) at "
         "http://HOST:PORT/; HOST defaults to 127.0.0.1, this machine only. Another host "
         "(0.0.0.0: every interface) shows the mission's positions to whoever can reach the "
         "port, without login: give it only on a network you trust",

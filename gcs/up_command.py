@@ -72,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--web",
         metavar="[HOST:]PORT",
-        help="the ground station serves the live map page there (view only; HOST defaults "
+        help="the ground station serves the live map page there (view only unless "
+        "--web-control; HOST defaults "
         "to 127.0.0.1, this machine only: see `swarm gcs --help`)",
     )
     p.add_argument(

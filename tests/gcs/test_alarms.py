@@ -110,4 +110,4 @@ def test_the_view_shows_the_active_alarms(width: int) -> None:
     console.print(render(snap, KeyPrompt(), height=24))
     lines = console.export_text().splitlines()
     assert lines[1].startswith("ALARM (1): vehicle 1 battery 10%"), lines[:3]
-    assert len(lines) <= 24 and lines[-1].startswith("keys (all vehicles)")
+    assert len(lines) <= 24 and lines[-2].startswith("keys: t arm-takeoff")

@@ -1,21 +1,25 @@
 """The web console's page in a real headless browser during a real flight: `swarm up
-paper-4 --web PORT` (emulator, agents and ground station on loopback, an obstacle on the
-way to the target), 40 s in formation. Every vehicle the page draws is the state with that
-id and time stamp in the flight's own bus log, drawn there on the page's grid; the table
-lists the four members flying; the page's own frame counter says it updated at 10 Hz or
-more through the flight, with no second without a frame. The screenshot (past the
-obstacle, the target's estimate drawn) goes to the test's folder and, with
-WEB_CONSOLE_SCREENSHOT=PATH (`make docs-screenshot`), there too.
+paper-4 --web PORT --web-control` (emulator, agents and ground station on loopback, an
+obstacle on the way to the target), 40 s in formation. Every vehicle the page draws is the
+state with that id and time stamp in the flight's own bus log, drawn there on the page's
+grid; the table lists the four members flying; the page's own frame counter says it
+updated at 10 Hz or more through the flight, with no second without a frame. The
+screenshot (past the obstacle, the target's estimate drawn) goes to the test's folder and,
+with WEB_CONSOLE_SCREENSHOT=PATH (`make docs-screenshot`), there too. Then vehicle 2,
+picked in the table, is held from the page (asked, confirmed): its agent answers, the page
+shows the outcome and the vehicle holding, and the others fly on.
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import re
 import shutil
 from pathlib import Path
 
 import pytest
+from playwright.async_api import Page
 
 from gcs.flight import read_flight
 from tests.gcs.test_web_browser import browser_page, check_drawn, next_frames, read_page
@@ -50,17 +54,43 @@ async def _watch(url: str, shot: Path) -> tuple[list[dict], dict]:  # type: igno
         await page.mouse.move(700, 300)
         final = await read_page(page)
         await page.screenshot(path=str(shot))
+        await _hold_vehicle_2(page, shot.with_name("held.png"))
     return samples, final
+
+
+async def _hold_vehicle_2(page: Page, shot: Path) -> None:
+    """Pick vehicle 2 in the table, hold it from the page, and see it held."""
+    assert await page.text_content("#control-badge") == "control"
+    await page.click('#vehicles tbody tr[data-id="2"]')
+    assert await page.text_content("#selection") == "for vehicle 2"
+    await page.click('#actions button[data-action="hold"]')
+    assert await page.text_content("#question span") == f"hold vehicle 2 of mission {SCENARIO}?"
+    await page.click("#confirm")
+    told = (
+        "() => { const a = (window.swarmConsole.frame.actions || []).at(-1);"
+        " return a && a.outcomes['2'] !== undefined; }"
+    )
+    await page.wait_for_function(told, timeout=30_000)
+    holding = "() => window.swarmConsole.frame.vehicles.find((v) => v.id == 2).status == 'holding'"
+    await page.wait_for_function(holding, timeout=30_000)
+    frame = await page.evaluate("() => window.swarmConsole.frame")
+    (action,) = frame["actions"]
+    assert (action["action"], action["vehicles"], action["origin"]) == ("hold", [2], "web console")
+    assert action["outcomes"]["2"]["done"], action
+    assert await page.text_content("#outcomes li") == f"#{action['seq']} hold vehicle 2: done"
+    others = {v["id"]: v["status"] for v in frame["vehicles"] if v["id"] != 2}
+    assert others == {1: "flying", 3: "flying", 4: "flying"}, others
+    await page.screenshot(path=str(shot))
 
 
 def test_the_page_follows_a_real_flight(tmp_path: Path) -> None:
     port = free_port()
     up = Child(swarm("up", SCENARIO, "--duration", str(FLOWN), "--web", str(port),
-                     "--out", str(tmp_path), "--allow-degraded"))  # fmt: skip
+                     "--web-control", "--out", str(tmp_path), "--allow-degraded"))  # fmt: skip
     try:
         line = up.wait_for_match(r"web console on http://\S+", 120, stream="stderr")
         url = line.split("web console on ", 1)[1].split()[0]
-        assert url == f"http://127.0.0.1:{port}/"
+        assert re.fullmatch(rf"http://127\.0\.0\.1:{port}/#key=[\w-]{{32}}", url), line
         samples, final = asyncio.run(_watch(url, tmp_path / "flight.png"))
         assert up.popen.wait(timeout=120) == 0, up.tail()
     finally:
@@ -75,6 +105,12 @@ def test_the_page_follows_a_real_flight(tmp_path: Path) -> None:
         rows = {row["id"]: row for row in state["rows"]}
         assert sorted(rows) == [1, 2, 3, 4]
         assert all((r["role"], r["status"]) == ("member", "flying") for r in rows.values())
+    held = [e for e in flight.events if e.detail.startswith("hold from web console")]
+    assert [(e.id, e.detail) for e in held] == [(2, "hold from web console: accepted")], held
+    assert any(s.status == "holding" for s in flight.states[2])
+    assert not any(s.status == "holding" for vid in (1, 3, 4) for s in flight.states[vid])
+    key = url.split("#key=")[1]  # said to the operator only, never logged
+    assert not any(key in p.read_text(errors="replace") for p in folder.rglob("*") if p.is_file())
     xs = [v["p"][0] for v in samples[-1]["vehicles"]]
     assert min(xs) > max(v["p"][0] for v in samples[0]["vehicles"])  # they moved on
     # the page's own counter, over the whole flight it saw
