@@ -151,8 +151,10 @@ class Flavour(ABC):
     refusal: ClassVar[int]
     #: MAV_RESULT of a switch to a custom_mode the autopilot does not have.
     unknown_mode: ClassVar[int]
-    #: STATUSTEXT of an arming refused before the position estimate is ready.
+    #: STATUSTEXT of an arming refused before the position estimate is ready, and the one
+    #: (severity info) an arming done says, as the autopilot's own say them.
     not_ready_text: ClassVar[str]
+    armed_text: ClassVar[str]
     #: Names of the modes MAV_CMD_NAV_LAND and MAV_CMD_NAV_RETURN_TO_LAUNCH switch to.
     land_mode: ClassVar[str]
     rtl_mode: ClassVar[str]
@@ -272,6 +274,7 @@ class ArduPilotFlavour(Flavour):
     refusal = FAILED
     unknown_mode = FAILED
     not_ready_text = "PreArm: Need Position Estimate"
+    armed_text = "Arming motors"
     land_mode, rtl_mode = "LAND", "RTL"
     #: ArduCopter disarms after DISARM_DELAY s armed on the ground (0: never).
     disarm_delay_param = "DISARM_DELAY"
@@ -409,6 +412,7 @@ class PX4Flavour(Flavour):
     refusal = TEMPORARILY_REJECTED
     unknown_mode = DENIED
     not_ready_text = "Arming denied"
+    armed_text = "Armed by external command"
     land_mode, rtl_mode = "AUTO.LAND", "AUTO.RTL"
     #: PX4 disarms after COM_DISARM_PRFLT s armed on the ground without a take-off (<= 0:
     #: never).

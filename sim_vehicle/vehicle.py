@@ -338,7 +338,7 @@ class Vehicle:
                 return refusal, [self.say("Arm: Mode not armable")]
             f.armed[i] = True
             self._enter(self.behaviour, t)
-            return ACCEPTED, []
+            return ACCEPTED, [self.say(self.flavour.armed_text, SEVERITY_INFO)]
         if p[0] == 0.0:
             if not self.armed:
                 return ACCEPTED, []

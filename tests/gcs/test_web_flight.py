@@ -7,7 +7,8 @@ updated at 10 Hz or more through the flight, with no second without a frame. The
 screenshot (past the obstacle, the target's estimate drawn) goes to the test's folder and,
 with WEB_CONSOLE_SCREENSHOT=PATH (`make docs-screenshot`), there too. Then vehicle 2,
 picked in the table, is held from the page (asked, confirmed): its agent answers, the page
-shows the outcome and the vehicle holding, and the others fly on.
+shows the outcome and the vehicle holding, and the others fly on; then landed from the
+page, until its autopilot's message that it landed and disarmed shows in the events.
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ from tests.procs import Child, swarm
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 SCENARIO = "paper-4"
-FLOWN = 40  # s in formation: the centre passes the obstacle, the cameras find the target
+#: s in formation: the centre passes the obstacle, the cameras find the target (about 25 s),
+#: then vehicle 2 is held and landed (about 20 s from 10 m)
+FLOWN = 55
 SAMPLES = 40
 PAGE_RATE = 10.0  # Hz the page must receive at least
 
@@ -81,6 +84,15 @@ async def _hold_vehicle_2(page: Page, shot: Path) -> None:
     others = {v["id"]: v["status"] for v in frame["vehicles"] if v["id"] != 2}
     assert others == {1: "flying", 3: "flying", 4: "flying"}, others
     await page.screenshot(path=str(shot))
+    await page.click('#actions button[data-action="land"]')  # vehicle 2 still selected
+    assert await page.text_content("#question span") == f"land vehicle 2 of mission {SCENARIO}?"
+    await page.click("#confirm")
+    landed = (
+        "() => window.swarmConsole.events.heard.some((e) => e.id == 2"
+        " && e.detail == 'autopilot INFO: Landed, disarmed')"
+    )
+    await page.wait_for_function(landed, timeout=60_000)
+    assert await page.text_content("#outcomes li") == f"#{action['seq'] + 1} land vehicle 2: done"
 
 
 def test_the_page_follows_a_real_flight(tmp_path: Path) -> None:
@@ -109,6 +121,7 @@ def test_the_page_follows_a_real_flight(tmp_path: Path) -> None:
     assert [(e.id, e.detail) for e in held] == [(2, "hold from web console: accepted")], held
     assert any(s.status == "holding" for s in flight.states[2])
     assert not any(s.status == "holding" for vid in (1, 3, 4) for s in flight.states[vid])
+    assert flight.states[2][-1].status == "landed" and not flight.states[2][-1].armed
     key = url.split("#key=")[1]  # said to the operator only, never logged
     assert not any(key in p.read_text(errors="replace") for p in folder.rglob("*") if p.is_file())
     xs = [v["p"][0] for v in samples[-1]["vehicles"]]

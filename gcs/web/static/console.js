@@ -8,7 +8,8 @@
 //
 // window.swarmConsole is the page's state, for the curious and for the tests: layout and
 // frame (the last received), selected (vehicle ids picked in the table), stats (frames
-// received and their rate, measured here), replay (its time, playing, speed) in a replay.
+// received and their rate, measured here), events.heard (every event shown), replay (its
+// time, playing, speed) in a replay.
 import { PlanView, SideView } from "./map.js";
 import { ControlPanel } from "./control.js";
 import { AlarmBar, EventLog, FormationPanel, TargetPanel, VehicleTable } from "./panels.js";
@@ -69,7 +70,7 @@ class Console {
       new TargetPanel(document.getElementById("target")),
       new FormationPanel(document.getElementById("formation")),
       new VehicleTable(document.getElementById("vehicles"), this),
-      new EventLog(document.getElementById("events")),
+      this.events = new EventLog(document.getElementById("events")),
       new AlarmBar(document.getElementById("alarms")),
       new ControlPanel(document.getElementById("control"), document.getElementById("control-badge"), this),
     ];

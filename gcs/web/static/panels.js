@@ -141,14 +141,31 @@ export class VehicleTable {
 }
 
 // The station's latest events, newest first: the agents' status transitions and the
-// autopilots' messages they relay ("autopilot SEVERITY: text").
+// autopilots' messages they relay ("autopilot SEVERITY: text"). `heard` keeps every event
+// this page was shown, oldest first (the last HEARD_KEPT).
+const HEARD_KEPT = 1000;
+
 export class EventLog {
-  constructor(table) { this.body = table.tBodies[0]; this.key = ""; }
+  constructor(table) { this.body = table.tBodies[0]; this.key = ""; this.heard = []; this.seen = new Set(); }
+
+  remember(events) {
+    for (const e of events) {
+      const key = `${e.id}:${e.t}:${e.detail}`;
+      if (this.seen.has(key)) continue;
+      this.seen.add(key);
+      this.heard.push(e);
+      if (this.heard.length > HEARD_KEPT) {
+        const old = this.heard.shift();
+        this.seen.delete(`${old.id}:${old.t}:${old.detail}`);
+      }
+    }
+  }
 
   update(frame) {
     const key = frame.events.map((e) => `${e.id}:${e.t}`).join(",");
     if (key === this.key) return;
     this.key = key;
+    this.remember(frame.events);
     this.body.replaceChildren();
     for (const e of [...frame.events].reverse()) {
       const tr = document.createElement("tr");
