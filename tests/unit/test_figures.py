@@ -72,7 +72,7 @@ CASES: dict[str, dict[str, Any]] = {
     },
     "one-leader-two-samples": {"n": 1, "t_len": 2, "leader": True},
     "one-drone-two-samples": {"n": 1, "t_len": 2},
-    "no-tabulated-ratio": {"n": 25, "t_len": 20},
+    "no-tabulated-ratio": {"n": 101, "t_len": 20},
 }
 
 

@@ -27,6 +27,7 @@ from vehicle_link.laws.formation import (
     thomson_energy,
     thomson_ratio,
 )
+from vehicle_link.laws.thomson import THOMSON_RELAX_MAX
 
 
 def points(n_min: int = 1, n_max: int = 8, bound: float = 1e3) -> st.SearchStrategy[np.ndarray]:
@@ -327,7 +328,10 @@ def test_thomson_energy_double_loop():
 
 def test_thomson_ratio_edge_cases():
     assert thomson_ratio(np.zeros((1, 3)), np.zeros(3)) == 1.0
-    assert thomson_ratio(np.ones((21, 3)), np.zeros(3)) is None
+    assert thomson_ratio(np.zeros((0, 3)), np.zeros(3)) is None
+    # 21 coincident drones: every gap floored at 1e-3, E_min(21) computed (not tabulated)
+    assert thomson_ratio(np.ones((21, 3)), np.zeros(3)) == pytest.approx(210e3 / 167.641622)
+    assert thomson_ratio(np.ones((THOMSON_RELAX_MAX + 1, 3)), np.zeros(3)) is None
     # a drone at the centre counts as +z
     p = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
     assert thomson_energy(p, np.zeros(3)) == pytest.approx(0.5)

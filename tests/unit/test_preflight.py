@@ -203,7 +203,7 @@ BROKEN = [
         "paper-1",
         [("r_a = 2.0", "r_a = 0.3")],
         "laws.r_a",
-        "4 drones on the sphere r_a = 0.3 m settle 0.4893 m apart (Thomson spacing 1.631·r_a)",
+        "4 drones on the sphere r_a = 0.3 m settle 0.4899 m apart (Thomson spacing 1.633·r_a)",
     ),
     (
         "leader-too-close-to-members",

@@ -1,7 +1,9 @@
 """Virtual-structure and behaviour laws (SPEC §3): sphere attraction, Coulomb repulsion.
 
 All positions are in the mission frame (local ENU, metres); forces are returned in the
-same frame and are used directly as velocity corrections (m/s) by the command law.
+same frame and are used directly as velocity corrections (m/s) by the command law. The
+Thomson energy and ratio that judge the formation live in `vehicle_link.laws.thomson` and
+are re-exported here.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from vehicle_link.laws import thomson
 from vehicle_link.laws.checks import require_nonnegative, require_positive
 from vehicle_link.laws.neighbours import NeighbourSearch
 
@@ -223,54 +226,8 @@ def saturate(v: Array, limit: float) -> Array:
     return v
 
 
-#: Minimum Thomson energies Σ_{i<j} 1/|u_i - u_j| of N unit charges (N = 1 … 20).
-THOMSON_MIN_ENERGY: dict[int, float] = {
-    1: 0.0,
-    2: 0.500000,
-    3: 1.732051,
-    4: 3.674234,
-    5: 6.474691,
-    6: 9.985281,
-    7: 14.452977,
-    8: 19.675288,
-    9: 25.759987,
-    10: 32.716950,
-    11: 40.596451,
-    12: 49.165253,
-    13: 58.853231,
-    14: 69.306363,
-    15: 80.670244,
-    16: 92.911655,
-    17: 106.050405,
-    18: 120.084467,
-    19: 135.089468,
-    20: 150.881568,
-}
-
-
-def thomson_energy(p: Array, p_c: Array) -> Array:
-    """Thomson energy E = Σ_{i<j} 1/|u_i - u_j| of the unit vectors u_n = (p_n - p_c)/|p_n - p_c|.
-
-    p: (..., N, 3) positions, p_c: (..., 3) centres; returns E with shape (...).
-    A drone exactly at the centre counts as u = +z (same convention as `sphere_attraction`).
-    Gaps below MIN_PAIR_DISTANCE are floored, so E stays finite.
-    """
-    d = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)[..., None, :]
-    norm = np.linalg.norm(d, axis=-1, keepdims=True)
-    u = np.where(norm > 0, d / np.where(norm > 0, norm, 1.0), [0.0, 0.0, 1.0])
-    iu, ju = np.triu_indices(u.shape[-2], k=1)
-    gaps = np.linalg.norm(u[..., iu, :] - u[..., ju, :], axis=-1)
-    return np.asarray(np.sum(1.0 / np.maximum(gaps, MIN_PAIR_DISTANCE), axis=-1), dtype=float)
-
-
-def thomson_ratio(p: Array, p_c: Array) -> Array | None:
-    """E / E_min(N) for drones p (..., N, 3) around p_c (..., 3); None where E_min(N) is not
-    tabulated (N > 20). N = 1 gives 1."""
-    n = int(np.asarray(p).shape[-2])
-    e_min = THOMSON_MIN_ENERGY.get(n)
-    if e_min is None:
-        return None
-    energy = thomson_energy(p, p_c)
-    if n < 2:
-        return np.ones_like(energy)
-    return np.asarray(energy / e_min, dtype=float)
+#: The Thomson energy, its table of minima and the ratio E/E_min that judge a formation
+#: (`vehicle_link.laws.thomson`), importable from here too.
+THOMSON_MIN_ENERGY = thomson.THOMSON_MIN_ENERGY
+thomson_energy = thomson.thomson_energy
+thomson_ratio = thomson.thomson_ratio

@@ -4,9 +4,9 @@ positions, on a sphere whose radius keeps the base's Thomson spacing between nei
 What is kept from the base and what changes (mission frame, ENU metres):
 
 - the spacing d of neighbours on the sphere: the base's Thomson spacing t(N_b)·r_a (paper-1:
-  1.63 · 2 m = 3.26 m) unless given; the sphere radius becomes r_a' = d / t(N)
+  1.633 · 2 m = 3.27 m) unless given; the sphere radius becomes r_a' = d / t(N)
   (`thomson_spacing`; N the sphere's members, a leader at the centre not counted: 100
-  vehicles at 3.26 m need r_a' = 9.2 m);
+  vehicles at 3.27 m need r_a' = 9.27 m);
 - the radial stiffness K = 2·k_s·r_a² of the sphere law (the sampled loop's K·T, which
   `swarm check` bounds): k_s' = k_s (r_a / r_a')²; the repulsion gain k_r stays, and with it
   the force between neighbours at the spacing;

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from vehicle_link.laws import thomson
 from vehicle_link.laws.avoidance import (
     band_half_height,
     box_signed_distance,
@@ -43,7 +44,8 @@ from vehicle_link.laws.avoidance import (
 )
 from vehicle_link.laws.camera import CameraConfig, footprint, visible
 from vehicle_link.laws.envelope import Envelope
-from vehicle_link.laws.formation import LOOP_DELAY_LIMIT, coulomb_repulsion
+from vehicle_link.laws.formation import LOOP_DELAY_LIMIT
+from vehicle_link.laws.thomson import fibonacci_sphere
 from vehicle_link.mission.schema import Scenario, TargetConfig
 
 Array = NDArray[np.float64]
@@ -76,10 +78,10 @@ _ELLIPSE_POINTS = 2048
 _SPHERE_POINTS = 256
 _ORBIT_POINTS = 72
 _ORIENTATIONS = 20000
-#: Thomson configurations are relaxed numerically up to this N; above, the hexagonal
-#: estimate times THOMSON_LARGE_FACTOR (measured 0.89–0.93 for N = 30 … 150) is used.
-THOMSON_RELAX_MAX = 100
-THOMSON_LARGE_FACTOR = 0.85
+#: Every direction is within this angle (rad) of one of the _ORIENTATIONS sampled (measured
+#: 0.018), so a sampled turn of an arrangement puts each drone within this much (r_a) in z
+#: of where the best turn would.
+_ORIENTATION_GAP = 0.02
 
 
 @dataclass(frozen=True)
@@ -234,56 +236,10 @@ def _ellipse_distances(P: Array, ab: Array) -> tuple[Array, Array]:
     return near, far
 
 
-def _fibonacci_sphere(n: int) -> Array:
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    phi = np.pi * (1.0 + np.sqrt(5.0)) * k
-    r = np.sqrt(1.0 - z * z)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-
-
-@functools.cache
-def _thomson_points(n: int) -> Array:
-    """n unit charges relaxed from a Fibonacci lattice by steps along the tangential part of
-    their Coulomb force (`coulomb_repulsion`, k_r = 1), the step shrinking geometrically."""
-    u = _fibonacci_sphere(n)
-    if n < 2 or n > THOMSON_RELAX_MAX:
-        return u
-    h = math.sqrt(4.0 * math.pi / n)
-    iterations = 400
-    for it in range(iterations):
-        f = coulomb_repulsion(u, 1.0)
-        f -= np.einsum("ij,ij->i", f, u)[:, None] * u  # tangential part
-        f_max = float(np.sqrt(np.einsum("ij,ij->i", f, f)).max())
-        if f_max < 1e-12:
-            break
-        u = u + (0.2 * h * 0.005 ** (it / iterations)) * f / f_max
-        u /= np.linalg.norm(u, axis=1)[:, None]
-    return u
-
-
-def thomson_points(n: int) -> Array:
-    """(n, 3) unit vectors of n charges in the minimum-energy (Thomson) arrangement on the
-    unit sphere, relaxed numerically from a Fibonacci lattice (energies within 1e-4 of the
-    known minima); above THOMSON_RELAX_MAX the lattice itself."""
-    return np.array(_thomson_points(n))
-
-
-@functools.cache
-def thomson_spacing(n: int) -> float:
-    """Smallest distance between n unit charges in the minimum-energy (Thomson) arrangement
-    on the unit sphere: 2 for n = 2, √3 for 3, 1.633 (tetrahedron) for 4, √2 for 5 and 6,
-    1.051 (icosahedron) for 12 (`thomson_points`, within 0.2 % of the known values); above
-    THOMSON_RELAX_MAX a conservative estimate; inf for n < 2."""
-    if n < 2:
-        return math.inf
-    if n > THOMSON_RELAX_MAX:
-        return THOMSON_LARGE_FACTOR * math.sqrt(8.0 * math.pi / (math.sqrt(3.0) * n))
-    u = _thomson_points(n)
-    d = u[:, None, :] - u[None, :, :]
-    r = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
-    np.fill_diagonal(r, np.inf)
-    return float(r.min())
+#: The Thomson arrangement of n unit charges and its smallest gap
+#: (`vehicle_link.laws.thomson`), importable from here too.
+thomson_points = thomson.thomson_points
+thomson_spacing = thomson.thomson_spacing
 
 
 def arrangement_fits(n: int, below: float, above: float) -> bool:
@@ -291,11 +247,13 @@ def arrangement_fits(n: int, below: float, above: float) -> bool:
     every drone between -below and +above in z (the altitude band around the centre, in
     units of r_a). The laws fix the radius and the spacing but not the orientation, so a
     formation pressed by the band turns until it fits, if it can (a tetrahedron fits
-    under a ceiling at +r_a/3)."""
+    under a ceiling at +r_a/3). The turns are sampled: fits to within _ORIENTATION_GAP."""
     if below >= 1.0 and above >= 1.0:
         return True
-    z = thomson_points(n) @ _fibonacci_sphere(_ORIENTATIONS).T  # (n, orientations)
-    return bool(np.any((z.max(axis=0) <= above + 1e-9) & (z.min(axis=0) >= -below - 1e-9)))
+    z = thomson_points(n) @ fibonacci_sphere(_ORIENTATIONS).T  # (n, orientations)
+    gap = _ORIENTATION_GAP
+    room = (z.max(axis=0) <= above + gap) & (z.min(axis=0) >= -below - gap)
+    return bool(np.any(room))
 
 
 def _waiting_centre(s: Scenario) -> tuple[Array, str]:
@@ -1061,7 +1019,7 @@ def _orbit_viewpoints(centre_xy: Array, r_d: float, r_a: float, altitude: float)
     centres = np.column_stack(
         [centre_xy[0] + r_d * np.cos(a), centre_xy[1] + r_d * np.sin(a), np.full_like(a, altitude)]
     )
-    sphere = r_a * _fibonacci_sphere(_SPHERE_POINTS)
+    sphere = r_a * fibonacci_sphere(_SPHERE_POINTS)
     return np.asarray((centres[:, None, :] + sphere[None]).reshape(-1, 3), dtype=float)
 
 
@@ -1077,7 +1035,7 @@ def check_camera(s: Scenario, camera: CameraConfig = CAMERA) -> list[Finding]:
     tracks = _tracks(s)
     starts = s.start_positions()
     centre, centre_key = _waiting_centre(s)
-    waiting = centre + r_a * _fibonacci_sphere(_SPHERE_POINTS)
+    waiting = centre + r_a * fibonacci_sphere(_SPHERE_POINTS)
     if s.tracking.cue is None:
         at_start = np.vstack([starts, waiting])
         if not any(camera_sees(at_start, tr.p[0], terrain, camera) for tr in tracks):
