@@ -221,7 +221,7 @@ class MissionFeed:
         self.states: dict[int, VehicleState] = {}
         self.agents: dict[int, Agent] = {}
         self.stepper = Stepper(self)
-        bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state, remote_only=True)
+        bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state)
         bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
         bus.subscribe(keys.action(mission), ActionRequest, self._on_action)
 
@@ -913,7 +913,11 @@ class Agent:
         self._nudge = feed.stepper.wake
         self.bus.declare_presence(presence)
         try:
-            async with feed.stepper.stepping(self.config.rate, stop):
+            async with (
+                feed.stepper.stepping(self.config.rate, stop),
+                asyncio.TaskGroup() as tasks,
+            ):
+                tasks.create_task(feed.stepper.watch())
                 await self._supervise(stop)
         finally:
             del feed.agents[vid]

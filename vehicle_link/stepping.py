@@ -82,6 +82,12 @@ class Stepper:
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
 
+    async def watch(self) -> None:
+        """Until the loop ends: at stop, or by an error, raised here (an agent that flies
+        beside it fails with it rather than stay unstepped)."""
+        if self._task is not None:
+            await asyncio.shield(self._task)
+
     def tick(self) -> None:
         """One step of every agent: prepared, the pending ones' setpoints computed
         together per formation command, finished."""

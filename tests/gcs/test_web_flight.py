@@ -61,14 +61,20 @@ async def _watch(url: str, shot: Path) -> tuple[list[dict], dict]:  # type: igno
     return samples, final
 
 
+async def _ask_and_confirm(page: Page, action: str) -> None:
+    """Press the action's button for the selected vehicle 2, read the question, confirm."""
+    await page.click(f'#actions button[data-action="{action}"]')
+    asked = await page.text_content("#question span")
+    assert asked == f"{action} vehicle 2 of mission {SCENARIO}?", asked
+    await page.click("#confirm")
+
+
 async def _hold_vehicle_2(page: Page, shot: Path) -> None:
     """Pick vehicle 2 in the table, hold it from the page, and see it held."""
     assert await page.text_content("#control-badge") == "control"
     await page.click('#vehicles tbody tr[data-id="2"]')
     assert await page.text_content("#selection") == "for vehicle 2"
-    await page.click('#actions button[data-action="hold"]')
-    assert await page.text_content("#question span") == f"hold vehicle 2 of mission {SCENARIO}?"
-    await page.click("#confirm")
+    await _ask_and_confirm(page, "hold")
     told = (
         "() => { const a = (window.swarmConsole.frame.actions || []).at(-1);"
         " return a && a.outcomes['2'] !== undefined; }"
@@ -84,9 +90,7 @@ async def _hold_vehicle_2(page: Page, shot: Path) -> None:
     others = {v["id"]: v["status"] for v in frame["vehicles"] if v["id"] != 2}
     assert others == {1: "flying", 3: "flying", 4: "flying"}, others
     await page.screenshot(path=str(shot))
-    await page.click('#actions button[data-action="land"]')  # vehicle 2 still selected
-    assert await page.text_content("#question span") == f"land vehicle 2 of mission {SCENARIO}?"
-    await page.click("#confirm")
+    await _ask_and_confirm(page, "land")  # vehicle 2 still selected
     landed = (
         "() => window.swarmConsole.events.heard.some((e) => e.id == 2"
         " && e.detail == 'autopilot INFO: Landed, disarmed')"

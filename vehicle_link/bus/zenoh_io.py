@@ -263,19 +263,14 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key, handler))
 
-    def subscribe_raw(
-        self, key: str, on_payload: Callable[[str, bytes], None], remote_only: bool = False
-    ) -> None:
+    def subscribe_raw(self, key: str, on_payload: Callable[[str, bytes], None]) -> None:
         """Call on_payload(key, payload) on the loop for every sample on key, undecoded
-        (recorders and monitors; they decode, or count, themselves); with `remote_only`,
-        only for samples other sessions put (this session's own are never handed back:
-        a process that publishes many states does not pay for hearing them)."""
+        (recorders and monitors; they decode, or count, themselves)."""
 
         def handler(sample: zenoh.Sample) -> None:
             self._post(on_payload, str(sample.key_expr), sample.payload.to_bytes())
 
-        origin = zenoh.Locality.REMOTE if remote_only else None
-        self._declared.append(self.session.declare_subscriber(key, handler, allowed_origin=origin))
+        self._declared.append(self.session.declare_subscriber(key, handler))
 
     def _deliver(self, on_message: Callable[[str, M], None], key: str, message: M) -> None:
         self.received[key] += 1
