@@ -45,7 +45,6 @@ AGENT_MODULES = frozenset(
         "mavlink_io",
         "response",
         "response_command",
-        "stepping",
         "stream_watch",
     }
 )

@@ -68,7 +68,7 @@ def formation_velocity(
     """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others; the
     radial part of F_s + F_r scaled by gains.radial_scale (`scale_radial`).
 
-    p: (N, 3) positions; p_c, v_c: (3,) or (N, 3) centre position and velocity; sphere: (N,) mask of
+    p: (N, 3) positions; p_c, v_c: (3,) centre position and velocity; sphere: (N,) mask of
     the drones that form the sphere (a leader flying the centre command is not one). Every
     drone repels the members, so a leader still keeps them clear. neighbours: a search over
     p the repulsion cut-off shares (`NeighbourSearch`).
@@ -117,11 +117,9 @@ def velocity_command(
     flying at u (N, 3) m/s (the envelope's separation stage works in each pair's mean
     frame; default at rest).
 
-    p_c, v_c: the centre and its velocity, (3,) for every drone or (N, 3) one per drone (as
-    each flies it: `vehicle_link.control.row_centre`). a_c: centre acceleration, (3,) or
-    (N, 3); it is passed on as feed-forward, saturated at the envelope's max_accel, to the
-    drones whose setpoint neither avoidance nor the envelope changed (for the others the
-    formation's motion is not what they fly)."""
+    a_c: (3,) centre acceleration; it is passed on as feed-forward, saturated at the
+    envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
+    changed (for the others the formation's motion is not what they fly)."""
     p = np.asarray(p, dtype=float)
     neighbours = NeighbourSearch(p)  # one k-d tree for the repulsion cut-off and separation
     v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains, neighbours)
@@ -162,8 +160,7 @@ def _command(
     """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
     a = np.zeros_like(safe.v)
     steered = safe.clipped.any(axis=1) | (v_avoid != v_form).any(axis=1)
-    if a_c is not None:
-        ahead = np.broadcast_to(np.asarray(a_c, dtype=float), a.shape)
-        fed = np.isfinite(ahead).all(axis=1) & ~steered
-        a[fed] = saturate(ahead[fed], laws.envelope.max_accel)
+    if a_c is not None and np.isfinite(a_c).all():
+        a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)
+        a[steered] = 0.0
     return Command(safe.v, a, turn, safe.clipped, v_form, steered)
