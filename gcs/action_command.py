@@ -21,6 +21,7 @@ import sys
 from gcs.operator_actions import (
     ActionPublisher,
     Outcome,
+    addressed_ids,
     addressed_text,
     answers,
     outcome,
@@ -116,7 +117,7 @@ async def _request(
     done = asyncio.Event()
 
     def addressed() -> set[int]:
-        return set(ids) or {*range(1, scenario.n_vehicles + 1), *present}
+        return addressed_ids(ids, present, scenario.n_vehicles)
 
     def on_presence(key: str, alive: bool) -> None:
         vid = keys.vehicle_id_of(key)
