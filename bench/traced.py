@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-import gcs.gcs_command
+import gcs.station
 import sim_vehicle.emulate_command
 import vehicle_link.agent
 import vehicle_link.agent_command
@@ -164,7 +164,8 @@ def main() -> int:
     sim_vehicle.emulate_command.Emulator = TracedEmulator  # type: ignore[attr-defined]
     vehicle_link.agent_command.Agent = TracedAgent  # type: ignore[attr-defined]
     vehicle_link.agent.MavlinkLink = TracedLink  # type: ignore[attr-defined]
-    gcs.gcs_command.GroundStation = TracedStation  # type: ignore[attr-defined]
+    # The ground station's command imports its station when it runs: patch where it looks.
+    gcs.station.GroundStation = TracedStation  # type: ignore[misc]
     # SIGUSR1 writes the notes so far: the benchmark reads them without waiting for the end.
     signal.signal(signal.SIGUSR1, lambda _sig, _frame: save(out))
     try:
