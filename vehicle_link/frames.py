@@ -7,6 +7,7 @@ NED relative to each vehicle's own EKF origin (its home); geodetic is WGS-84 (de
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pymap3d
@@ -56,7 +57,17 @@ def enu_to_geodetic(enu: Array, origin: Origin) -> tuple[Array, Array, Array]:
     return np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
 
 
+@lru_cache(maxsize=64)
+def _origin_ecef(origin: Origin) -> tuple[float, float, float]:
+    """The origin's ECEF position (m), computed once per origin: every fix is converted
+    against the same few origins."""
+    x, y, z = pymap3d.geodetic2ecef(origin.lat, origin.lon, origin.alt)
+    return float(x), float(y), float(z)
+
+
 def geodetic_to_enu(lat: float, lon: float, alt: float, origin: Origin) -> Array:
     """One geodetic point (deg, deg, m AMSL) -> (3,) ENU position (m)."""
-    e, n, u = pymap3d.geodetic2enu(lat, lon, alt, origin.lat, origin.lon, origin.alt)
+    x0, y0, z0 = _origin_ecef(origin)
+    x, y, z = pymap3d.geodetic2ecef(lat, lon, alt)
+    e, n, u = pymap3d.uvw2enu(x - x0, y - y0, z - z0, origin.lat, origin.lon)
     return np.array([float(e), float(n), float(u)])

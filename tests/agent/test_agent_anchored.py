@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,14 +34,18 @@ SCENARIO = load_scenario("paper-1")
 REACH = 1.0  # m
 
 
-async def _fly() -> list[tuple[Setpoint, np.ndarray]]:
+async def _fly(
+    centre: Centre, members: list[int], steady: Callable[[VehicleState], bool], **control: Any
+) -> list[tuple[Setpoint, np.ndarray, bool]]:
+    """Fly the agent (its control parameters changed by `control`) under a formation of
+    `members` around `centre` until 20 states in a row are `steady`: the setpoint the
+    vehicle last received at each state, its position then, and whether that state was."""
     stop = asyncio.Event()
-    centre = Centre((0.0, 0.0, 10.0), (0.5, 0.0, 0.0))
-    seen: list[tuple[Setpoint, np.ndarray]] = []
+    seen: list[tuple[Setpoint, np.ndarray, bool]] = []
     async with emulated("px4", 1, SCENARIO) as (emulator, urls):
         config = agent_config(1, urls[0], MISSION, SCENARIO)
         config = dataclasses.replace(
-            config, control=dataclasses.replace(config.control, anchor=REACH)
+            config, control=dataclasses.replace(config.control, anchor=REACH, **control)
         )
         vehicle, fleet = emulator.vehicles[0], emulator.fleet
         async with (
@@ -48,18 +54,17 @@ async def _fly() -> list[tuple[Setpoint, np.ndarray]]:
         ):
             states = watch(gcs_bus, MISSION, 1, "state", VehicleState)
             tasks.create_task(Agent(config, agent_bus).run(stop))
-            publisher = tasks.create_task(publish_formation(gcs_bus, MISSION, [1], centre))
+            publisher = tasks.create_task(publish_formation(gcs_bus, MISSION, members, centre))
             try:
-                on_sphere = 0
+                in_a_row = 0
                 async with asyncio.timeout(60):
-                    while on_sphere < 20:
+                    while in_a_row < 20:
                         state = await states.get()
-                        r = np.linalg.norm(np.array(state.p) - centre.at(state.t))
-                        on_sphere = on_sphere + 1 if abs(r - R_A) < 0.15 else 0
+                        now_steady = steady(state)
+                        in_a_row = in_a_row + 1 if now_steady else 0
                         setpoint = vehicle.last_setpoint
-                        if on_sphere and isinstance(setpoint, Setpoint):
-                            seen.append((setpoint, fleet.p[0].copy()))
-                assert state.status == "flying"
+                        if isinstance(setpoint, Setpoint):
+                            seen.append((setpoint, fleet.p[0].copy(), now_steady))
             finally:
                 publisher.cancel()
                 stop.set()
@@ -67,7 +72,13 @@ async def _fly() -> list[tuple[Setpoint, np.ndarray]]:
 
 
 def test_anchored_setpoints_carry_a_position_near_the_vehicle() -> None:
-    seen = asyncio.run(_fly())
+    centre = Centre((0.0, 0.0, 10.0), (0.5, 0.0, 0.0))
+
+    def on_sphere(state: VehicleState) -> bool:
+        r = np.linalg.norm(np.array(state.p) - centre.at(state.t))
+        return bool(abs(r - R_A) < 0.15) and state.status == "flying"
+
+    seen = [(s, p) for s, p, steady in asyncio.run(_fly(centre, [1], on_sphere)) if steady]
     assert len(seen) >= 20
     offsets = []
     for setpoint, p in seen:
@@ -78,41 +89,6 @@ def test_anchored_setpoints_carry_a_position_near_the_vehicle() -> None:
     assert max(offsets) > 0.01  # the reference runs with the setpoints, not pinned to p
 
 
-async def _stage(station: tuple[float, float, float]) -> list[tuple[Setpoint, np.ndarray]]:
-    """The agent staging (a formation that has not taken it in) with `station` as its
-    start position; the setpoints the vehicle received and its position, until it has
-    been within 5 cm of the station for 20 states."""
-    stop = asyncio.Event()
-    seen: list[tuple[Setpoint, np.ndarray]] = []
-    async with emulated("px4", 1, SCENARIO) as (emulator, urls):
-        config = agent_config(1, urls[0], MISSION, SCENARIO)
-        control = dataclasses.replace(config.control, anchor=REACH, station=station)
-        config = dataclasses.replace(config, control=control)
-        vehicle, fleet = emulator.vehicles[0], emulator.fleet
-        async with (
-            ground_and_agent_buses() as (gcs_bus, agent_bus),
-            asyncio.TaskGroup() as tasks,
-        ):
-            states = watch(gcs_bus, MISSION, 1, "state", VehicleState)
-            tasks.create_task(Agent(config, agent_bus).run(stop))
-            centre = Centre((0.0, 0.0, 10.0))
-            publisher = tasks.create_task(publish_formation(gcs_bus, MISSION, [], centre))
-            try:
-                held = 0
-                async with asyncio.timeout(60):
-                    while held < 20:
-                        state = await states.get()
-                        near = np.linalg.norm(np.subtract(state.p, station)) < 0.05
-                        held = held + 1 if near and state.status == "staging" else 0
-                        setpoint = vehicle.last_setpoint
-                        if isinstance(setpoint, Setpoint):
-                            seen.append((setpoint, fleet.p[0].copy()))
-            finally:
-                publisher.cancel()
-                stop.set()
-    return seen
-
-
 def test_a_staging_vehicle_holds_its_start_position_by_position_setpoints() -> None:
     """Far from its start position the vehicle flies velocity setpoints to it; within the
     anchor's reach it is sent the position that holds it there (the start position, moved
@@ -120,7 +96,13 @@ def test_a_staging_vehicle_holds_its_start_position_by_position_setpoints() -> N
     it within 5 cm."""
     start = SCENARIO.start_positions()[0]
     station = (float(start[0]) + 2.5, float(start[1]), float(start[2]))
-    seen = asyncio.run(_stage(station))
+
+    def held(state: VehicleState) -> bool:
+        near = np.linalg.norm(np.subtract(state.p, station)) < 0.05
+        return bool(near) and state.status == "staging"
+
+    flown = asyncio.run(_fly(Centre((0.0, 0.0, 10.0)), [], held, station=station))
+    seen = [(s, p) for s, p, _ in flown]
     far = [s for s, p in seen if np.linalg.norm(p - station) > REACH + 0.2]
     near = [s for s, p in seen if np.linalg.norm(p - station) < REACH - 0.2]
     assert far and near
