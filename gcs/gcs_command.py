@@ -20,6 +20,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.logging import RichHandler
 
+from gcs.gathering import GATHER, check_window
 from gcs.recording import TRUTH_LOG, BusRecorder, start_flight_folder
 from gcs.web.address import WEB_KEY_ENV, WebAddress, console_key, parse_web_address
 from vehicle_link.bus.options import add_bus_arguments, bus_config_of
@@ -32,6 +33,9 @@ from vehicle_link.mission.schema import Scenario
 from vehicle_link.stop_signals import stop_event
 
 log = logging.getLogger(__name__)
+#: The environment variable that gives --gather's default (so a parent, or a benchmark that
+#: runs `swarm gcs`, can turn gathering off: 0).
+GATHER_ENV = "SWARM_GCS_GATHER"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,6 +53,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="no terminal view: log lines only (also the mode without a terminal)",
     )
     p.add_argument("--rate", type=float, default=10.0, help="command rate, Hz (default 10)")
+    p.add_argument(
+        "--gather",
+        type=float,
+        metavar="S",
+        default=os.environ.get(GATHER_ENV, str(GATHER)),
+        help="observations arriving together (a camera round) make one command: wait for "
+        f"the round at most S s (default {GATHER:g}, or ${GATHER_ENV}); 0: one command per "
+        "observation, at once",
+    )
     p.add_argument(
         "--record",
         type=Path,
@@ -77,6 +90,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 async def _main(
     scenario: Scenario,
     rate: float,
+    gather: float,
     bus_config: BusConfig,
     console: Console | None,
     recorder: BusRecorder | None = None,
@@ -84,7 +98,7 @@ async def _main(
     truth: Path | None = None,
     web_key: tuple[str, bool] | None = None,
 ) -> None:
-    """Run the station (rate: Hz), the view when given a console and the web console at
+    """Run the station (rate: Hz; gather: s), the view when given a console and the web console at
     `web` (the emulator's truth log read from `truth`, when it is written there; commanding
     with `web_key`, (key, whether to print it), else view only), until SIGINT or SIGTERM
     (or q in the view)."""
@@ -96,7 +110,7 @@ async def _main(
         from gcs.live_view import run_live_view  # the station and its tracker (module doc)
         from gcs.station import GroundStation, StationConfig
 
-        station = GroundStation(StationConfig(scenario=scenario, rate=rate), bus)
+        station = GroundStation(StationConfig(scenario=scenario, rate=rate, gather=gather), bus)
         page, tail = None, None
         if web is not None:
             from gcs.web.control import ActionDesk  # aiohttp: with --web only
@@ -140,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.mission)
     try:
         require_positive(args, "rate")  # as StationConfig does, before the bus opens
+        check_window(args.gather, args.rate)
         use_clock(clock_of(args))
         bus_config = bus_config_of(args)
         web = None if args.web is None else parse_web_address(args.web)
@@ -159,7 +174,11 @@ def run(args: argparse.Namespace) -> int:
         recorder = BusRecorder(args.record, scenario.name)
         truth = args.record / TRUTH_LOG  # where `swarm up` has the emulator write it
     try:
-        asyncio.run(_main(scenario, args.rate, bus_config, console, recorder, web, truth, web_key))
+        asyncio.run(
+            _main(
+                scenario, args.rate, args.gather, bus_config, console, recorder, web, truth, web_key
+            )
+        )
     finally:
         if recorder is not None:
             recorder.close()

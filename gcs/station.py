@@ -1,8 +1,11 @@
 """The ground station's core loop: target fusion, membership and the formation command.
 
-Inputs from the bus: every vehicle's state, observations and presence. At `rate` Hz (and
-right after each observation arrives, so the path observation -> estimate -> command is
-event-driven) it publishes the TargetEstimate and the FormationCommand: the centre
+Inputs from the bus: every vehicle's state, observations and presence. At `rate` Hz, and as
+soon as observations arrive (the path observation -> estimate -> command is event-driven),
+it publishes the TargetEstimate and the FormationCommand. Observations that arrive together
+(a camera round of the swarm) make one step, not one each (`gcs.gathering`): the step waits
+until every vehicle expected in the round has reported or `gather` s after the first one,
+and observations make no more than `max_rate` steps per second. The command holds the centre
 (virtual, integrated here with `centre_step`, or the leader's reported position), its
 velocity and acceleration from the Lyapunov field around the *estimated* target plus the
 estimated target velocity, the member list, the sphere gains and the obstacles.
@@ -36,6 +39,7 @@ import numpy as np
 
 from estimator import Estimate, TargetTracker, TrackerConfig, TrackStatus
 from gcs.alarms import Alarm, AlarmLog
+from gcs.gathering import GATHER, Gathering, check_window
 from gcs.search import search_radius, search_start_radius, search_step
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
@@ -119,15 +123,36 @@ def tracker_config(scenario: Scenario) -> TrackerConfig:
 
 @dataclass(frozen=True)
 class StationConfig:
-    """rate: command rate (Hz, >= 10 per the agent's needs); member_max_age (s)."""
+    """rate: command rate without observations (Hz, >= 10 per the agent's needs);
+    member_max_age (s); gather: how long (s) observations arriving together are gathered
+    into one step at most (`gcs.gathering`; 0: one step per observation at once, no cap);
+    max_rate: the most steps per second observations make (Hz; None: the mission's
+    setpoint rate, the agents' own, or `rate` if higher)."""
 
     scenario: Scenario
     rate: float = 10.0
     member_max_age: float = 1.0
     tracker: TrackerConfig | None = None  # None: tracker_config(scenario)
+    gather: float = GATHER
+    max_rate: float | None = None
 
     def __post_init__(self) -> None:
         require_positive(self, "rate", "member_max_age")
+        check_window(self.gather, self.rate)
+        if self.max_rate is not None and not (
+            math.isfinite(self.max_rate) and self.max_rate >= self.rate
+        ):
+            raise ValueError(
+                f"max_rate: must be a finite number >= rate ({self.rate:g} Hz), "
+                f"got {self.max_rate!r}"
+            )
+
+    def min_gap(self) -> float:
+        """The shortest time (s) between a step and the next one observations make."""
+        if self.gather == 0.0:
+            return 0.0
+        cap = self.max_rate or max(self.scenario.formation.setpoint_rate, self.rate)
+        return 1.0 / cap
 
 
 class GroundStation:
@@ -159,6 +184,7 @@ class GroundStation:
         self._fused_up_to = NONE_FUSED  # (observer, seq) of the last observation submitted
         self._last_step: float | None = None
         self._wake = asyncio.Event()
+        self._gathering = Gathering(config.gather)
         s = config.scenario
         self.leader = s.formation.leader + 1 if s.formation.mode == "leader" else None
         self._obstacles = tuple((*o.centre, *o.half_extents) for o in s.obstacles)
@@ -186,6 +212,7 @@ class GroundStation:
     def _on_observation(self, _key: str, obs: Observation) -> None:
         self.tracker.submit(obs, now=self.clock())
         self._fused_up_to = (obs.observer, obs.seq)
+        self._gathering.arrived(obs.observer, clock().monotonic())
         self._wake.set()
 
     # --- the command -----------------------------------------------------------------------
@@ -236,6 +263,7 @@ class GroundStation:
 
     def step(self) -> FormationCommand:
         """Fuse, compute and publish one estimate and one formation command."""
+        self._gathering.close()
         now = self.clock()
         dt = 0.0 if self._last_step is None else min(max(now - self._last_step, 0.0), 1.0)
         self._last_step = now
@@ -372,16 +400,30 @@ class GroundStation:
         self.bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, self._on_status)
         self.bus.watch_presence(keys.vehicle_presence(mission, "*"), self._on_presence)
         self.bus.declare_presence(keys.gcs_presence(mission))
-        period = 1.0 / self.config.rate
-        checked = -math.inf
+        period, gap = 1.0 / self.config.rate, self.config.min_gap()
+        checked, earliest = -math.inf, -math.inf
         while not stop.is_set():
-            self._wake.clear()
+            stepped = clock().monotonic()
+            if self._gathering.opened is not None:  # a step for observations: the cap
+                earliest = stepped + gap  # (a step of the rate's, without, delays none)
             self.step()
             if self.clock() - checked >= ALARM_PERIOD:
                 checked = self.clock()
                 self.alarm_log.update(self.snapshot())
+            await self._next_step(stepped + period, earliest)
+
+    async def _next_step(self, timer: float, earliest: float) -> None:
+        """Wait for the next step (times: the clock's monotonic s): at `timer` while no
+        observation comes, else once their batch is due, not before `earliest`."""
+        c = clock()
+        while True:
+            batch = self._gathering.due()
+            due = timer if math.isinf(batch) else max(batch, earliest)
+            if (left := due - c.monotonic()) <= 0.0:
+                return
+            self._wake.clear()
             with contextlib.suppress(TimeoutError):
-                await clock().wait_for(self._wake.wait(), period)
+                await c.wait_for(self._wake.wait(), left)
 
 
 def _vec3(x: np.ndarray) -> tuple[float, float, float]:
