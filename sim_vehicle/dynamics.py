@@ -49,7 +49,8 @@ def _limit(x: Array, horizontal: float | Array, vertical: float | Array) -> None
     """Limit rows of x (N, 3) in place: |(x, y)| <= horizontal, |z| <= vertical (each a
     number, or one per row)."""
     _limit_horizontal(x, horizontal)
-    x[:, 2] = np.minimum(np.maximum(x[:, 2], -vertical), vertical)
+    z = x[:, 2]  # a view: clipped in place
+    np.minimum(np.maximum(z, -vertical, out=z), vertical, out=z)
 
 
 def gust_step(gust: Array, model: VehicleModel, dt: float, rng: np.random.Generator) -> Array:
@@ -113,9 +114,7 @@ def step(
     max_accel_v (an autopilot's take-off climbs, and its hold brakes, gentler than it flies).
     """
     tau = model.time_constant
-    v_star = np.array(v_cmd, dtype=float)
-    if a_ff is not None:
-        v_star += tau * a_ff
+    v_star = np.array(v_cmd, dtype=float) if a_ff is None else v_cmd + tau * a_ff
     if not np.isfinite(v_star).all():
         v_star = np.where(np.isfinite(v_star), v_star, v)
     if model.max_jerk is None:

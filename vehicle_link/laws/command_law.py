@@ -6,6 +6,7 @@ its own row in O(N), so their results can be compared.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ from vehicle_link.laws.formation import (
     coulomb_repulsion_cutoff,
     coulomb_repulsion_row,
     saturate,
+    saturation_scale,
     scale_radial,
     sphere_attraction,
 )
@@ -158,9 +160,11 @@ def _command(
     a_c: Array | None,
 ) -> Command:
     """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
-    a = np.zeros_like(safe.v)
     steered = safe.clipped.any(axis=1) | (v_avoid != v_form).any(axis=1)
-    if a_c is not None and np.isfinite(a_c).all():
-        a[:] = saturate(np.asarray(a_c, dtype=float)[None, :], laws.envelope.max_accel)
-        a[steered] = 0.0
+    a_xyz = [] if a_c is None else np.asarray(a_c, dtype=float).tolist()
+    if a_c is None or not all(map(math.isfinite, a_xyz)):
+        return Command(safe.v, np.zeros_like(safe.v), turn, safe.clipped, v_form, steered)
+    a_x, a_y, a_z = a_xyz
+    scale = saturation_scale(a_x * a_x + a_y * a_y + a_z * a_z, laws.envelope.max_accel)
+    a = np.where(steered[:, None], 0.0, np.array([a_x * scale, a_y * scale, a_z * scale]))
     return Command(safe.v, a, turn, safe.clipped, v_form, steered)

@@ -43,6 +43,11 @@ _PROJECTION_ROUNDS = 4
 _SEPARATION_ROUNDS = 64
 _SEPARATION_TOLERANCE = 1e-9
 _BISECTION_STEPS = 30
+#: Separation: past this many drones to project, those with up to 2**_NARROWEST_CLASS
+#: bounds are projected in one batch, the others in batches of widths up to each next
+#: power of two (less padding to carry, for a batch's fixed cost).
+_BATCHED_ROWS = 256
+_NARROWEST_CLASS = 4
 
 Array = NDArray[np.float64]
 
@@ -78,6 +83,9 @@ class Envelope:
     fence_centre: tuple[float, float] = (0.0, 0.0)
     fence_polygon: Array | None = None
     _edges: tuple[Array, Array] | None = field(default=None, init=False, repr=False)
+    _band: Array = field(
+        default_factory=lambda: np.zeros((2, 1)), init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         require_positive(self, "max_speed_h", "max_speed_v", "horizon", "max_accel")
@@ -90,6 +98,8 @@ class Envelope:
             )
         if self.fence_radius is not None:
             require_positive(self, "fence_radius")
+        band = np.array([[self.altitude_floor], [self.altitude_ceiling]], dtype=float)
+        object.__setattr__(self, "_band", band)
         if self.fence_polygon is not None:
             object.__setattr__(self, "_edges", _polygon_edges(self.fence_polygon))
 
@@ -138,7 +148,7 @@ def closing_limit(r: Array | float, min_sep: float, horizon: float) -> Array:
     """c (m/s): the largest speed at which one drone may close on neighbours at distances
     r (m), relative to the pair's mean velocity: half the gap above the minimum separation
     min_sep (m) over horizon (s)."""
-    gap: Array = np.maximum(np.asarray(r, dtype=float) - min_sep, 0.0)
+    gap: Array = np.maximum(r - min_sep, 0.0)
     return gap / (2.0 * horizon)
 
 
@@ -151,15 +161,20 @@ def _pair_bounds(
     j: NDArray[np.intp],
     env: Envelope,
     mutual: bool,
+    offsets: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array, Array]:
     """For the pairs (i_k, j_k) (setpoints v of norms speed; u the current velocities,
-    None: at rest): unit vectors e (K, 3) from i_k towards j_k (exactly coincident drones
-    are split along ∓x by index order); and, for drone i_k bounded by neighbour j_k, then
-    (mutual) for j_k bounded by i_k along -e, concatenated: the bounds b on v_n·e (closing
-    limit plus the pair's mean velocity w along e), v_n·e itself, and |v_n| + |w|, which a
-    bound must be below to bind."""
-    d = p[j] - p[i]
-    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    None: at rest; offsets: p_i - p_j and its squared norm per pair, if known): unit
+    vectors e (K, 3) from i_k towards j_k (exactly coincident drones are split along ∓x by
+    index order); and, for drone i_k bounded by neighbour j_k, then (mutual) for j_k
+    bounded by i_k along -e, concatenated: the bounds b on v_n·e (closing limit plus the
+    pair's mean velocity w along e), v_n·e itself, and |v_n| + |w|, which a bound must be
+    below to bind."""
+    if offsets is None:
+        d = np.take(p, j, axis=0) - np.take(p, i, axis=0)  # take: a faster gather of rows
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    else:
+        d, r = -offsets[0], np.sqrt(offsets[1])
     coincident = r == 0.0
     if coincident.any():
         d[coincident] = 0.0
@@ -168,15 +183,15 @@ def _pair_bounds(
     b = b_back = closing_limit(r, env.min_separation, env.horizon)
     reach, reach_back = speed[i], speed[j]
     if u is not None:
-        w = 0.5 * (u[i] + u[j])
+        w = 0.5 * (np.take(u, i, axis=0) + np.take(u, j, axis=0))
         along_w = np.einsum("ij,ij->i", w, e)
         b, b_back = b + along_w, b - along_w
         w_speed = np.sqrt(np.einsum("ij,ij->i", w, w))
         reach, reach_back = reach + w_speed, reach_back + w_speed
-    along = np.einsum("ij,ij->i", e, v[i])
+    along = np.einsum("ij,ij->i", e, np.take(v, i, axis=0))
     if not mutual:
         return e, b, along, reach
-    back = -np.einsum("ij,ij->i", e, v[j])
+    back = -np.einsum("ij,ij->i", e, np.take(v, j, axis=0))
     return (
         e,
         np.concatenate([b, b_back]),
@@ -239,12 +254,18 @@ def _face_candidates(
     points, exists = [], []
     for faces in groups:  # (G, size) slot indices
         n_faces, size = faces.shape
+        fills = filled[:, faces].all(axis=2).T  # (G, L): the rows that fill each face
         e = e_s[:, faces].transpose(1, 0, 2, 3).reshape(-1, size, 3)
         b = b_s[:, faces].transpose(1, 0, 2).reshape(-1, size)
-        start = np.broadcast_to(v0, (n_faces, *v0.shape)).reshape(-1, 3)
-        point, solvable = _face_points(start, e, b)
+        point = np.concatenate([v0] * n_faces)
+        solvable = fills.flatten()
+        if solvable.all():
+            point, solvable = _face_points(point, e, b)
+        else:  # projected where filled only (elsewhere: not a candidate)
+            on = np.flatnonzero(solvable)
+            point[on], solvable[on] = _face_points(point[on], e[on], b[on])
         points.append(point.reshape(n_faces, *v0.shape))
-        exists.append(filled[:, faces].all(axis=2).T & solvable.reshape(n_faces, -1))
+        exists.append(fills & solvable.reshape(n_faces, -1))
     return np.concatenate(points), np.concatenate(exists), table
 
 
@@ -262,19 +283,20 @@ def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
     active = np.full((v.shape[0], 3), -1, dtype=np.intp)
     live = np.arange(v.shape[0])
     met = np.zeros(v.shape[0], dtype=bool)  # left with every bound but the active ones met
-    for _ in range(_SEPARATION_ROUNDS):
+    for step in range(_SEPARATION_ROUNDS):
         every = live.size == v.shape[0]  # no copies of e and b while every row is live
-        e_l, b_l = (e, b) if every else (e[live], b[live])
-        excess = _dots(e_l, v[live]) - b_l
-        held_row, held_slot = np.nonzero(active[live] >= 0)
-        excess[held_row, active[live][held_row, held_slot]] = -np.inf  # on their planes
+        e_l, b_l, act = (e, b, active) if every else (np.take(e, live, 0), b[live], active[live])
+        excess = _dots(e_l, v if every else v[live]) - b_l
+        if step:  # every live row has an active bound from the first step on
+            held_row, held_slot = np.nonzero(act >= 0)
+            excess[held_row, act[held_row, held_slot]] = -np.inf  # on their planes
         worst = np.argmax(excess, axis=1)
-        keep = excess[np.arange(live.size), worst] > _SEPARATION_TOLERANCE
+        keep = excess.max(axis=1) > _SEPARATION_TOLERANCE
         met[live[~keep]] = True
         live, worst = live[keep], worst[keep]
         if live.size == 0:
             break
-        if held_row.size == 0:  # the first step: onto the plane of the most violated bound
+        if not step:  # the first step: onto the plane of the most violated bound
             e_w, b_w = e[live, worst][:, None], b[live, worst][:, None]
             point, _ = _face_points(v0[live], e_w, b_w)
             moved = (_dots(e_w, point) - b_w <= _SEPARATION_TOLERANCE)[:, 0]
@@ -290,9 +312,9 @@ def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
         # the nearest candidate meeting the slots' bounds, the first of equals
         count, lanes = point.shape[0], np.arange(live.size)
         flat = point.reshape(-1, 3)
-        tiled_e = np.broadcast_to(e_s, (count, *e_s.shape)).reshape(-1, 4, 3)
-        tiled_b = np.broadcast_to(np.where(filled, b_s, np.inf), (count, *b_s.shape))
-        meets = _dots(tiled_e, flat) - tiled_b.reshape(-1, 4) <= _SEPARATION_TOLERANCE
+        tiled_e = np.concatenate([e_s] * count)
+        tiled_b = np.concatenate([np.where(filled, b_s, np.inf)] * count)
+        meets = _dots(tiled_e, flat) - tiled_b <= _SEPARATION_TOLERANCE
         gap = np.sum((point - v0[live]) ** 2, axis=2)
         gap = np.where(ok & meets.all(axis=1).reshape(ok.shape), gap, np.inf)
         pick = np.argmin(gap, axis=0)
@@ -308,10 +330,12 @@ def _project_halfspaces(v0: Array, e: Array, b: Array) -> Array:
     b_held = np.where(active >= 0, b[rows, held], np.inf)
     worst_excess = np.max(_dots(e[rows, held], v) - b_held, axis=1, initial=0.0)
     rest = np.flatnonzero(~met)
-    worst_excess[rest] = np.max(_dots(e[rest], v[rest]) - b[rest], axis=1, initial=0.0)
+    if rest.size:
+        worst_excess[rest] = np.max(_dots(e[rest], v[rest]) - b[rest], axis=1, initial=0.0)
     over = np.flatnonzero(worst_excess > _SEPARATION_TOLERANCE)
-    tolerated = np.maximum(np.max(-b[over], axis=1, initial=0.0), _SEPARATION_TOLERANCE)
-    v[over[worst_excess[over] > tolerated]] = 0.0
+    if over.size:
+        tolerated = np.maximum(np.max(-b[over], axis=1, initial=0.0), _SEPARATION_TOLERANCE)
+        v[over[worst_excess[over] > tolerated]] = 0.0
     return v
 
 
@@ -323,11 +347,13 @@ def _separate(
     j: NDArray[np.intp],
     env: Envelope,
     mutual: bool,
+    offsets: tuple[Array, Array] | None = None,
 ) -> tuple[Array, NDArray[np.bool_]]:
     """The setpoints v (N, 3) with every drone closing on its candidate neighbours at most
     at their `closing_limit` in each pair's mean frame (u: current velocities, None: at
     rest); and which setpoints changed. The candidates: drone i_k is bounded by neighbour
-    j_k, and (mutual) j_k by i_k.
+    j_k, and (mutual) j_k by i_k; not mutual, the pairs come sorted by i, then j. offsets:
+    p_i - p_j and its squared norm per pair, if known (`NeighbourSearch.near`).
 
     Only a drone with a violated bound changes: one meeting every bound is its own nearest
     point. Of its bounds, those at or above |v_n| + |w| are left out; and where a hold
@@ -336,7 +362,7 @@ def _separate(
     count = p.shape[0]
     flags = np.zeros(count, dtype=bool)
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-    e, b, along, reach = _pair_bounds(p, u, v, speed, i, j, env, mutual)
+    e, b, along, reach = _pair_bounds(p, u, v, speed, i, j, env, mutual, offsets)
     violated = along - b > _SEPARATION_TOLERANCE
     if not violated.any():
         return v, flags
@@ -348,20 +374,33 @@ def _separate(
     hold_unsafe[n[binding & (b < 0.0)]] = True
     reached = along + speed[n] >= b - _SEPARATION_TOLERANCE
     keep = np.flatnonzero(binding & moving[n] & (reached | hold_unsafe[n]))
-    keep = keep[np.argsort(n[keep] * count + m[keep])]  # by drone, then by neighbour
-    e_kept = e[keep % i.size]
+    if mutual:  # by drone, then by neighbour (the pairs (i, j) come sorted so otherwise)
+        keep = keep[np.argsort(n[keep] * count + m[keep])]
+    e_kept = np.take(e, keep % i.size, axis=0)
     if mutual:  # j_k bounded by i_k along -e
         np.negative(e_kept, out=e_kept, where=(keep >= i.size)[:, None])
-    rows, first, per_row = np.unique(n[keep], return_index=True, return_counts=True)
-    width = int(per_row.max())
-    slot = np.arange(keep.size) + np.repeat(np.arange(rows.size) * width - first, per_row)
-    e_rk = np.zeros((rows.size * width, 3))
-    b_rk = np.full(rows.size * width, np.inf)
-    e_rk[slot], b_rk[slot] = e_kept, b[keep]
+    owner = n[keep]  # sorted: each drone's bounds in a run
+    first = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))
+    per_row = np.diff(np.concatenate([first, [keep.size]]))
+    b_kept = b[keep]
     out = v.copy()
-    shape = (rows.size, width)
-    out[rows] = _project_halfspaces(v[rows], e_rk.reshape(*shape, 3), b_rk.reshape(shape))
-    flags[rows] = np.any(out[rows] != v[rows], axis=1)
+    classes = np.maximum(np.ceil(np.log2(per_row)), _NARROWEST_CLASS)
+    if first.size < _BATCHED_ROWS:
+        classes[:] = _NARROWEST_CLASS  # one batch
+    for width_class in sorted(set(classes.tolist())):
+        group = np.flatnonzero(classes == width_class)
+        counts = per_row[group]
+        width, total = int(counts.max()), int(counts.sum())
+        within = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+        entry = np.repeat(first[group], counts) + within
+        slot = np.repeat(np.arange(group.size) * width, counts) + within
+        e_rk = np.zeros((group.size * width, 3))
+        b_rk = np.full(group.size * width, np.inf)
+        e_rk[slot], b_rk[slot] = e_kept[entry], b_kept[entry]
+        rows = owner[first[group]]
+        shape = (group.size, width)
+        out[rows] = _project_halfspaces(v[rows], e_rk.reshape(*shape, 3), b_rk.reshape(shape))
+        flags[rows] = np.any(out[rows] != v[rows], axis=1)
     return out, flags
 
 
@@ -378,15 +417,16 @@ def _closing_bound(v: Array, u: Array | None) -> float:
 
 def _separate_swarm(
     p: Array, v: Array, u: Array | None, env: Envelope, search: NeighbourSearch
-) -> tuple[Array, NDArray[np.bool_]]:
+) -> tuple[Array, NDArray[np.bool_] | None]:
     """`_separate` over the pairs that matter. A bound can be exceeded only where its
     closing limit c(r) is below S (`_closing_bound`): none where the nearest pair's is, up
     to DENSE_LIMIT drones (then every ordered pair is taken); beyond, the pairs within
     d_min + 2·horizon·S (a k-d tree), and, if one is exceeded, every pair of its drones that
     can bind, within d_min + 2·horizon·(max|v| + 2·max|u|) (b = c + w·e binds below
-    |v_n| + |w|, so only where c < |v_n| + 2|w|)."""
+    |v_n| + |w|, so only where c < |v_n| + 2|w|). Returns the setpoints and the rows
+    changed (None: none)."""
     count = p.shape[0]
-    unchanged = v, np.zeros(count, dtype=bool)
+    unchanged = v, None  # no setpoint changed
     speed_bound = _closing_bound(v, u)
     if count <= DENSE_LIMIT:
         d = p[:, None, :] - p[None, :, :]
@@ -396,7 +436,7 @@ def _separate_swarm(
             return unchanged
         return _separate(p, v, u, *ordered_pairs(count), env, mutual=False)
     near = env.min_separation + 2.0 * env.horizon * speed_bound
-    pairs = search.pairs(near)
+    pairs, offsets, gaps = search.near(near)
     fastest = math.sqrt(np.einsum("ij,ij->i", v, v).max())
     if u is not None:
         fastest += 2.0 * math.sqrt(np.einsum("ij,ij->i", u, u).max())
@@ -404,17 +444,18 @@ def _separate_swarm(
     if pairs.size and binding > near:
         i, j = pairs[:, 0], pairs[:, 1]
         speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-        _, b, along, _ = _pair_bounds(p, u, v, speed, i, j, env, mutual=True)
+        _, b, along, _ = _pair_bounds(p, u, v, speed, i, j, env, True, (offsets, gaps))
         exceeded = np.concatenate([i, j])[along - b > _SEPARATION_TOLERANCE]
         if exceeded.size == 0:
             return unchanged
         moving = np.zeros(count, dtype=bool)
         moving[exceeded] = True
-        pairs = search.pairs(binding)
-        pairs = pairs[moving[pairs[:, 0]] | moving[pairs[:, 1]]]
+        pairs, offsets, gaps = search.near(binding)
+        kept = moving[pairs[:, 0]] | moving[pairs[:, 1]]
+        pairs, offsets, gaps = pairs[kept], offsets[kept], gaps[kept]
     if pairs.size == 0:
         return unchanged
-    return _separate(p, v, u, pairs[:, 0], pairs[:, 1], env, mutual=True)
+    return _separate(p, v, u, pairs[:, 0], pairs[:, 1], env, True, (offsets, gaps))
 
 
 def _project_disc(q: Array, centre: tuple[float, float], radius: float) -> Array:
@@ -438,14 +479,15 @@ def _project_polygon(q: Array, vertices: Array, edges: tuple[Array, Array]) -> A
     return np.asarray(np.where(inside[:, None], q, nearest), dtype=float)
 
 
-def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """Keep the predicted horizontal position q = p + v T inside every geofence."""
+def _fence(env: Envelope, p: Array, v: Array) -> tuple[Array, NDArray[np.bool_] | None]:
+    """Keep the predicted horizontal position q = p + v T inside every geofence; returns
+    the setpoints and the rows changed (None: none)."""
     xy, T = p[:, :2], env.horizon
     q = xy + v[:, :2] * T
     if env.fence_polygon is None and env.fence_radius is not None:
         rel = q - env.fence_centre
-        if not ((rel * rel).sum(axis=1) > env.fence_radius**2).any():
-            return v, np.zeros(p.shape[0], dtype=bool)  # every prediction inside the disc
+        if (rel * rel).sum(axis=1).max(initial=0.0) <= env.fence_radius**2:
+            return v, None  # every prediction inside the disc
     rounds = _PROJECTION_ROUNDS if (env.fence_radius and env.fence_polygon is not None) else 1
     for _ in range(rounds):
         if env.fence_radius is not None:
@@ -502,7 +544,9 @@ def apply_envelope(
 
     if env.min_separation > 0 and p.shape[0] > 1:
         search = neighbours or NeighbourSearch(p)
-        v, clipped[:, Clip.SEPARATION] = _separate_swarm(p, v, u, env, search)
+        v, separated = _separate_swarm(p, v, u, env, search)
+        if separated is not None:
+            clipped[:, Clip.SEPARATION] = separated
     return _limits(p, v, clipped, env)
 
 
@@ -536,11 +580,13 @@ def apply_envelope_row(
 def _limits(p: Array, v: Array, clipped: NDArray[np.bool_], env: Envelope) -> EnvelopeResult:
     """The per-drone stages after separation: geofence, altitude band, speed limits."""
     if env.fence_radius is not None or env._edges is not None:
-        v, clipped[:, Clip.GEOFENCE] = _fence(env, p, v)
+        v, fenced = _fence(env, p, v)
+        if fenced is not None:
+            clipped[:, Clip.GEOFENCE] = fenced
 
     vz = v[:, 2]
-    lowest = (env.altitude_floor - p[:, 2]) / env.horizon
-    safe_vz = np.minimum(np.maximum(vz, lowest), (env.altitude_ceiling - p[:, 2]) / env.horizon)
+    lowest, highest = (env._band - p[:, 2]) / env.horizon  # floor and ceiling over the horizon
+    safe_vz = np.minimum(np.maximum(vz, lowest), highest)
     clipped[:, Clip.ALTITUDE] = safe_vz != vz
     v[:, 2] = safe_vz
 

@@ -8,7 +8,9 @@ are re-exported here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -101,12 +103,13 @@ def sphere_attraction(p: Array, p_c: Array, r_a: float, k_s: float) -> Array:
     along +z (up) with the linearised magnitude k_s r_a^2 (CENTRE_ESCAPE r_a), so that the
     unstable equilibrium is left in about ln(1/CENTRE_ESCAPE) / (k_s r_a^2) seconds.
     """
-    d = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)
+    d: Array = np.asarray(p, dtype=float) - np.asarray(p_c, dtype=float)
     r2 = np.einsum("ij,ij->i", d, d)
-    force = -k_s * d * (r2 - r_a**2)[:, None]
+    d *= -k_s
+    d *= (r2 - r_a**2)[:, None]
     if not r2.all():
-        force[r2 == 0.0] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
-    return np.asarray(force, dtype=float)
+        d[r2 == 0.0] = [0.0, 0.0, k_s * r_a**3 * CENTRE_ESCAPE]
+    return d
 
 
 def _coincident_offsets(i: NDArray[np.intp], j: NDArray[np.intp]) -> Array:
@@ -148,8 +151,7 @@ def coulomb_repulsion(p: Array, k_r: float) -> Array:
         stop = min(start + _REPULSION_BLOCK, n)
         d = planes[:, start:stop, None] - planes[:, None, start:]  # p_i - p_j, j >= start
         r2 = (d * d).sum(axis=0)
-        own = np.arange(stop - start)
-        r2[own, own] = np.inf  # i = j
+        r2.flat[:: n - start + 1] = np.inf  # i = j: the block's diagonal
         if not r2.all():
             i, j = np.nonzero(r2 == 0.0)
             d[:, i, j] = _coincident_offsets(i + start, j + start).T
@@ -177,14 +179,13 @@ def coulomb_repulsion_cutoff(
     force = np.zeros_like(p)
     if n < 2:
         return force
-    pairs = (neighbours or NeighbourSearch(p)).pairs(r_cut)
+    pairs, d, r2 = (neighbours or NeighbourSearch(p)).near(r_cut)
     if pairs.size == 0:
         return force
     i, j = pairs[:, 0], pairs[:, 1]
-    d = p[i] - p[j]
-    r2 = np.einsum("ij,ij->i", d, d)
     coincident = r2 == 0.0
     if coincident.any():
+        d, r2 = d.copy(), r2.copy()  # the search's arrays are shared
         d[coincident] = _coincident_offsets(i[coincident], j[coincident])
         r2[coincident] = MIN_PAIR_DISTANCE**2
     terms = d * _pair_scale(r2, k_r)[:, None]
@@ -216,13 +217,19 @@ def coulomb_repulsion_row(p: Array, n: int, k_r: float, r_cut: float | None = No
     return np.asarray(terms.sum(axis=0, keepdims=True), dtype=float)
 
 
+def saturation_scale(norm2: Any, limit: float) -> Any:
+    """The factor of sat: limit / sqrt(max(|v|^2, limit^2)), 1 within the limit (exactly),
+    limit / |v| beyond; norm2 = |v|^2, an array or a number (a NaN norm keeps 1); limit > 0.
+    A number takes math's sqrt and the builtin max: quicker on one value, the same result."""
+    if isinstance(norm2, float):
+        return limit / math.sqrt(max(limit * limit, norm2))
+    return limit / np.sqrt(np.fmax(norm2, limit * limit))
+
+
 def saturate(v: Array, limit: float) -> Array:
-    """sat(v): scale each row of v (N, D) down to norm <= limit; zero rows stay zero."""
+    """sat(v): scale each row of v (N, D) down to norm <= limit (> 0); zero rows stay zero."""
     v = np.array(v, dtype=float)
-    norm2 = (v * v).sum(axis=1)
-    over = norm2 > limit * limit
-    if over.any():
-        v[over] *= (limit / np.sqrt(norm2[over]))[:, None]
+    v *= saturation_scale((v * v).sum(axis=1), limit)[:, None]
     return v
 
 

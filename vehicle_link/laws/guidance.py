@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vehicle_link.laws.checks import require_finite, require_positive
-from vehicle_link.laws.formation import saturate
+from vehicle_link.laws.formation import saturation_scale
 
 Array = NDArray[np.float64]
 
@@ -57,8 +58,6 @@ def motion_ahead(v_c: Array, a_c: Array, lead: float) -> tuple[Array, Array]:
 
 #: The least positive double: max(r_t, _LEAST) is r_t itself for every r_t > 0.
 _LEAST = 5e-324
-#: (u_y, u_x) * _ROTATE = (u_y, -u_x): the unit vector turned clockwise by 90°.
-_ROTATE = np.array([1.0, -1.0])
 
 
 def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) -> Array:
@@ -72,17 +71,28 @@ def lyapunov_field(p_c: Array, p_t: Array, r_d: float, v0: float, k_a: float) ->
     the field points east, (k_a v0, 0), which is its limit along +x (radially outward).
     """
     rel = np.asarray(p_c, dtype=float)[..., :2] - np.asarray(p_t, dtype=float)[..., :2]
-    r_t = np.hypot(rel[..., 0], rel[..., 1])
+    return np.stack(_field(rel[..., 0], rel[..., 1], r_d, v0, k_a), axis=-1)
+
+
+def _field(x: Any, y: Any, r_d: float, v0: float, k_a: float) -> tuple[Any, Any]:
+    """(f_xc, f_yc) of `lyapunov_field` at (x, y) = p_c - p_t, m: arrays or numbers alike
+    (numbers for the ground station's one centre, `centre_step`), in the same operations."""
+    r_t = np.hypot(x, y)
     # (v0/r_t)(x, y) = v0 (u_x, u_y): written with the unit vector u, no term overflows
-    # for tiny r_t; at r_t = 0, u = +x (0 / the least positive double, then set).
-    u = rel / np.maximum(r_t, _LEAST)[..., None]
-    if not r_t.all():
-        u[r_t == 0.0] = (1.0, 0.0)
+    # for tiny r_t; at r_t = 0, u = +x (0 / the least positive double, plus 1). A number
+    # takes the builtin max (quicker on one value, NaN kept as np.maximum keeps it).
+    if isinstance(r_t, float):
+        r_t = float(r_t)
+        safe = max(r_t, _LEAST)
+    else:
+        safe = np.maximum(r_t, _LEAST)
+    u_x, u_y = x / safe + (r_t == 0.0), y / safe
     r2 = r_t * r_t
     den = r2 + r_d * r_d
     radial = (r2 - r_d * r_d) / den
-    circ = ((2.0 * r_d) * r_t / den)[..., None] * _ROTATE
-    return np.asarray((u * radial[..., None] + u[..., ::-1] * circ) * (-k_a * v0), dtype=float)
+    circ = (2.0 * r_d) * r_t / den
+    gain = -k_a * v0
+    return (u_x * radial + u_y * circ) * gain, (u_y * radial - u_x * circ) * gain
 
 
 def centre_velocity(p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains) -> Array:
@@ -93,13 +103,27 @@ def centre_velocity(p_c: Array, p_t: Array, v_t: Array, gains: GuidanceGains) ->
     v_cz = clip(k_z (altitude - z_c), ±max_climb).
     """
     p_c = np.asarray(p_c, dtype=float)
-    pc = p_c.reshape(-1, 3)
-    v_c = np.empty(pc.shape)
-    f = lyapunov_field(pc, p_t, gains.r_d, gains.v0, gains.k_a)
-    v_c[:, :2] = saturate(f + np.asarray(v_t, dtype=float)[:2], gains.max_speed)
-    climb = gains.k_z * (gains.altitude - pc[:, 2])
-    v_c[:, 2] = np.minimum(np.maximum(climb, -gains.max_climb), gains.max_climb)
-    return v_c.reshape(p_c.shape)
+    p_t, v_t = np.asarray(p_t, dtype=float), np.asarray(v_t, dtype=float)
+    x_t, y_t = p_t[..., 0], p_t[..., 1]
+    v_c = _centre_velocity(p_c[..., 0], p_c[..., 1], p_c[..., 2], x_t, y_t, v_t[0], v_t[1], gains)
+    return np.stack(v_c, axis=-1)
+
+
+def _centre_velocity(
+    x: Any, y: Any, z: Any, x_t: Any, y_t: Any, v_tx: float, v_ty: float, gains: GuidanceGains
+) -> tuple[Any, Any, Any]:
+    """(v_cx, v_cy, v_cz) of `centre_velocity`, sat(f_c + v̂_t) and the clipped altitude
+    hold, for a centre at (x, y, z) and a target at (x_t, y_t) moving at (v_tx, v_ty), m and
+    m/s: arrays or numbers alike."""
+    f_x, f_y = _field(x - x_t, y - y_t, gains.r_d, gains.v0, gains.k_a)
+    v_x, v_y = f_x + v_tx, f_y + v_ty
+    scale = saturation_scale(v_x * v_x + v_y * v_y, gains.max_speed)
+    climb, top = gains.k_z * (gains.altitude - z), gains.max_climb
+    if isinstance(climb, float):  # a number: the builtins, as for `_field`
+        v_z = min(max(climb, -top), top)
+    else:
+        v_z = np.minimum(np.maximum(climb, -top), top)
+    return v_x * scale, v_y * scale, v_z
 
 
 @dataclass(frozen=True)
@@ -126,15 +150,28 @@ def centre_step(
     * p_next integrates a virtual centre with Heun's method (RK2), the target propagated at
       constant velocity; this keeps the discrete loop's orbit-radius error O(dt^2).
     """
-    p_c = np.asarray(p_c, dtype=float)
-    p_t = np.asarray(p_t, dtype=float)[:2]
-    v_t = np.asarray(v_t, dtype=float)[:2]
-    v_c = centre_velocity(p_c, p_t, v_t, gains)
-    w = v_c.copy()
-    w[:2] -= v_t
-    probes = p_c + np.array([[h], [-h], [dt]]) * np.array([w, w, v_c])
-    targets = np.array([p_t, p_t, p_t + dt * v_t])
-    ahead, behind, k2 = centre_velocity(probes, targets, v_t, gains)
+    x, y, z = np.asarray(p_c, dtype=float).tolist()
+    x_t, y_t = np.asarray(p_t, dtype=float)[:2].tolist()
+    v_tx, v_ty = np.asarray(v_t, dtype=float)[:2].tolist()
+    v_x, v_y, v_z = _centre_velocity(x, y, z, x_t, y_t, v_tx, v_ty, gains)
+    w_x, w_y = v_x - v_tx, v_y - v_ty  # w = v_c - v̂_t, vertically v_cz
+    ahead = _centre_velocity(x + h * w_x, y + h * w_y, z + h * v_z, x_t, y_t, v_tx, v_ty, gains)
+    behind = _centre_velocity(x - h * w_x, y - h * w_y, z - h * v_z, x_t, y_t, v_tx, v_ty, gains)
+    k2 = _centre_velocity(
+        x + dt * v_x,
+        y + dt * v_y,
+        z + dt * v_z,
+        x_t + dt * v_tx,
+        y_t + dt * v_ty,
+        v_tx,
+        v_ty,
+        gains,
+    )
+    v_c = (v_x, v_y, v_z)
     return CentreStep(
-        v_c=v_c, a_c=(ahead - behind) / (2.0 * h), p_next=p_c + (0.5 * dt) * (v_c + k2)
+        v_c=np.array(v_c),
+        a_c=np.array([(a - b) / (2.0 * h) for a, b in zip(ahead, behind, strict=True)]),
+        p_next=np.array(
+            [p + (0.5 * dt) * (v + k) for p, v, k in zip((x, y, z), v_c, k2, strict=True)]
+        ),
     )

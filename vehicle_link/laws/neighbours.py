@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Any
 
@@ -43,17 +44,28 @@ class NeighbourSearch:
     def __init__(self, p: NDArray[np.float64]) -> None:
         self._p = p
         self._tree: Any = None
-        self._widest: tuple[float, NDArray[np.intp], NDArray[np.float64]] | None = None
+        self._widest: tuple[float, NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]
+        self._widest = (-math.inf, *_no_pairs())
 
     def pairs(self, radius: float) -> NDArray[np.intp]:
         """Index pairs (i, j), i < j, closer than or at `radius` (m), (M, 2): sorted by i
         then j up to DENSE_LIMIT points, in no particular order beyond."""
-        if self._widest is not None and radius <= self._widest[0]:
-            _, pairs, gaps = self._widest
-            return pairs[gaps <= radius * radius]
+        return self.near(radius)[0]
+
+    def near(
+        self, radius: float
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+        """The `pairs` within radius (m), with their offsets p_i - p_j (M, 3) and squared
+        distances (M,) (read-only arrays)."""
+        widest, pairs, offsets, gaps = self._widest
+        if radius <= widest:
+            if radius == widest:
+                return pairs, offsets, gaps
+            near = gaps <= radius * radius
+            return pairs[near], offsets[near], gaps[near]
         n = self._p.shape[0]
         if n < 2:
-            return np.zeros((0, 2), dtype=np.intp)
+            return _no_pairs()
         if n <= DENSE_LIMIT:
             pairs = np.column_stack(upper_pairs(n))
         else:
@@ -62,8 +74,17 @@ class NeighbourSearch:
 
                 self._tree = cKDTree(self._p, balanced_tree=False, compact_nodes=False)
             pairs = np.asarray(self._tree.query_pairs(radius, output_type="ndarray"), dtype=np.intp)
-        d = self._p[pairs[:, 0]] - self._p[pairs[:, 1]]
-        gaps = np.einsum("ij,ij->i", d, d)
+        offsets = np.take(self._p, pairs[:, 0], axis=0) - np.take(self._p, pairs[:, 1], axis=0)
+        gaps = np.einsum("ij,ij->i", offsets, offsets)
         near = gaps <= radius * radius
-        self._widest = radius, pairs[near], gaps[near]
-        return self._widest[1]
+        if not near.all():
+            pairs, offsets, gaps = pairs[near], offsets[near], gaps[near]
+        for a in (pairs, offsets, gaps):
+            a.flags.writeable = False
+        self._widest = radius, pairs, offsets, gaps
+        return pairs, offsets, gaps
+
+
+def _no_pairs() -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+    """An empty answer of `NeighbourSearch.near`."""
+    return np.zeros((0, 2), dtype=np.intp), np.zeros((0, 3)), np.zeros(0)
