@@ -122,9 +122,9 @@ class TracedAgent(Agent):
         if self.command is not before:
             note("cmd_rx", self.config.vehicle_id, command.seq, time.time())
 
-    async def step(self) -> None:
+    def _send(self, v: Any, a: Any, at: Any) -> None:
         sent, link = self.setpoints_sent, self._link
-        await super().step()
+        super()._send(v, a, at)
         if self.setpoints_sent != sent and isinstance(link, TracedLink) and link.rank >= 0:
             formation = self.command is not None and self.status == "flying"
             used = self.command.seq if formation and self.command is not None else -1

@@ -45,6 +45,7 @@ AGENT_MODULES = frozenset(
         "mavlink_io",
         "response",
         "response_command",
+        "stepping",
         "stream_watch",
     }
 )

@@ -1,18 +1,20 @@
 """The per-vehicle agent: one autopilot link, one bus identity, the control loop.
 
 Per agent: a `MavlinkLink` (one reader), the `Autopilot` profile detected from the
-HEARTBEAT, and the bus. The control loop steps on deadlines `rate` Hz apart and also right
-away whenever a formation command arrives (event-driven, the period is the floor rate).
-Each step decides the failsafe action, computes the setpoint and streams it, and publishes
-the vehicle state. Operator actions (`ActionRequest`) are acted on one at a time, as are
-launches. Every status transition and every action's outcome is logged and published as a
-StatusEvent. MAVLink messages that cannot be true (a position no vehicle can be at) are
-dropped and counted in `Agent.drops`, with the setpoints a busy process could not send in
-time, as the bus counts its own in `Bus.drops`; both are logged when they change (every
-DROP_LOG_PERIOD s at most) and when the agent stops. The agent watches the rate of its
-position stream (`RateWatch`: another ground station on the vehicle may have replaced it)
-and asks for it again when it is starved; in flight, a control step STALL s or more after
-the one before (the process was stopped or its event loop blocked) is reported as a stall.
+HEARTBEAT, and the bus. The control loop (`vehicle_link.stepping`, one for the agents of a
+process) steps on deadlines `rate` Hz apart and also right away whenever a formation
+command arrives (event-driven, the period is the floor rate). Each step decides the
+failsafe action (`Agent.prepare`), computes the setpoint (with the process's other agents,
+in one law step) and streams it (`Agent.finish`), and publishes the vehicle state.
+Operator actions (`ActionRequest`) are acted on one at a time, as are launches. Every
+status transition and every action's outcome is logged and published as a StatusEvent.
+MAVLink messages that cannot be true (a position no vehicle can be at) are dropped and
+counted in `Agent.drops`, with the setpoints a busy process could not send in time, as the
+bus counts its own in `Bus.drops`; both are logged when they change (every DROP_LOG_PERIOD
+s at most) and when the agent stops. The agent watches the rate of its position stream
+(`RateWatch`: another ground station on the vehicle may have replaced it) and asks for it
+again when it is starved; in flight, a control step STALL s or more after the one before
+(the process was stopped or its event loop blocked) is reported as a stall.
 
 A link session lasts from the autopilot's heartbeat until it is lost (no heartbeat for the
 failsafe's heartbeat_timeout). Then the agent reports `link-lost` and waits for the vehicle:
@@ -56,12 +58,13 @@ from vehicle_link.bus.zenoh_io import Bus
 from vehicle_link.clock import clock
 from vehicle_link.control import (
     ControlParams,
+    FleetRow,
     OwnState,
+    Swarm,
     anchored_reference,
-    formation_setpoint,
-    local_swarm,
     must_release,
     released,
+    row_centre,
 )
 from vehicle_link.failsafe import (
     Action,
@@ -74,11 +77,13 @@ from vehicle_link.failsafe import (
 )
 from vehicle_link.frames import Array, enu_of, enu_to_geodetic, geodetic_to_enu
 from vehicle_link.laws.checks import require_positive
+from vehicle_link.laws.command_law import Command
 from vehicle_link.laws.envelope import apply_envelope, apply_envelope_row
 from vehicle_link.laws.staging import station_integral, station_reference, within_reach
 from vehicle_link.mavlink_io import MAV_RESULT_ACCEPTED, LinkConfig, MavlinkLink, Message
 from vehicle_link.mavlink_units import GlobalPosition, degrees_of_e7, is_armed, no_fix
 from vehicle_link.mission.schema import Origin
+from vehicle_link.stepping import SETPOINT, Stepper
 from vehicle_link.stream_watch import RateWatch, Verdict
 
 log = logging.getLogger(__name__)
@@ -105,13 +110,8 @@ PHASE_OF = {
 #: the control rate (at least 20 Hz): the sphere law closes its loop on it.
 POSITION = 33
 STREAMS = {POSITION: 20.0, 1: 2.0, 245: 2.0}  # and SYS_STATUS, EXTENDED_SYS_STATE
-#: Seconds between two control steps from which the agent reports a stall: its process or
-#: event loop did not run, no setpoints went out (the autopilot's setpoint timeout may trip).
-STALL = 0.5
 #: Seconds a stalled agent waits for its link's next position before it steps again.
 CATCH_UP = 0.2
-#: The message setpoints go out in (`Autopilot.send_velocity`).
-SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 #: Seconds between two looks at the drop counters (logged when they changed).
 DROP_LOG_PERIOD = 10.0
 #: Autopilot messages (STATUSTEXT) kept for the reasons of refusals; the same text is
@@ -136,7 +136,7 @@ def mission_position(lat: float, lon: float, alt: float, origin: Origin) -> Arra
     p = geodetic_to_enu(lat, lon, alt, origin)
     if not np.all(np.isfinite(p)):
         raise ValueError("not finite")
-    if np.linalg.norm(p) > MAX_COORD:
+    if math.hypot(p[0], p[1], p[2]) > MAX_COORD:
         raise ValueError("too far")
     return p
 
@@ -195,19 +195,32 @@ class AgentConfig:
             raise ValueError(f"id: vehicle ids are 1..{MAX_ID}, got {self.vehicle_id}")
 
 
+@dataclass(frozen=True)
+class Pending:
+    """A control step waiting for its formation setpoint (`Agent.prepare`): the agent's
+    row of the law, the command it flies, and while staging its hold's integral (1, 3)
+    m·s (None: not staging)."""
+
+    row: FleetRow
+    command: FormationCommand
+    integral: np.ndarray | None
+
+
 class MissionFeed:
     """What the agents of one process read from the bus, subscribed to once for all of
     them: the latest state of every vehicle, the formation commands and the operator
     requests, each decoded once and handed to every agent. The process's own agents put
     their states in the table directly; only the others' are decoded. (With 50 agents in
     one process, decoding every state once per agent took more than a core.) `drop_log`
-    logs the bus's drops, once for all of them."""
+    logs the bus's drops, once for all of them. `stepper` steps all of them together
+    (`vehicle_link.stepping`)."""
 
     def __init__(self, bus: Bus, mission: str) -> None:
         self.bus, self.mission = bus, mission
         self.drop_log = DropLog("bus", bus.drops)
         self.states: dict[int, VehicleState] = {}
         self.agents: dict[int, Agent] = {}
+        self.stepper = Stepper(self)
         bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state)
         bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
         bus.subscribe(keys.action(mission), ActionRequest, self._on_action)
@@ -225,6 +238,7 @@ class MissionFeed:
     def _on_command(self, _key: str, command: FormationCommand) -> None:
         for agent in self.agents.values():
             agent.on_command(command)
+        self.stepper.wake()
 
     def _on_action(self, _key: str, request: ActionRequest) -> None:
         for agent in self.agents.values():
@@ -262,7 +276,8 @@ class Agent:
         self._station: tuple[float, np.ndarray] | None = None  # staging: (t s, integral m·s)
         #: anchored setpoints: (reference m, t s, the velocity sent then m/s), mission frame
         self._reference: tuple[np.ndarray, float, np.ndarray] | None = None
-        self._wake = asyncio.Event()
+        self._nudge: Callable[[], None] = lambda: None  # a step at once, once flying
+        self._landings: set[asyncio.Task[None]] = set()  # failsafe landings under way
         self._commanded = asyncio.Event()  # a ground station is there: time to launch
         self._prestreamed = asyncio.Event()  # setpoints have streamed `prestream` seconds
         self._streaming_since: float | None = None
@@ -285,7 +300,7 @@ class Agent:
         #: MAVLink messages dropped, by (message type, reason): received ones that cannot
         #: be true, setpoints not sent because the control loop came too late
         self.drops: Counter[tuple[str, str]] = Counter()
-        self._drop_log = DropLog(f"vehicle {config.vehicle_id}: MAVLink", self.drops)
+        self.drop_log = DropLog(f"vehicle {config.vehicle_id}: MAVLink", self.drops)
 
     # --- bus -----------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -322,7 +337,6 @@ class Agent:
         if vid in command.members or (command.leader == vid and command.members):
             self.joined = True  # taken into the formation: no more staging
         self._commanded.set()
-        self._wake.set()
 
     def on_action(self, request: ActionRequest) -> None:
         self._requests.put_nowait(request)
@@ -628,6 +642,20 @@ class Agent:
             self.phase = Phase.FLYING if keep else Phase.LANDING
             self._event(self.status, f"{why}: {action} {REFUSED}, {result_name(result)}")
 
+    def _failsafe_landing(self, autopilot: Autopilot, action: Action, reason: str) -> None:
+        """The failsafe's LAND or RTL (`_land`, no setpoints from now on), under way while
+        the control loop steps the process's other agents."""
+        self.phase = Phase.LANDING
+        landing = asyncio.ensure_future(self._land(autopilot, action, f"failsafe: {reason}", False))
+        self._landings.add(landing)
+        landing.add_done_callback(self._landed)
+
+    def _landed(self, landing: asyncio.Task[None]) -> None:
+        self._landings.discard(landing)
+        if not landing.cancelled() and (exc := landing.exception()) is not None:
+            log.error("vehicle %d: failsafe landing failed: %s", self.config.vehicle_id, exc)
+            self._event(self.status, f"failsafe landing failed: {exc}")
+
     # --- operator actions ------------------------------------------------------------------
     async def _serve_requests(self) -> None:
         while True:
@@ -655,7 +683,7 @@ class Agent:
         elif response.step in (Step.FLY, Step.HOLD):
             self._held = response.step is Step.HOLD
             self._event(self.status, f"{who}: accepted")
-            self._wake.set()
+            self._nudge()
         else:
             action = Action.LAND if response.step is Step.LAND else Action.RTL
             await self._land(autopilot, action, who, keep=True)
@@ -666,11 +694,15 @@ class Agent:
         safe = apply_envelope(np.array([own.p]), np.zeros((1, 3)), self.config.control.envelope)
         return np.asarray(safe.v[0])
 
-    async def step(self) -> None:
-        """One control step: failsafe decision, setpoint, state publication."""
+    def prepare(self) -> Pending | None:
+        """The first part of one control step: the failsafe decision, and the actions that
+        need no formation setpoint (holding, landing, the failsafe's land or RTL, nothing
+        while a take-off must not be cancelled), done here; None then. Else what the
+        formation setpoint needs (`Pending`): the stepper (`vehicle_link.stepping`)
+        computes it, with those of the process's other agents, and hands it to `finish`."""
         autopilot, link = self._autopilot, self._link
         if autopilot is None or link is None or self.own is None:
-            return
+            return None
         now = self.clock()
         age = link.heartbeat_age()
         self.decision = decide(
@@ -685,19 +717,17 @@ class Agent:
         if self.decision.action is Action.LINK_LOST:
             self._set_status(self.decision.status, self.decision.reason)
             self._lost.set()
-            return
+            return None
         if self.phase is Phase.LANDING:
             if link.heartbeat is not None and not is_armed(link.heartbeat):
                 self.phase = Phase.GROUND
                 self._set_status("landed", f"{autopilot.mode_name(link.heartbeat)}, disarmed")
             self._publish_state(autopilot, link)
-            return  # the autopilot flies its own landing: no setpoints
+            return None  # the autopilot flies its own landing: no setpoints
         # the last reported position, carried forward to now with the reported velocity
         lag = min(max(now - self.own.t, 0.0), self.config.control.max_extrapolation)
         p_now = np.add(self.own.p, np.multiply(self.own.v, lag))
         own = OwnState(self.own.id, now, (p_now[0], p_now[1], p_now[2]), self.own.v)
-        v, a = self._hold_velocity(own), None
-        at = None
         if self.phase is Phase.FLYING and self._follows(autopilot, link):
             action = self.decision.action
             staging = (
@@ -710,34 +740,45 @@ class Agent:
             else:
                 self._set_status(self.decision.status, self.decision.reason)
             if action in (Action.LAND, Action.RTL):
-                await self._land(autopilot, action, f"failsafe: {self.decision.reason}", False)
+                self._failsafe_landing(autopilot, action, self.decision.reason)
                 self._publish_state(autopilot, link)
-                return
-            if action is Action.FORMATION and self.command is not None:
-                swarm = local_swarm(own, self.neighbours, self.config.control)
-                integral = self._station_integral(own) if staging else None
-                out = formation_setpoint(
-                    own,
-                    self.command,
-                    self.neighbours,
-                    self.config.control,
-                    self._turn,
-                    integral,
-                    swarm,
-                )
-                self._turn = out.turn
-                v, a = out.v[0], out.a[0]
-                if staging:
-                    at = self._held_station(own, swarm, out.steered, integral)
-                    if at is not None:  # the autopilot holds the start position itself
-                        v, a = np.zeros(3), np.zeros(3)
-                else:
-                    at = self._anchored(own, swarm, v, out.steered)
+                return None
             if not staging:
                 self._station = None
+            if action is Action.FORMATION and self.command is not None:
+                integral = self._station_integral(own) if staging else None
+                params = self.config.control
+                centre = row_centre(own, self.command, self.neighbours, params, integral)
+                return Pending(FleetRow(own, centre, self._turn), self.command, integral)
         elif not autopilot.idle_stream:
             self._publish_state(autopilot, link)
-            return  # nothing it would follow now, or a setpoint that cancels its take-off
+            return None  # nothing it would follow now, or a setpoint that cancels its take-off
+        self._send(self._hold_velocity(own), None, None)
+        return None
+
+    def finish(self, pending: Pending, out: Command, swarm: Swarm) -> None:
+        """The rest of a step `prepare` left pending: its formation setpoint `out` (one row)
+        sent, computed over `swarm` (the agent's row `swarm.n`), anchored where the
+        mission's vehicle takes position setpoints; the state published."""
+        own, integral = pending.row.own, pending.integral
+        self._turn = out.turn
+        v, a = out.v[0], out.a[0]
+        if integral is not None:
+            at = self._held_station(own, swarm, out.steered, integral)
+            if at is not None:  # the autopilot holds the start position itself
+                v, a = np.zeros(3), np.zeros(3)
+        else:
+            at = self._anchored(own, swarm, v, out.steered)
+        self._send(v, a, at)
+
+    def _send(
+        self, v: np.ndarray, a: np.ndarray | None, at: tuple[float, float, float] | None
+    ) -> None:
+        """Stream one setpoint (velocity v m/s, feed-forward a m/s², position `at`), then
+        publish the state."""
+        autopilot, link = self._autopilot, self._link
+        if autopilot is None or link is None:
+            return  # the session ended while the step was pending
         if at is None:
             self._reference = None
         autopilot.send_velocity(v, a, at)
@@ -749,33 +790,30 @@ class Agent:
         self._publish_state(autopilot, link)
 
     def _anchored(
-        self,
-        own: OwnState,
-        swarm: tuple[np.ndarray, np.ndarray],
-        v: np.ndarray,
-        steered: NDArray[np.bool_],
+        self, own: OwnState, swarm: Swarm, v: np.ndarray, steered: NDArray[np.bool_]
     ) -> tuple[float, float, float] | None:
         """The position this formation setpoint v goes with (`anchored_reference`,
-        `released`; swarm: the step's `local_swarm`), as latitude, longitude (deg) and
-        altitude (m AMSL); None where the mission's vehicle takes velocity setpoints alone."""
+        `released`; swarm: the step's, the agent's row swarm.n), as latitude, longitude
+        (deg) and altitude (m AMSL); None where the mission's vehicle takes velocity
+        setpoints alone."""
         params = self.config.control
         if params.anchor is None:
             return None
-        p = swarm[0]
-        reference = p[0]
+        here = swarm.p[swarm.n : swarm.n + 1]
+        reference = here[0]
         if self._reference is not None:
             previous, since, sent = self._reference
-            reference = anchored_reference(previous, p[0], sent, own.t - since, params.anchor)
-        reference = released(reference[None, :], p[:1], v[None, :], steered, self._clips(swarm))[0]
+            reference = anchored_reference(previous, here[0], sent, own.t - since, params.anchor)
+        reference = released(reference[None, :], here, v[None, :], steered, self._clips(swarm))[0]
         self._reference = (reference, own.t, v)
         return self._geodetic(reference)
 
     def _held_station(
         self,
         own: OwnState,
-        swarm: tuple[np.ndarray, np.ndarray],
+        swarm: Swarm,
         steered: NDArray[np.bool_],
-        integral: np.ndarray | None,
+        integral: np.ndarray,
     ) -> tuple[float, float, float] | None:
         """Staging: the position that holds the start position (`station_reference` of the
         hold's integral), sent with no velocity, as latitude, longitude (deg) and altitude
@@ -784,9 +822,9 @@ class Agent:
         (`must_release`: steered, or out of the envelope). Else None: the staging velocity
         setpoint flies alone."""
         params = self.config.control
-        if params.anchor is None or params.station is None or integral is None:
+        if params.anchor is None or params.station is None:
             return None
-        p, station = swarm[0][:1], np.array(params.station)[None, :]
+        p, station = swarm.p[swarm.n : swarm.n + 1], np.array(params.station)[None, :]
         reference = station_reference(station, integral)
         if (
             not within_reach(p, station, params.anchor)[0]
@@ -796,12 +834,13 @@ class Agent:
         self._reference = (reference[0], own.t, np.zeros(3))  # the formation's anchor starts here
         return self._geodetic(reference[0])
 
-    def _clips(self, swarm: tuple[np.ndarray, np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    def _clips(self, swarm: Swarm) -> Callable[[np.ndarray], np.ndarray]:
         """Which of this vehicle's velocities (1, 3) m/s the envelope would change, among
-        the step's `local_swarm`."""
-        p, u = swarm
+        the step's swarm (its row swarm.n)."""
         envelope = self.config.control.envelope
-        return lambda v: np.any(apply_envelope_row(p, 0, v, envelope, u).clipped, axis=1)
+        return lambda v: np.any(
+            apply_envelope_row(swarm.p, swarm.n, v, envelope, swarm.u).clipped, axis=1
+        )
 
     def _geodetic(self, p: np.ndarray) -> tuple[float, float, float]:
         """A mission-frame position (3,) m as latitude, longitude (deg), altitude (m AMSL)."""
@@ -840,37 +879,7 @@ class Agent:
             return False
         return True
 
-    async def _loop(self, stop: asyncio.Event, feed: MissionFeed) -> None:
-        """Step on deadlines `rate` Hz apart, each one period after the one before, and at
-        once when woken (a formation command) in between. The schedule starts again one
-        period after a step that was woken early or that came a whole period late: at most
-        one step per period plus one per command. The deadlines passed by a late step are
-        counted in `drops` as late setpoints; a step STALL s or more after the one before
-        is reported (`_stalled`). Looks at the drop counters now and then."""
-        now_s = clock().monotonic
-        period = 1.0 / self.config.rate
-        due = began = now_s()
-        while not stop.is_set():
-            if (gap := now_s() - began) >= STALL:
-                await self._stalled(gap)
-            self._wake.clear()
-            began = now_s()
-            await self.step()
-            now = now_s()
-            late = now - due
-            if 0.0 <= late < period:
-                due += period
-            else:
-                if late > 0.0:  # the process was busy: the deadlines passed are not made up
-                    self.drops[(SETPOINT, "late")] += int(late // period)
-                due = now + period
-            self._drop_log.tick(now)
-            feed.drop_log.tick(now)
-            with contextlib.suppress(TimeoutError):
-                async with clock().timeout(due - now_s()):
-                    await self._wake.wait()
-
-    async def _stalled(self, gap: float) -> None:
+    async def stalled(self, gap: float) -> None:
         """Report a stall of the control loop (gap: s since the last step began) while the
         vehicle flies on setpoints, with what its autopilot does when they stop. (The one
         step that waits, for a failsafe landing's command, leaves the agent landing.) Then
@@ -901,14 +910,21 @@ class Agent:
         feed = self._feed or MissionFeed(self.bus, mission)
         self.neighbours = feed.states
         feed.agents[vid] = self
+        self._nudge = feed.stepper.wake
         self.bus.declare_presence(presence)
         try:
-            async with asyncio.TaskGroup() as tasks:
-                tasks.create_task(self._loop(stop, feed))
+            async with (
+                feed.stepper.stepping(self.config.rate, stop),
+                asyncio.TaskGroup() as tasks,
+            ):
+                tasks.create_task(feed.stepper.watch())
                 await self._supervise(stop)
         finally:
             del feed.agents[vid]
-            self._drop_log.flush()
+            for landing in self._landings:
+                landing.cancel()
+            await asyncio.gather(*self._landings, return_exceptions=True)
+            self.drop_log.flush()
             feed.drop_log.flush()
         self._set_status("stopped", "agent stopped")
 

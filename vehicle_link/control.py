@@ -8,7 +8,7 @@ not show up as a lag of the formation. Neighbours older than `max_age` are ignor
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from vehicle_link.bus.schema import FormationCommand, VehicleState
 from vehicle_link.laws.avoidance import AvoidanceParams, Obstacles, TurnState
 from vehicle_link.laws.checks import require_nonnegative, require_positive
-from vehicle_link.laws.command_law import Command, LawSet, velocity_command_row
+from vehicle_link.laws.command_law import Command, LawSet, velocity_command, velocity_command_row
 from vehicle_link.laws.envelope import Envelope
 from vehicle_link.laws.formation import FormationGains
 from vehicle_link.laws.guidance import motion_ahead
@@ -131,50 +131,29 @@ def _command_laws(command: FormationCommand, params: ControlParams) -> LawSet:
     )
 
 
-def local_swarm(
-    own: OwnState, neighbours: Mapping[int, VehicleState], params: ControlParams
-) -> tuple[Array, Array]:
-    """Positions p (m) and velocities u (m/s), (M, 3) ENU, of the agent (row 0) and its
-    neighbours no older than `max_age`, theirs extrapolated to own.t (at most
-    `max_extrapolation` s ahead)."""
-    t = own.t
-    fresh = [
-        s
-        for vid, s in sorted(neighbours.items())
-        if vid != own.id and 0.0 <= t - s.t <= params.max_age
-    ]
-    p = np.empty((len(fresh) + 1, 3))
-    u = np.empty_like(p)
-    p[0], u[0] = own.p, own.v
-    if fresh:
-        age = np.minimum([t - s.t for s in fresh], params.max_extrapolation)[:, None]
-        u[1:] = [s.v for s in fresh]
-        p[1:] = np.array([s.p for s in fresh]) + u[1:] * age
-    return p, u
+@dataclass(frozen=True)
+class RowCentre:
+    """What one drone's row of the law takes from the formation command, as that drone
+    flies it: the centre p_c (3,) m, its velocity v_c (3,) m/s and acceleration a_c (3,)
+    m/s² (fed forward by the vehicle's lead; zero for a drone outside the formation; the
+    staging flight's velocity while staging), and whether it is a sphere member."""
+
+    p_c: Array
+    v_c: Array
+    a_c: Array
+    member: bool
 
 
-def formation_setpoint(
+def row_centre(
     own: OwnState,
     command: FormationCommand,
     neighbours: Mapping[int, VehicleState],
     params: ControlParams,
-    turn_prev: TurnState,
     staging: Array | None = None,
-    swarm: tuple[Array, Array] | None = None,
-) -> Command:
-    """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
-    (`velocity_command_row`, O(N) in the number of neighbours). Returns a one-row Command
-    (v, a, turn, clipped); turn_prev is the agent's own (1, K) avoidance state (reset when
-    the obstacle count changes). A leader flies the centre command; a vehicle that is
-    neither the leader nor in `command.members` holds (zero velocity) until the ground
-    station takes it in. While `staging` (the formation has not taken the vehicle in yet)
-    a vehicle with a station flies to it instead (`station_velocity`, `staging` its hold's
-    integral), leader included.
-    Avoiding and enveloped as always. `swarm`: `local_swarm(own, neighbours, params)`
-    where the caller has it already.
-    """
+) -> RowCentre:
+    """The centre the agent's row flies (`formation_setpoint` says how: the leader, a
+    member, a drone outside the formation, staging with its hold's integral)."""
     t, horizon = own.t, params.max_extrapolation
-    p, u = swarm if swarm is not None else local_swarm(own, neighbours, params)
     p_c, v_c = centre_at(command, t, horizon)
     is_leader = command.leader == own.id
     if command.leader is not None and not is_leader and command.leader in neighbours:
@@ -185,14 +164,118 @@ def formation_setpoint(
     a_c = np.asarray(command.a_c, dtype=float)
     v_c, a_c = motion_ahead(v_c, a_c, params.lead)
     if is_leader:
-        p_c = p[0]
+        p_c = np.asarray(own.p, dtype=float)
     elif not member:
         v_c, a_c = np.zeros(3), np.zeros(3)
     if staging is not None and params.station is not None:
-        v_c = station_velocity(p[0], np.array(params.station), staging)[0]
+        v_c = station_velocity(np.asarray(own.p), np.array(params.station), staging)[0]
         a_c, member = np.zeros(3), False
-    laws = _command_laws(command, params)
-    turn = np.zeros((1, len(laws.obstacles)), dtype=np.int8)
+    return RowCentre(p_c, v_c, a_c, member)
+
+
+def _turn_row(turn_prev: TurnState, obstacles: int) -> TurnState:
+    """The agent's (1, K) avoidance state, reset when the obstacle count K changed."""
+    turn = np.zeros((1, obstacles), dtype=np.int8)
     if turn_prev.shape == turn.shape:
         turn[0] = turn_prev[0]
-    return velocity_command_row(p, 0, p_c, v_c, member, laws, turn, a_c, u)
+    return turn
+
+
+def formation_setpoint(
+    own: OwnState,
+    command: FormationCommand,
+    neighbours: Mapping[int, VehicleState],
+    params: ControlParams,
+    turn_prev: TurnState,
+    staging: Array | None = None,
+) -> Command:
+    """The agent's setpoint: row 0 of the shared law over itself and its fresh neighbours
+    (no older than `max_age`, extrapolated to own.t, at most `max_extrapolation` s ahead;
+    `velocity_command_row`, O(N) in the number of neighbours): `fleet_setpoints` of a
+    fleet of one. Returns a one-row Command (v, a, turn, clipped); turn_prev is the
+    agent's own (1, K) avoidance state (reset when the obstacle count changes). A leader
+    flies the centre command; a vehicle that is neither the leader nor in
+    `command.members` holds (zero velocity) until the ground station takes it in. While
+    `staging` (the formation has not taken the vehicle in yet) a vehicle with a station
+    flies to it instead (`station_velocity`, `staging` its hold's integral), leader
+    included. Avoiding and enveloped as always (`row_centre`).
+    """
+    row = FleetRow(own, row_centre(own, command, neighbours, params, staging), turn_prev)
+    return fleet_setpoints([row], command, neighbours, params)[0]
+
+
+@dataclass(frozen=True)
+class Swarm:
+    """The drones a step's law was computed over: positions p (M, 3) m and velocities u
+    (M, 3) m/s, ENU, and the row n of the agent it is for."""
+
+    p: Array
+    u: Array
+    n: int = 0
+
+
+@dataclass(frozen=True)
+class FleetRow:
+    """One hosted agent's part of a fleet step: its own state (extrapolated to the step),
+    the centre its row flies, and its (1, K) avoidance state."""
+
+    own: OwnState
+    centre: RowCentre
+    turn_prev: TurnState
+
+
+def fleet_swarm(
+    owns: Sequence[OwnState], neighbours: Mapping[int, VehicleState], params: ControlParams
+) -> tuple[Array, Array]:
+    """Positions p (m) and velocities u (m/s), (M, 3) ENU, of the hosted drones (rows
+    0..len(owns)-1, their own states) and of the other fresh neighbours (`local_swarm`'s
+    rule at the first own's time), extrapolated to it."""
+    hosted = {own.id for own in owns}
+    t = owns[0].t
+    fresh = [
+        s
+        for vid, s in sorted(neighbours.items())
+        if vid not in hosted and 0.0 <= t - s.t <= params.max_age
+    ]
+    n = len(owns)
+    p = np.empty((n + len(fresh), 3))
+    u = np.empty_like(p)
+    p[:n], u[:n] = [own.p for own in owns], [own.v for own in owns]
+    if fresh:
+        age = np.minimum([t - s.t for s in fresh], params.max_extrapolation)[:, None]
+        u[n:] = [s.v for s in fresh]
+        p[n:] = np.array([s.p for s in fresh]) + u[n:] * age
+    return p, u
+
+
+def fleet_setpoints(
+    rows: Sequence[FleetRow],
+    command: FormationCommand,
+    neighbours: Mapping[int, VehicleState],
+    params: ControlParams,
+) -> tuple[Command, Array, Array]:
+    """The setpoints of every hosted agent of one command in one whole-swarm law step
+    (`velocity_command` over `fleet_swarm`; each row as its agent would fly it alone,
+    `formation_setpoint`, with every hosted drone's own state instead of the one it last
+    published; one agent alone: its row, `velocity_command_row`, O(M) instead of O(M²)).
+    Returns the Command, whose first len(rows) rows are the agents', and the positions p
+    and velocities u (M, 3) it was computed over. params: any hosted agent's (the
+    envelope and the avoidance are the mission's)."""
+    p, u = fleet_swarm([row.own for row in rows], neighbours, params)
+    laws = _command_laws(command, params)
+    if len(rows) == 1:
+        (row,) = rows
+        c, turn = row.centre, _turn_row(row.turn_prev, len(laws.obstacles))
+        return velocity_command_row(p, 0, c.p_c, c.v_c, c.member, laws, turn, c.a_c, u), p, u
+    k, n, m = len(laws.obstacles), len(rows), p.shape[0]
+    p_c, v_c, a_c = np.empty((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
+    p_c[:n] = [row.centre.p_c for row in rows]
+    p_c[n:] = p_c[0]  # the neighbours' rows are computed, never flown
+    v_c[:n] = [row.centre.v_c for row in rows]
+    a_c[:n] = [row.centre.a_c for row in rows]
+    sphere = np.zeros(m, dtype=bool)
+    sphere[:n] = [row.centre.member for row in rows]
+    turn = np.zeros((m, k), dtype=np.int8)
+    for i, row in enumerate(rows):
+        turn[i] = _turn_row(row.turn_prev, k)[0]
+    return velocity_command(p, p_c, v_c, sphere, laws, turn, a_c, u), p, u

@@ -6,7 +6,6 @@ its own row in O(N), so their results can be compared.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +24,6 @@ from vehicle_link.laws.formation import (
     coulomb_repulsion_cutoff,
     coulomb_repulsion_row,
     saturate,
-    saturation_scale,
     scale_radial,
     sphere_attraction,
 )
@@ -70,10 +68,10 @@ def formation_velocity(
     """v_n = v_c + sat(F_s(n) + F_r(n)) for sphere members, v_n = v_c for the others; the
     radial part of F_s + F_r scaled by gains.radial_scale (`scale_radial`).
 
-    p: (N, 3) positions; p_c, v_c: (3,) centre position and velocity; sphere: (N,) mask of
-    the drones that form the sphere (a leader flying the centre command is not one). Every
-    drone repels the members, so a leader still keeps them clear. neighbours: a search over
-    p the repulsion cut-off shares (`NeighbourSearch`).
+    p: (N, 3) positions; p_c, v_c: (3,) or (N, 3) centre position and velocity; sphere:
+    (N,) mask of the drones that form the sphere (a leader flying the centre command is not
+    one). Every drone repels the members, so a leader still keeps them clear. neighbours: a
+    search over p the repulsion cut-off shares (`NeighbourSearch`).
     """
     p = np.asarray(p, dtype=float)
     force = sphere_attraction(p, p_c, gains.r_a, gains.k_s)
@@ -119,9 +117,11 @@ def velocity_command(
     flying at u (N, 3) m/s (the envelope's separation stage works in each pair's mean
     frame; default at rest).
 
-    a_c: (3,) centre acceleration; it is passed on as feed-forward, saturated at the
-    envelope's max_accel, to the drones whose setpoint neither avoidance nor the envelope
-    changed (for the others the formation's motion is not what they fly)."""
+    p_c, v_c: the centre and its velocity, (3,) for every drone or (N, 3) one per drone (as
+    each flies it: `vehicle_link.control.row_centre`). a_c: centre acceleration, (3,) or
+    (N, 3); it is passed on as feed-forward, saturated at the envelope's max_accel, to the
+    drones whose setpoint neither avoidance nor the envelope changed (for the others the
+    formation's motion is not what they fly)."""
     p = np.asarray(p, dtype=float)
     neighbours = NeighbourSearch(p)  # one k-d tree for the repulsion cut-off and separation
     v_form = formation_velocity(p, p_c, v_c, sphere, laws.gains, neighbours)
@@ -161,10 +161,9 @@ def _command(
 ) -> Command:
     """The Command of enveloped setpoints, with the centre's acceleration as feed-forward."""
     steered = safe.clipped.any(axis=1) | (v_avoid != v_form).any(axis=1)
-    a_xyz = [] if a_c is None else np.asarray(a_c, dtype=float).tolist()
-    if a_c is None or not all(map(math.isfinite, a_xyz)):
-        return Command(safe.v, np.zeros_like(safe.v), turn, safe.clipped, v_form, steered)
-    a_x, a_y, a_z = a_xyz
-    scale = saturation_scale(a_x * a_x + a_y * a_y + a_z * a_z, laws.envelope.max_accel)
-    a = np.where(steered[:, None], 0.0, np.array([a_x * scale, a_y * scale, a_z * scale]))
+    a = np.zeros_like(safe.v)
+    if a_c is not None:
+        ahead = np.broadcast_to(np.asarray(a_c, dtype=float), a.shape)
+        fed = np.isfinite(ahead).all(axis=1) & ~steered
+        a[fed] = saturate(ahead[fed], laws.envelope.max_accel)
     return Command(safe.v, a, turn, safe.clipped, v_form, steered)
