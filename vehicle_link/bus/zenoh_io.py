@@ -3,14 +3,20 @@
 `Bus` owns one Zenoh session and everything declared on it. Zenoh calls its handlers on
 its own threads; `Bus` decodes there and hands messages to the asyncio loop with
 `call_soon_threadsafe`, so application callbacks always run on the loop, in arrival order.
-Malformed payloads are dropped and counted in `Bus.drops` by (key, reason).
+Malformed payloads are dropped and counted in `Bus.drops` by (key, reason). Publishing
+encodes (and validates) on the caller's thread and hands the bytes to one putting thread
+per session, in order: a put waits for the GIL on its way back out of Zenoh, which in a
+process of many agents and their MAVLink threads took some 0.6 ms a put, and the loop need
+not wait with it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import queue
 import re
+import threading
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -171,6 +177,10 @@ class Bus:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._declared: list[Any] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._outgoing: queue.SimpleQueue[tuple[zenoh.Publisher, bytes] | None] = (
+            queue.SimpleQueue()
+        )
+        self._putter: threading.Thread | None = None
 
     async def __aenter__(self) -> Self:
         self._loop = asyncio.get_running_loop()
@@ -190,7 +200,11 @@ class Bus:
 
     def close(self) -> None:
         """Undeclare everything and close the session (a session left open with callback
-        subscribers keeps the interpreter from exiting)."""
+        subscribers keeps the interpreter from exiting). What was published is put first."""
+        if self._putter is not None:
+            self._outgoing.put(None)
+            self._putter.join()
+            self._putter = None
         for entity in reversed(self._declared):
             entity.undeclare()
         self._declared.clear()
@@ -214,13 +228,26 @@ class Bus:
         self.drops[(key, reason)] += 1
 
     def publish(self, key: str, message: Message) -> None:
-        """Encode and put a message on key (a declared publisher per key is reused)."""
+        """Encode a message and queue it for the putting thread, which puts it on key
+        (a declared publisher per key is reused)."""
         publisher = self._publishers.get(key)
         if publisher is None:
             publisher = self.session.declare_publisher(key)
             self._publishers[key] = publisher
             self._declared.append(publisher)
-        publisher.put(encode(message))
+        self._outgoing.put((publisher, encode(message)))
+        if self._putter is None:
+            self._putter = threading.Thread(target=self._put, name="bus put", daemon=True)
+            self._putter.start()
+
+    def _put(self) -> None:
+        """The putting thread: the queued payloads in order, until the None of close()."""
+        while (item := self._outgoing.get()) is not None:
+            publisher, payload = item
+            try:
+                publisher.put(payload)
+            except zenoh.ZError as exc:  # a session closing under it
+                self._post(self._drop, str(publisher.key_expr), f"put failed: {exc}")
 
     def put_raw(self, key: str, payload: bytes) -> None:
         """Put raw bytes on key (tests and tools that inject payloads)."""
