@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import math
 
-#: s, the default gather window: the reports of one emulator tick, relayed by the agents,
-#: reach the ground station within a few ms; it is waited for in full only while nobody is
-#: expected (the first rounds) or an expected report has not come.
-GATHER = 0.005
+#: s, the default gather window: 0, off (one step per observation, at once). Measured end to
+#: end (`python -m bench.latency`, report -> setpoint, both ways in one session): with 5 ms,
+#: N = 5 p50 11.3 -> 8.4 ms but p99 24.1 -> 28.2 ms; N = 50 p50 137 -> 262 ms, p99 415 ->
+#: 1040 ms (the round's reports come spread over tens of ms from a busy agents' process, and
+#: the cap holds each step back). A swarm whose reports arrive together can turn it on.
+GATHER = 0.0
 
 
 def check_window(gather: float, rate: float) -> None:

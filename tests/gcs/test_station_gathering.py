@@ -166,8 +166,9 @@ def test_gathering_settings_are_validated() -> None:
         dataclasses.replace(config, gather=-0.001)
     with pytest.raises(ValueError, match=r"^max_rate: must be a finite number >= rate"):
         dataclasses.replace(config, max_rate=5.0)
-    assert config.min_gap() == 1.0 / SCENARIO.formation.setpoint_rate
-    assert dataclasses.replace(config, gather=0.0).min_gap() == 0.0  # off: no cap either
+    assert config.gather == 0.0 and config.min_gap() == 0.0  # off by default: no cap either
+    gathering = dataclasses.replace(config, gather=0.005)
+    assert gathering.min_gap() == 1.0 / SCENARIO.formation.setpoint_rate
 
 
 @pytest.mark.parametrize("where", ["option", "environment"])
