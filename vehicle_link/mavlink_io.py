@@ -1,22 +1,27 @@
 """MAVLink I/O of an agent: one connection to one autopilot, with exactly one reader.
 
-The reader is a thread that blocks in pymavlink and hands the parsed messages to the
-asyncio loop in batches (`call_soon_threadsafe`, once for what had arrived); everything
-else subscribes to what it parsed, on the loop. Sending queues the message for a writer
-thread, so the loop never blocks on a link that is down (pymavlink's TCP reconnect sleeps
-inside its write). Connection strings are the ones users know from MAVProxy and pymavlink:
-`udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`, and serial `DEVICE,BAUD` (e.g.
-`/dev/ttyUSB0,57600`). Optionally both threads write every message they handle to a tlog.
-With a signing key, incoming frames pass `vehicle_link.signing`'s strict check instead of
-pymavlink's (which a forged frame can use to lock the vehicle out).
+The reader runs on the asyncio loop: the connection's socket (or serial port) is watched
+with `add_reader`; what has arrived is parsed when it is readable and handed to the
+subscribers, on the loop. A TCP connection whose peer closed or reset it is reconnected on
+a thread, so the loop never blocks on a connect. Sending, on a UDP or TCP socket to an
+address, writes at once from the loop (such a socket never blocks); on a serial port, or to
+a host given by name, the message is queued for a writer thread, so the loop never waits
+for a line or a name lookup. (A process of 100 agents thus has no MAVLink thread where it
+had 200, each handing the GIL to and from the loop.) Connection strings are the ones users
+know from MAVProxy and pymavlink: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`,
+and serial `DEVICE,BAUD` (e.g. `/dev/ttyUSB0,57600`). Optionally every message read or
+written goes to a tlog. With a signing key, incoming frames pass `vehicle_link.signing`'s
+strict check instead of pymavlink's (which a forged frame can use to lock the vehicle out).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import os
 import queue
+import socket
 import struct
 import threading
 import time
@@ -51,6 +56,8 @@ _OUTBOX = 200  # messages: 10 s of setpoints at 20 Hz
 _BATCH = 64
 #: Seconds between the link's own HEARTBEATs (autopilots watch for a GCS at 1 Hz).
 HEARTBEAT_PERIOD = 1.0
+#: Seconds between two attempts to bring a connection that is down back (TCP reconnects).
+REVIVE_PERIOD = 0.2
 
 
 @dataclass(frozen=True)
@@ -145,6 +152,29 @@ class Tlog:
             self._file.close()
 
 
+def _sends_without_blocking(conn: Any, device: str) -> bool:
+    """Whether writing on a pymavlink connection never blocks: a UDP or TCP socket (TCP with
+    its reconnects ours, `_redial`) to an address, not a host name (pymavlink resolves one
+    as it writes) nor a serial port (its writes wait for the line)."""
+    if not isinstance(conn, (mavutil.mavudp, mavutil.mavtcp, mavutil.mavtcpin)):
+        return False
+    host = device.split(":", 1)[1].rpartition(":")[0]
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def _redial(conn: Any) -> None:
+    """Close a pymavlink TCP connection's socket and connect again (blocks; OSError if the
+    peer does not answer)."""
+    if conn.port is not None:
+        conn.port.close()
+        conn.port = None
+    conn.do_connect()
+
+
 class MavlinkLink:
     """One MAVLink connection. Use `async with MavlinkLink(config) as link:`."""
 
@@ -157,11 +187,13 @@ class MavlinkLink:
         self.heartbeat: Message | None = None
         self.send_errors = 0
         self._outbox: queue.Queue[Message] = queue.Queue(maxsize=_OUTBOX)
-        self._writer: threading.Thread | None = None
+        self._writer: threading.Thread | None = None  # serial links, and hosts by name
+        self._beating: asyncio.Task[None] | None = None  # the others' heartbeat
         self._conn: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = threading.Event()
-        self._reader: threading.Thread | None = None
+        self._watched: tuple[Any, int] | None = None  # what the loop reads from, its fd
+        self._reviving: asyncio.Task[None] | None = None
         self._subscribers: dict[str, list[Callable[[Message], None]]] = {}
         self._tlog: Tlog | None = None
         self._waiters: list[tuple[str, Callable[[Message], bool], asyncio.Future[Message]]] = []
@@ -188,21 +220,30 @@ class MavlinkLink:
         if baud is not None:
             kwargs["baud"] = baud
         self._conn = await asyncio.to_thread(mavutil.mavlink_connection, device, **kwargs)
+        if isinstance(self._conn, mavutil.mavtcp):  # reconnects are ours, on a thread: a read
+            self._conn.autoreconnect = False  # on the loop must never block in a connect
         if self.config.signing_key is not None:
             self._conn.setup_signing(self.config.signing_key, sign_outgoing=True)
             check_signatures_strictly(self._conn.mav, self.config.signing_key)
-        self._reader = threading.Thread(target=self._read, name=f"mavlink {device}", daemon=True)
-        self._reader.start()
-        self._writer = threading.Thread(
-            target=self._write, name=f"mavlink out {device}", daemon=True
-        )
-        self._writer.start()
+        self._watch()
+        if _sends_without_blocking(self._conn, device):
+            self._beating = asyncio.ensure_future(self._beat())
+        else:
+            self._writer = threading.Thread(
+                target=self._write, name=f"mavlink out {device}", daemon=True
+            )
+            self._writer.start()
 
     async def close(self) -> None:
         self._stop.set()
-        for thread in (self._reader, self._writer):
-            if thread is not None:
-                await asyncio.to_thread(thread.join, 5.0)
+        self._unwatch()
+        for task in (self._reviving, self._beating):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        if self._writer is not None:
+            await asyncio.to_thread(self._writer.join, 5.0)
         if self._conn is not None:
             with contextlib.suppress(*_LINK_DOWN):
                 self._conn.close()
@@ -214,31 +255,99 @@ class MavlinkLink:
             self._tlog = None
 
     # --- the one reader -------------------------------------------------------------------
-    def _read(self) -> None:
-        """Block for a message, then take every one already parsed or waiting on the
-        connection (at most _BATCH): one tlog write and one wake-up of the loop per batch,
-        not per message (an autopilot's onboard link streams some 400 messages a second)."""
+    def _source(self) -> tuple[Any, int] | None:
+        """What the connection reads from now and its descriptor, None while it has none (a
+        TCP reconnect makes a new socket, maybe with the old one's number; a TCP listener
+        reads from its listening socket until a client connects)."""
+        port = getattr(self._conn, "port", None)
+        if port is None:
+            port = getattr(self._conn, "listen", None)
+        try:
+            return None if port is None else (port, int(port.fileno()))
+        except (OSError, ValueError):  # closed
+            return None
+
+    def _watch(self) -> None:
+        """Read on the loop whenever the connection's descriptor is readable; with none (a
+        TCP connection that is down) bring it back on a thread."""
+        loop, source = self._loop, self._source()
+        if loop is None or self._stop.is_set() or self._reviving is not None:
+            return
+        if source is not None and self._watched is not None and source[0] is self._watched[0]:
+            return
+        self._unwatch()
+        if source is None:
+            self._revive()
+            return
+        loop.add_reader(source[1], self._readable)
+        self._watched = source
+
+    def _unwatch(self) -> None:
+        if self._watched is not None and self._loop is not None and not self._loop.is_closed():
+            self._loop.remove_reader(self._watched[1])
+        self._watched = None
+
+    def _revive(self) -> None:
+        """Bring a connection that is down back, then read from it again (`_reconnect`)."""
+        if not self._stop.is_set() and (self._reviving is None or self._reviving.done()):
+            self._reviving = asyncio.ensure_future(self._reconnect())
+
+    async def _reconnect(self) -> None:
+        """Every REVIVE_PERIOD s until the connection is up again (pymavlink may have brought
+        it back itself): a TCP one reconnects, on a thread (its connect blocks); another one
+        waits for its writer, which reopens it (pymavlink resets a dead serial port when it
+        writes)."""
         while not self._stop.is_set():
-            try:
-                msg = self._conn.recv_match(blocking=True, timeout=0.2)
-                batch = [msg] if msg is not None else []
-                while batch and len(batch) < _BATCH:
-                    if (msg := self._conn.recv_match(blocking=False)) is None:
-                        break
-                    batch.append(msg)
-            except _LINK_DOWN:  # a closed or resetting socket: retry
-                if self._stop.wait(0.2):
-                    return
-                continue
-            if not batch:
-                continue
+            await asyncio.sleep(REVIVE_PERIOD)
+            down = self._source() is None or self._closed_by_peer()
+            if down and isinstance(self._conn, mavutil.mavtcp):
+                with contextlib.suppress(*_LINK_DOWN):
+                    await asyncio.to_thread(_redial, self._conn)
+                down = self._source() is None
+            if not down:
+                break
+        self._reviving = None
+        self._watch()
+
+    def _closed_by_peer(self) -> bool:
+        """Whether a readable TCP socket says its peer closed or reset it (the read that
+        pymavlink would make then reconnects, blocking, where it reads: here, the loop)."""
+        port = getattr(self._conn, "port", None)
+        if not isinstance(self._conn, mavutil.mavtcp) or not isinstance(port, socket.socket):
+            return False
+        try:
+            return port.recv(1, socket.MSG_PEEK) == b""
+        except BlockingIOError:
+            return False
+        except OSError:
+            return True
+
+    def _readable(self) -> None:
+        """Take every message parsed or waiting on the connection (at most _BATCH, then
+        again at the loop's next turn): one tlog write per batch."""
+        if self._stop.is_set():
+            return
+        if self._closed_by_peer():
+            self._unwatch()
+            self._revive()
+            return
+        batch: list[Message] = []
+        try:
+            while len(batch) < _BATCH:
+                if (msg := self._conn.recv_match(blocking=False)) is None:
+                    break
+                batch.append(msg)
+        except _LINK_DOWN:  # a closed or resetting socket: read again once it is back
+            self._unwatch()
+            self._revive()
+        if batch:
             tlog = self._tlog
             if tlog is not None:
                 tlog.write(*(m for m in batch if m.get_type() != "BAD_DATA"))
-            loop = self._loop
-            if loop is None or loop.is_closed():
-                return
-            loop.call_soon_threadsafe(self._dispatch_batch, batch)
+            self._dispatch_batch(batch)
+        if len(batch) == _BATCH and self._loop is not None:  # more may be parsed already
+            self._loop.call_soon(self._readable)
+        self._watch()  # a TCP listener that accepted, a reconnected socket: its new fd
 
     def _dispatch_batch(self, batch: list[Message]) -> None:
         for msg in batch:
@@ -289,8 +398,13 @@ class MavlinkLink:
         self._subscribers.setdefault(kind, []).append(callback)
 
     def send(self, msg: Message) -> None:
-        """Queue a message for the writer thread; never blocks. A full queue (link down
-        for a while) drops the message and counts it in `send_errors`."""
+        """Send a message; never blocks. On a socket that cannot block (UDP, TCP to an
+        address) it goes out at once, from the loop; else it is queued for the writer
+        thread, and a full queue (link down for a while) drops it and counts it in
+        `send_errors`."""
+        if self._writer is None:
+            self._transmit(msg)
+            return
         try:
             self._outbox.put_nowait(msg)
         except queue.Full:
@@ -303,8 +417,25 @@ class MavlinkLink:
             mavlink.MAV_STATE_ACTIVE,
         )  # fmt: skip
 
+    def _transmit(self, msg: Message) -> None:
+        """Write one message on the connection (and the tlog)."""
+        try:
+            self._conn.mav.send(msg)
+        except _LINK_DOWN:  # the failsafe reacts to the missing heartbeat
+            self.send_errors += 1
+            return
+        tlog = self._tlog
+        if tlog is not None:
+            tlog.write(msg)
+
+    async def _beat(self) -> None:
+        """A HEARTBEAT every HEARTBEAT_PERIOD s, from the loop."""
+        while not self._stop.is_set():
+            self._transmit(self._heartbeat())
+            await clock().sleep(HEARTBEAT_PERIOD)
+
     def _write(self) -> None:
-        """The one writer: queued messages, and a HEARTBEAT every HEARTBEAT_PERIOD s."""
+        """The writer thread: queued messages, and a HEARTBEAT every HEARTBEAT_PERIOD s."""
         next_heartbeat = clock().monotonic()
         while not self._stop.is_set():
             now = clock().monotonic()
@@ -316,14 +447,7 @@ class MavlinkLink:
                     msg = self._outbox.get(timeout=min(next_heartbeat - now, 0.2))
                 except queue.Empty:
                     continue
-            try:
-                self._conn.mav.send(msg)
-            except _LINK_DOWN:  # the failsafe reacts to the missing heartbeat
-                self.send_errors += 1
-                continue
-            tlog = self._tlog
-            if tlog is not None:
-                tlog.write(msg)
+            self._transmit(msg)
 
     def sequence_counts(self) -> tuple[int, int]:
         """(lost, received): the messages this connection missed, by the gaps in each

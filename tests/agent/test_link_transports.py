@@ -12,6 +12,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicle.emulator import Emulator, EmulatorConfig
 from sim_vehicle.transport import UdpEndpoint
@@ -89,3 +90,43 @@ def test_serial_device_and_baud_on_a_pseudo_terminal() -> None:
     relayed = asyncio.run(_serial())
     print(f"relayed bytes: {relayed}")
     assert min(relayed.values()) > 0
+
+
+def _heartbeat_frame(seq: int) -> bytes:
+    """One autopilot HEARTBEAT (system 1, component 1) as on the wire."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
+    mav.seq = seq
+    msg = mav.heartbeat_encode(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0
+    )
+    return bytes(msg.pack(mav))
+
+
+async def _peer_closes() -> int:
+    """A TCP vehicle that says one heartbeat and hangs up, then, to the link that comes
+    back, one more: the link's reconnections."""
+    connections = 0
+    done = asyncio.Event()
+
+    async def serve(_reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        nonlocal connections
+        connections += 1
+        writer.write(_heartbeat_frame(connections))
+        await writer.drain()
+        if connections > 1:
+            await done.wait()
+        writer.close()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    async with server, MavlinkLink(LinkConfig(f"tcp:127.0.0.1:{port}")) as link:
+        first = await link.wait_message("HEARTBEAT", WAIT)
+        assert first is not None and first.get_seq() == 1
+        again = await link.wait_message("HEARTBEAT", WAIT, lambda m: m.get_seq() == 2)
+        assert again is not None, "the link did not come back after its peer hung up"
+        done.set()
+    return connections
+
+
+def test_a_tcp_link_whose_peer_hangs_up_comes_back() -> None:
+    assert asyncio.run(_peer_closes()) == 2
