@@ -26,6 +26,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         help="m between neighbours on the start grid (default: twice the separation)",
     )
+    p.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="setpoint rate (default the base's; below it the sphere gain follows, keeping "
+        "the sampled loop's K·T)",
+    )
     p.add_argument("--name", help="scenario name and file stem (default BASE-COUNT)")
     p.add_argument(
         "--out", type=Path, default=Path("."), help="folder to write into (default: here)"
@@ -37,7 +44,13 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError(f"--out: {args.out} is not a folder")
     try:
         path, scenario = scaled_scenario(
-            args.base, args.count, args.out, args.name, args.spacing, args.start_spacing
+            args.base,
+            args.count,
+            args.out,
+            args.name,
+            args.spacing,
+            args.start_spacing,
+            args.rate,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

@@ -110,7 +110,7 @@ class UpOptions:
     `--web [HOST:]PORT` (None: no page), web_control: the page may command (with a key made
     for the run, handed to the gcs in WEB_KEY_ENV and said in the page's address); count:
     fly the scenario scaled to this many vehicles (`vehicle_link.mission.generate`; None:
-    as it is)."""
+    as it is), at `rate` Hz (None: the scenario's)."""
 
     @property
     def join_within(self) -> float:
@@ -136,12 +136,17 @@ class UpOptions:
     web: str | None = None
     count: int | None = None
     web_control: bool = False
+    rate: float | None = None
 
     def __post_init__(self) -> None:
         if self.web_control and self.web is None:
             raise ValueError("web_control: give web [HOST:]PORT too")
         if self.count is not None and self.count < 2:
             raise ValueError(f"count: a swarm needs at least 2 vehicles, got {self.count}")
+        if self.rate is not None and self.count is None:
+            raise ValueError("rate: sets the rate of a scaled mission; give count too")
+        if self.rate is not None and not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"rate: must be a finite number > 0 Hz, got {self.rate}")
         if self.web is not None and parse_web_address(self.web).port == 0:
             raise ValueError("web: give a port (0 would pick one nobody is told)")
         if self.duration is not None and not self.duration > 0:
@@ -433,7 +438,9 @@ def flight_folder(options: UpOptions) -> Path:
     with tempfile.TemporaryDirectory() as scratch:
         source: str | Path = options.scenario
         if options.count is not None:
-            source, _ = scaled_scenario(options.scenario, options.count, Path(scratch))
+            source, _ = scaled_scenario(
+                options.scenario, options.count, Path(scratch), rate=options.rate
+            )
         name = load_scenario(source).name
         folder = options.out / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
         suffix = 1

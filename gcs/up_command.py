@@ -70,6 +70,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "writes it; the flight folder keeps that mission)",
     )
     p.add_argument(
+        "--rate",
+        type=float,
+        metavar="HZ",
+        help="with --count: the scaled mission's setpoint rate (as `swarm scale --rate`)",
+    )
+    p.add_argument(
         "--web",
         metavar="[HOST:]PORT",
         help="the ground station serves the live map page there (view only unless "
@@ -102,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             speedup=args.speedup,
             web=args.web,
             count=args.count,
+            rate=args.rate,
             web_control=args.web_control,
         )
     except ValueError as exc:

@@ -45,6 +45,22 @@ def test_a_scaled_mission_keeps_the_spacing_and_the_stiffness(
     assert scaled.targets == original.targets and scaled.obstacles == original.obstacles
 
 
+@pytest.mark.parametrize("rate", [20.0, 100.0])
+def test_a_rate_below_the_bases_keeps_the_sampled_loops_kt(rate: float, tmp_path: Path) -> None:
+    """100 vehicles at 20 Hz (paper-1 flies 50): K follows the rate, K·T stays the base's and
+    the preflight accepts it; a faster rate keeps K."""
+    base = load_scenario("paper-1")
+    _, scaled = scaled_scenario("paper-1", 100, tmp_path, rate=rate)
+    assert scaled.formation.setpoint_rate == rate
+    slower = min(1.0, rate / base.formation.setpoint_rate)
+    stiffness = base.laws.radial_stiffness * slower
+    assert math.isclose(scaled.laws.radial_stiffness, stiffness, rel_tol=1e-12)
+    assert errors(check(scaled)) == [], [f.line() for f in check(scaled)]
+    assert f"{rate:g} Hz" in scaled.description
+    with pytest.raises(ValueError, match=r"^rate: must be a finite number > 0 Hz"):
+        scaled_scenario("paper-1", 10, tmp_path, rate=0.0)
+
+
 def test_the_grid_and_the_radius() -> None:
     grid = grid_starts(10, np.array([5.0, -1.0]), 20.0, 2.0)
     assert grid.shape == (10, 3)
@@ -77,6 +93,8 @@ def test_swarm_scale_writes_a_mission_that_swarm_check_accepts(tmp_path: Path) -
     assert checked.returncode == 0, checked.stdout
     bad = _swarm("scale", "paper-2", "--count", "1", *out)
     assert bad.returncode == 2 and bad.stderr.startswith("swarm: error: --count: "), bad.stderr
+    slow = _swarm("scale", "paper-2", "--count", "10", "--rate", "-5", *out)
+    assert slow.returncode == 2 and slow.stderr.startswith("swarm: error: --rate: "), slow.stderr
     tight = _swarm("scale", "paper-2", "--count", "10", "--spacing", "0.3", *out)
     assert tight.returncode == 1 and "ERROR laws.r_a" in tight.stdout, tight.stdout
 
@@ -90,3 +108,7 @@ def test_swarm_up_count_flies_the_scaled_mission(tmp_path: Path) -> None:
     assert mission == scaled_scenario("paper-1", 7, tmp_path)[1]
     with pytest.raises(ValueError, match=r"^count: a swarm needs at least 2 vehicles"):
         UpOptions(scenario="paper-1", count=1)
+    with pytest.raises(ValueError, match=r"^rate: sets the rate of a scaled mission"):
+        UpOptions(scenario="paper-1", rate=20.0)
+    slow = flight_folder(UpOptions(scenario="paper-1", out=tmp_path, count=7, rate=20.0))
+    assert load_scenario(slow / SCENARIO_FILE).formation.setpoint_rate == 20.0

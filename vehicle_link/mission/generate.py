@@ -10,6 +10,10 @@ What is kept from the base and what changes (mission frame, ENU metres):
 - the radial stiffness K = 2·k_s·r_a² of the sphere law (the sampled loop's K·T, which
   `swarm check` bounds): k_s' = k_s (r_a / r_a')²; the repulsion gain k_r stays, and with it
   the force between neighbours at the spacing;
+- the setpoint rate, unless given (`rate`, Hz: what the machine hosting the agents keeps up
+  with, e.g. 20 Hz for 100 agents on one core). A rate below the base's keeps the sampled
+  loop's K·T: K' = K · rate / base rate (paper-1 at 20 Hz: K = 40 -> 16 1/s, K·T = 0.8), so
+  the formation settles more slowly in seconds but as well damped; a higher rate keeps K;
 - the formation altitude: at least r_a' + 1 m above the altitude floor, the ceiling at
   least r_a' + 1 m above it, the geofence grown by the radius and the grid;
 - the starts: a square grid, `start_spacing` apart (default twice the envelope's
@@ -66,15 +70,18 @@ def scale_tables(
     n: int,
     spacing: float | None = None,
     start_spacing: float | None = None,
+    rate: float | None = None,
 ) -> None:
     """Scale the parsed tables of scenario `base` (in place) to n vehicles, as the module
-    says. ValueError ("count: …", "spacing: …", "start-spacing: …") for too few vehicles or
-    a spacing that is not a number > 0 m."""
+    says. ValueError ("count: …", "spacing: …", "start-spacing: …", "rate: …") for too few
+    vehicles, a spacing that is not a number > 0 m or a rate that is not one > 0 Hz."""
     if n < 2 or (base.formation.mode == "leader" and n <= base.formation.leader + 1):
         raise ValueError(f"count: too few vehicles for {base.name}'s formation, got {n}")
     for name, value in (("spacing", spacing), ("start-spacing", start_spacing)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise ValueError(f"{name}: must be a finite number > 0 m, got {value!r}")
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate: must be a finite number > 0 Hz, got {rate!r}")
     leader = base.formation.mode == "leader"
     r_a = base.laws.r_a
     on_sphere = int(base.sphere_members().sum())
@@ -88,7 +95,11 @@ def scale_tables(
 
     laws, guidance, formation = data["laws"], data["guidance"], data["formation"]
     laws["r_a"] = r_new
-    laws["k_s"] = base.laws.k_s * (r_a / r_new) ** 2
+    base_rate = base.formation.setpoint_rate
+    slower = 1.0 if rate is None else min(1.0, rate / base_rate)  # K·T kept below the base's
+    laws["k_s"] = base.laws.k_s * (r_a / r_new) ** 2 * slower
+    if rate is not None:
+        formation["setpoint_rate"] = rate
     guidance["altitude"] = altitude
     if leader:
         formation["centre_start"] = [float(c) for c in grid[base.formation.leader]]
@@ -107,7 +118,7 @@ def scale_tables(
     ]
     data["description"] = (
         f"{base.name} scaled to {n} vehicles: r_a {r_new:.2f} m "
-        f"({d:.2f} m apart), k_s {laws['k_s']:.4g}"
+        f"({d:.2f} m apart), k_s {laws['k_s']:.4g}, {rate or base_rate:g} Hz"
     )
 
 
@@ -118,13 +129,14 @@ def scaled_scenario(
     name: str | None = None,
     spacing: float | None = None,
     start_spacing: float | None = None,
+    rate: float | None = None,
 ) -> tuple[Path, Scenario]:
-    """FOLDER/NAME.toml (default "BASE-N"): scenario `base` scaled to n vehicles
-    (`scale_tables`), and the Scenario loaded from it."""
+    """FOLDER/NAME.toml (default "BASE-N"): scenario `base` scaled to n vehicles at `rate`
+    Hz (`scale_tables`; None: the base's), and the Scenario loaded from it."""
     scenario = load_scenario(base)
     return derive_scenario(
         folder,
         name or f"{scenario.name}-{n}",
-        lambda data: scale_tables(data, scenario, n, spacing, start_spacing),
+        lambda data: scale_tables(data, scenario, n, spacing, start_spacing, rate),
         base,
     )
