@@ -21,7 +21,6 @@ TYPE is the bus schema's message type ("state", "observation", "status", "format
 
 from __future__ import annotations
 
-import dataclasses
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -80,7 +79,7 @@ class BusRecorder:
             line["dropped"] = str(exc)
         else:
             line["type"] = message.TYPE
-            line["msg"] = dataclasses.asdict(message)
+            line["msg"] = vars(message)  # its fields: numbers, strings and tuples of them
         self.writer.write(line)
 
     def on_presence(self, key: str, alive: bool) -> None:

@@ -70,10 +70,6 @@ from sim_vehicle.sitl import SITL_MISSION, free_offset
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import (
     FormationCommand,
-    Observation,
-    StatusEvent,
-    TargetEstimate,
-    VehicleState,
     bus_clock,
 )
 from vehicle_link.bus.tls import bus_security
@@ -332,20 +328,15 @@ async def _wait_listening(endpoint: str, supervisor: Supervisor) -> None:
 
 
 def _collect(bus: Bus, flight: Flight, on_command: asyncio.Event) -> None:
-    mission = flight.scenario.name
-
-    def add(_key: str, message: Any) -> None:
-        flight.add(bus_clock(), message)
+    """The formation commands into flight, as they come: what the run's progress and its
+    start need (the metrics come from the ground station's recording). Not the vehicles'
+    states: a hundred vehicles' took a fifth of a core here."""
 
     def command(_key: str, message: FormationCommand) -> None:
         flight.add(bus_clock(), message)
         on_command.set()
 
-    bus.subscribe(keys.vehicle(mission, "*", "state"), VehicleState, add)
-    bus.subscribe(keys.vehicle(mission, "*", "observation"), Observation, add)
-    bus.subscribe(keys.vehicle(mission, "*", "status"), StatusEvent, add)
-    bus.subscribe(keys.target_estimate(mission), TargetEstimate, add)
-    bus.subscribe(keys.formation_command(mission), FormationCommand, command)
+    bus.subscribe(keys.formation_command(flight.scenario.name), FormationCommand, command)
 
 
 async def fly(options: UpOptions, folder: Path) -> float:

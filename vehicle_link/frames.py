@@ -1,4 +1,5 @@
-"""Frame conversions: mission ENU <-> MAVLink NED, ENU <-> geodetic (WGS-84, pymap3d).
+"""Frame conversions: mission ENU <-> MAVLink NED, ENU <-> geodetic (WGS-84; pymap3d's
+conversions towards ENU, a closed form back).
 
 The mission frame is local ENU (m) anchored at the scenario origin; MAVLink local frames are
 NED relative to each vehicle's own EKF origin (its home); geodetic is WGS-84 (deg, m AMSL).
@@ -49,12 +50,43 @@ def body_to_ned(fwd_right_down: Array, heading: float) -> Array:
     return np.array([c * f - s * r, s * f + c * r, d])
 
 
+#: WGS-84: semi-major axis a (m), flattening f, and what the conversions derive from them.
+WGS84_A = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+_B = WGS84_A * (1.0 - WGS84_F)  # semi-minor axis (m)
+_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
+_EP2 = _E2 / (1.0 - _E2)  # second eccentricity squared
+
+
+@lru_cache(maxsize=64)
+def _origin_frame(origin: Origin) -> tuple[Array, Array]:
+    """The origin's ECEF position (3,) and the rotation (3, 3) whose columns are its east,
+    north and up unit vectors in ECEF."""
+    phi, lam = math.radians(origin.lat), math.radians(origin.lon)
+    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
+    rotation = np.array([[-sl, -sp * cl, cp * cl], [cl, -sp * sl, cp * sl], [0.0, cp, sp]])
+    return np.array(_origin_ecef(origin)), rotation
+
+
 def enu_to_geodetic(enu: Array, origin: Origin) -> tuple[Array, Array, Array]:
-    """(N, 3) ENU positions (m) -> latitude, longitude (deg), altitude (m AMSL), each (N,)."""
-    lat, lon, alt = pymap3d.enu2geodetic(
-        enu[:, 0], enu[:, 1], enu[:, 2], origin.lat, origin.lon, origin.alt
-    )
-    return np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)
+    """(N, 3) ENU positions (m) -> latitude, longitude (deg), altitude (m AMSL), each (N,).
+
+    ECEF x = x_0 + R·enu, then Bowring's method: the reduced latitude β from the point,
+    φ = atan2(z + e'²·b·sin³β, p - e²·a·cos³β), twice (machine precision within thousands
+    of km of the surface; pymap3d's iterative solution took 0.3 ms for one point, which
+    the emulator's hundred cameras asked 500 times a second), and h from φ."""
+    x0, rotation = _origin_frame(origin)
+    ecef = np.asarray(enu, dtype=float) @ rotation.T + x0
+    x, y, z = ecef[:, 0], ecef[:, 1], ecef[:, 2]
+    p = np.hypot(x, y)
+    beta = np.arctan2(WGS84_A * z, _B * p)
+    for _ in range(2):
+        lat = np.arctan2(z + _EP2 * _B * np.sin(beta) ** 3, p - _E2 * WGS84_A * np.cos(beta) ** 3)
+        beta = np.arctan2((1.0 - WGS84_F) * np.sin(lat), np.cos(lat))
+    sin_lat = np.sin(lat)
+    n = WGS84_A / np.sqrt(1.0 - _E2 * sin_lat**2)  # the prime vertical's radius of curvature
+    alt = p * np.cos(lat) + (z + _E2 * n * sin_lat) * sin_lat - n
+    return np.degrees(lat), np.degrees(np.arctan2(y, x)), alt
 
 
 @lru_cache(maxsize=64)

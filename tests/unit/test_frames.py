@@ -26,6 +26,24 @@ def test_geodetic_to_enu_is_pymap3d_and_inverts_enu_to_geodetic(
     np.testing.assert_allclose(p, np.asarray(direct, dtype=float), atol=1e-9)
 
 
+@given(
+    st.floats(-89.9, 89.9),
+    st.floats(-180.0, 180.0),
+    st.floats(-400.0, 5000.0),
+    st.lists(st.tuples(offsets, offsets, st.floats(-500.0, 10000.0)), min_size=1, max_size=5),
+)
+def test_enu_to_geodetic_is_pymap3d(
+    lat: float, lon: float, alt: float, points: list[tuple[float, float, float]]
+) -> None:
+    """The closed form back to geodetic equals pymap3d's iterative solution, at any origin
+    (the poles' neighbourhood included) and from 500 m below it to 10 km above."""
+    origin, enu = Origin(lat, lon, alt), np.array(points)
+    ours = enu_to_geodetic(enu, origin)
+    theirs = pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], lat, lon, alt)
+    for mine, reference, atol in zip(ours, theirs, (1e-11, 1e-11, 1e-6), strict=True):
+        np.testing.assert_allclose(mine, np.asarray(reference, dtype=float), rtol=0, atol=atol)
+
+
 def test_each_origin_is_its_own() -> None:
     """Two origins in turn: each point is converted against its own (the cached ECEF of
     one is never used for the other)."""
