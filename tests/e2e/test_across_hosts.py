@@ -57,7 +57,11 @@ def test_formation_across_hosts_and_a_cut_cable(tmp_path: Path) -> None:
         after = swarm.watch.window(kept, RESETTLE, WINDOW, timeout=40)
         dropped = next(s.t for s in swarm.watch.samples() if s.t > t_cut and s.members == kept)
         assert all(c.alive() for c in swarm.children), "a process died"
-    failed = [child.tail() for child in swarm.children if child.returncode != 0]
+    failed = [  # a signal's death shows as its negative number (-9: killed after STOP_TIMEOUT)
+        f"{child.tail()}\nexit status {child.returncode}"
+        for child in swarm.children
+        if child.returncode != 0
+    ]
     assert not failed, "\n".join(failed)
     errors = {
         name: np.abs(np.array([s.r_formation for s in window]) - R_D)
