@@ -91,9 +91,10 @@ def run(args: argparse.Namespace) -> int:
     print("stopped", flush=True)
     if closer.is_alive():  # a link that is gone holds the close: do not wait for it
         print(f"swarm router: links still closing after {CLOSE_TIMEOUT:g} s", file=sys.stderr)
-        sys.stderr.flush()
-        os._exit(0)
-    return 0
+    sys.stderr.flush()
+    # Out now, closed or not: the interpreter's exit would wait on Zenoh's runtime threads
+    # (a router stopped under load once ended with a non-zero status, nothing said).
+    os._exit(0)
 
 
 def _close(session: zenoh.Session) -> None:
