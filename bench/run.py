@@ -40,6 +40,7 @@ from gcs.metrics import compute_metrics  # noqa: E402
 from gcs.simulate import SimOptions, simulate  # noqa: E402
 from sim_vehicle.dynamics import step as vehicle_step  # noqa: E402
 from vehicle_link.laws.command_law import formation_velocity, velocity_command  # noqa: E402
+from vehicle_link.mission.generate import rate_factor  # noqa: E402
 from vehicle_link.mission.loader import builtin_names, load_scenario  # noqa: E402
 from vehicle_link.mission.schema import Scenario, VehicleStart  # noqa: E402
 
@@ -169,7 +170,7 @@ def large_swarm(n: int, rate: float, r_cut: float) -> Scenario:
         [np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)]
     )
     starts = unit * r_a + [0.0, 0.0, altitude]
-    stiffness = base.laws.radial_stiffness * min(1.0, rate / base.formation.setpoint_rate)
+    stiffness = base.laws.radial_stiffness * rate_factor(base.formation.setpoint_rate, rate)
     return dataclasses.replace(
         base,
         name=f"paper-1 x {n}",

@@ -47,6 +47,12 @@ ALTITUDE_STAGGER = 0.3
 BAND_MARGIN = 1.0
 
 
+def rate_factor(base_rate: float, rate: float | None) -> float:
+    """What the radial stiffness K is multiplied by at `rate` Hz (None: the base's) for the
+    sampled loop's K·T to stay at most the base's: rate / base_rate below it, 1 above."""
+    return 1.0 if rate is None else min(1.0, rate / base_rate)
+
+
 def sphere_radius(n: int, spacing: float) -> float:
     """r_a (m) at which n drones in the Thomson arrangement are `spacing` m apart."""
     return spacing / thomson_spacing(n)
@@ -96,8 +102,7 @@ def scale_tables(
     laws, guidance, formation = data["laws"], data["guidance"], data["formation"]
     laws["r_a"] = r_new
     base_rate = base.formation.setpoint_rate
-    slower = 1.0 if rate is None else min(1.0, rate / base_rate)  # K·T kept below the base's
-    laws["k_s"] = base.laws.k_s * (r_a / r_new) ** 2 * slower
+    laws["k_s"] = base.laws.k_s * (r_a / r_new) ** 2 * rate_factor(base_rate, rate)
     if rate is not None:
         formation["setpoint_rate"] = rate
     guidance["altitude"] = altitude
