@@ -63,6 +63,14 @@ BOUNDS = {
 }
 
 
+#: The emulated flights' clock rate: what they measure is what they measure at real time
+#: (ArduCopter's profile, paper-1, x1 / x3: sphere error 0.106 / 0.117 m, Thomson 1.006 /
+#: 1.007, centroid 0.235 / 0.256 m, orbit error 0.078 / 0.070 m; 111 / 42 s of wall time).
+#: x2, not x3: the PX4 flavour's heavier streams at x3 fell behind (a control loop at 44 of
+#: 50 Hz, 10 % of the deadlines missed); at x2 none did (paper-1: 70 s of wall time).
+EMULATOR_SPEEDUP = 2.0
+
+
 @pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
@@ -72,7 +80,8 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     mission = folder / "scenario.toml"
     profile = load_scenario(mission).vehicle.profile
     assert profile != "point-mass", "the SITL flight's mission names its fitted profile"
-    _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], flavour=autopilot)
+    speedup = ("--speedup", str(EMULATOR_SPEEDUP))
+    _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], autopilot, *speedup)
     assert emulated["vehicles"] == "emulator"
     table = "\n".join(
         f"{key}: SITL {real[key]:.3f}, emulator ({profile}) {emulated[key]:.3f}"

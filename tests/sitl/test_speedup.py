@@ -1,11 +1,14 @@
-"""`swarm up --speedup 2` on real ArduCopter SITL: the SITL instances run their own clock at
-x2 (ArduPilot's --speedup), the agents, the ground station and the cameras keep time on the
-run's one clock at the same rate, and the formation forms on it.
+"""`swarm up --speedup 2` on real ArduCopter SITL (the tier's paper-1 flight,
+tests/sitl/conftest.py): the SITL instances run their own clock at x2 (ArduPilot's
+--speedup), the agents, the ground station and the cameras keep time on the run's one clock
+at the same rate, and the formation forms on it.
 
 Measured on this machine kind, paper-1 for 40 s with a whole test suite running beside it:
 the autopilots' boot clocks ran 2.0005-2.0016 times the wall clock; the formation formed
 (Thomson ratio 1.24 over the last window), and under that load the run said it fell behind
 (its control loops at 10.7-12.8 Hz of 50, a 0.51 s hold), which is what `degraded` is for.
+Alone, 90 s: Thomson ratio 1.003, as at real time (test_flights holds it to issue 12's
+targets).
 """
 
 from __future__ import annotations
@@ -18,11 +21,9 @@ from pymavlink import mavutil
 
 from gcs.recording import TLOG_DIR
 from tests.e2e.test_speedup import state_lags
-from tests.sitl.support import fly_up
+from tests.sitl.conftest import SPEEDUP, SitlFlight
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
-SPEEDUP = 2.0
-DURATION = 40.0
 
 
 def _autopilot_rate(tlog: Path) -> float:
@@ -36,13 +37,13 @@ def _autopilot_rate(tlog: Path) -> float:
     return (boot1 - boot0) / (wall1 - wall0)
 
 
-def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(tmp_path: Path) -> None:
-    folder, metrics = fly_up(
-        "paper-1", "ardupilot-sitl", tmp_path, DURATION, None, "--speedup", str(SPEEDUP)
-    )
+def test_a_sped_up_run_on_ardupilot_sitl_keeps_one_clock(sitl_flight: SitlFlight) -> None:
+    folder, metrics = sitl_flight("ardupilot", "paper-1")
+    speedup = SPEEDUP["ardupilot"]
+    assert speedup != 1.0, "the tier flies ArduCopter sped up"
     rates = [_autopilot_rate(t) for t in sorted((folder / TLOG_DIR).glob("*.tlog"))]
     print({"autopilot_clock_per_wall_s": rates, "degraded": metrics["degraded"]})
-    assert len(rates) == 4 and all(r == pytest.approx(SPEEDUP, rel=0.05) for r in rates), rates
+    assert len(rates) == 4 and all(r == pytest.approx(speedup, rel=0.05) for r in rates), rates
     # the agents' states reach the station's recorder within a fraction of a second of their
     # stamps once it has started: one clock (clocks apart would drift by a second every wall
     # second)
