@@ -36,13 +36,24 @@ from vehicle_link.failsafe import FailsafeParams
 from vehicle_link.mission.loader import load_scenario
 
 pytestmark = pytest.mark.timeout(420)
-#: Bounds (s) of the test's stages: generous, since under a full suite the emulated PX4
-#: took three times as long as alone (22 s for the whole test alone, over 60 s for the
-#: take-off stage once); the test is about what happens, not how fast.
+#: Bounds (s) of the test's stages: generous (shared cores); the test is about what
+#: happens, not how fast.
 READY, AIRBORNE, HELD, RESUMED, LANDED = 60, 150, 40, 80, 120
 MISSION = "actions"
 SCENARIO = load_scenario("paper-1")
-CENTRE = Centre((0.0, 0.0, 10.0), v=(0.4, 0.0, 0.0))  # drifts east: a held vehicle shows
+
+#: The formation centre's start (m, ENU) and velocity (m/s): it drifts east, so a held
+#: vehicle shows. Each flight starts its own (`_centre`): one made at import drifted with
+#: the suite, 0.4 m/s from collection, and the agents flew some 100 m to meet it (77-80 s
+#: a test in the whole suite, 24-35 s alone).
+START, DRIFT = (0.0, 0.0, 10.0), (0.4, 0.0, 0.0)
+
+
+def _centre() -> Centre:
+    """The drifting centre, at START now."""
+    return Centre(START, v=DRIFT)
+
+
 IDS = (1, 2)
 
 
@@ -58,6 +69,7 @@ def _on_request(urls: list[str], mission: str) -> list[AgentConfig]:
 
 async def _actions(flavour: str) -> None:
     stop = asyncio.Event()
+    centre = _centre()
     seq = itertools.count(1)
     async with serving(flavour, 2, SCENARIO) as (fleet, urls):
         configs = _on_request(urls, MISSION)
@@ -93,7 +105,7 @@ async def _actions(flavour: str) -> None:
                         counts[state.id] = counts[state.id] + 1 if good else 0
 
             def on_sphere(state: VehicleState) -> bool:
-                r = float(np.linalg.norm(np.subtract(state.p, CENTRE.at(state.t))))
+                r = float(np.linalg.norm(np.subtract(state.p, centre.at(state.t))))
                 return state.status == "flying" and abs(r - R_A) < 0.2
 
             def speed(state: VehicleState) -> float:
@@ -102,7 +114,7 @@ async def _actions(flavour: str) -> None:
             feed = MissionFeed(agents_bus, MISSION)  # shared, as `swarm agent --all` does
             for config in configs:
                 tasks.create_task(Agent(config, agents_bus, feed=feed).run(stop))
-            publisher = tasks.create_task(publish_formation(gcs, MISSION, IDS, CENTRE))
+            publisher = tasks.create_task(publish_formation(gcs, MISSION, IDS, centre))
             try:
                 async with asyncio.timeout(READY):
                     await until_events("ready", IDS)
@@ -166,7 +178,7 @@ async def _swarm_action_outcomes() -> None:
             queues = {vid: watch(gcs, mission, vid, "status", StatusEvent) for vid in IDS}
             for config in configs:
                 tasks.create_task(Agent(config, agents_bus, feed=feed).run(stop))
-            publisher = tasks.create_task(publish_formation(gcs, mission, IDS, CENTRE))
+            publisher = tasks.create_task(publish_formation(gcs, mission, IDS, _centre()))
             try:
                 async with asyncio.timeout(READY):
                     for queue in queues.values():
