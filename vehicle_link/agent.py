@@ -476,12 +476,23 @@ class Agent:
             return link
         return None
 
-    async def _heartbeat(self, link: MavlinkLink, timeout: float) -> Message | None:
+    async def _heartbeat(
+        self, link: MavlinkLink, timeout: float, stop: asyncio.Event
+    ) -> Message | None:
         """The autopilot's heartbeat: the latest if fresh, else the next (None after timeout
-        s). The link keeps `heartbeat` to the target autopilot's own."""
+        s, or at once when stop is set). The link keeps `heartbeat` to the target
+        autopilot's own."""
         if link.heartbeat_age() <= self.config.failsafe.heartbeat_timeout:
             return link.heartbeat
-        return await link.wait_message("HEARTBEAT", timeout, lambda m: m is link.heartbeat)
+        async with asyncio.TaskGroup() as tasks:
+            beat = tasks.create_task(
+                link.wait_message("HEARTBEAT", timeout, lambda m: m is link.heartbeat)
+            )
+            stopped = tasks.create_task(stop.wait())
+            await asyncio.wait((beat, stopped), return_when=asyncio.FIRST_COMPLETED)
+            beat.cancel()
+            stopped.cancel()
+        return None if beat.cancelled() else beat.result()
 
     async def _connect(self, link: MavlinkLink, heartbeat: Message) -> tuple[Autopilot, Message]:
         """The autopilot's profile, its streams asked for, and its first valid position
@@ -953,7 +964,9 @@ class Agent:
                     first = self._link is None
                     if first:
                         self._set_status("connecting", f"waiting for a heartbeat on {url}")
-                    heartbeat = await self._heartbeat(link, self.config.connect_timeout)
+                    heartbeat = await self._heartbeat(link, self.config.connect_timeout, stop)
+                    if stop.is_set():
+                        break
                     if heartbeat is None and first:
                         raise TimeoutError(f"no autopilot heartbeat on {url}")
                     if heartbeat is None or not await self._session(link, heartbeat, stop):

@@ -143,6 +143,12 @@ async def _fly_to_formation_then_hold(flavour: str) -> None:
                     while (await events.get()).status != "link-lost":
                         pass
                 assert asyncio.get_running_loop().time() - silent < 3.5
+                # stopped while it waits for the vehicle's heartbeat to come back: it stops
+                # then, not at the end of its connect timeout (a UDP link's wait took 30 s)
+                stop.set()
+                async with asyncio.timeout(config.connect_timeout / 3):
+                    while (await events.get()).status != "stopped":
+                        pass
             finally:
                 publisher.cancel()
                 stop.set()
