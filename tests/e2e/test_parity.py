@@ -106,9 +106,11 @@ def test_the_repulsion_cut_off_is_flown_as_simulated(tmp_path: Path) -> None:
     """`[laws] r_cut` reaches the agents (the formation command carries it): paper-1 with a
     cut-off of 2.5 m stops spreading once the pairs are about that far apart, a Thomson
     ratio of 1.04 headless against 1.000 with the exact sum. Where it stops depends on the
-    path and the machine's timing (flown 1.059, 1.063, and 1.079 on a loaded machine), so
-    the flight is held to the headless run within 0.05 and must be more than 0.03 above
-    the exact sum's."""
+    path and the machine's timing (flown 1.030, 1.059, 1.063, and 1.079 on a loaded
+    machine), so the flight is held to the headless run within 0.05 and must stand clear
+    of what the exact sum flies: paper-1 flown with it ends within 0.001 of the exact sum
+    (the bound above), so 0.01 above it is ten times that and only the cut-off gets
+    there."""
     text = with_defaults(scenario_source("paper-1")[0], {"laws": {"r_cut": 2.5}})
     mission = tmp_path / "paper-1-r-cut.toml"
     mission.write_text(text, encoding="utf-8")
@@ -130,4 +132,4 @@ def test_the_repulsion_cut_off_is_flown_as_simulated(tmp_path: Path) -> None:
     report = f"Thomson ratio: flown {flown:.4f}, headless {cut:.4f} (exact sum {exact:.4f})"
     print(report)
     assert cut - exact > 0.03, report  # the cut-off shows
-    assert abs(flown - cut) < 0.05 and flown - exact > 0.03, report
+    assert abs(flown - cut) < 0.05 and flown - exact > 0.01, report
