@@ -40,14 +40,21 @@ from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
 AUTOPILOTS = ("ardupilot", "px4")
+#: The staging tolerance (m) a vehicle hovering at its start position on each SITL meets
+#: (docs/autopilots.md). PX4 SIH's simulated GPS wanders, and PX4's own position loop holds
+#: its estimate 0.31-0.35 m (mean) / 0.65-0.80 m (p95) off the start, four vehicles over
+#: 224 s; it states a horizontal accuracy of 0.29 m (ESTIMATOR_STATUS), and 0.6 m is twice
+#: that: all four within it 76 % of the time, never more than 13 s all at once outside.
+#: ArduCopter SITL's GPS has no noise: it held its start within 0.01 m.
+STAGE_TOLERANCE = {"ardupilot": 0.3, "px4": 0.6}
 #: What a mission flown on each SITL (with the parameters set here) states unless it does
 #: itself: the vehicle response profile fitted to that SITL (`vehicle_link.mission.profiles`:
 #: its response delay, which the gains are fitted to, and tracking lag), and the staging
-#: tolerance a hovering vehicle holds (PX4 SIH: 0.13-0.23 m from its station).
+#: tolerance a hovering vehicle meets there.
 SITL_MISSION: dict[str, dict[str, dict[str, object]]] = {
     f"{autopilot}-sitl": {
         "vehicle": {"profile": profile},
-        "formation": {"stage_tolerance": 0.3},
+        "formation": {"stage_tolerance": STAGE_TOLERANCE[autopilot]},
     }
     for autopilot, profile in FITTED.items()
 }

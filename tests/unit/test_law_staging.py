@@ -41,6 +41,17 @@ def test_staged_needs_both_nearness_and_rest():
     np.testing.assert_array_equal(staged(p, v, station, 0.1), [True, False, False, True])
 
 
+def test_a_wide_tolerance_admits_the_speed_the_hold_flies_at_its_edge():
+    """At 0.6 m (PX4 SIH's) a drone is staged up to K_p · 0.6 m/s, the hold's speed at the
+    tolerance's edge, not faster: its estimate wanders at up to that speed while it hovers."""
+    station = np.zeros((3, 3))
+    edge = STATION_GAIN * 0.6
+    p = np.array([[0.5, 0, 0], [0.5, 0, 0], [0.7, 0, 0]])
+    v = np.array([[0, 0.99 * edge, 0], [0, 1.01 * edge, 0], [0.0, 0, 0]])
+    np.testing.assert_array_equal(staged(p, v, station, 0.6), [True, False, False])
+    assert edge > STAGED_SPEED  # the tolerance, not the floor, sets the speed here
+
+
 def _hold(
     bias: np.ndarray,
     integral: bool,

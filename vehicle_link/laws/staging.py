@@ -25,7 +25,10 @@ STATION_SPEED = 2.0
 STATION_INTEGRAL_GAIN = 0.25
 STATION_INTEGRAL_SPEED = 0.6
 STATION_INTEGRAL_RADIUS = 0.5
-#: A drone within its tolerance of the start position counts as staged below this speed.
+#: A drone within its tolerance of the start position counts as staged below this speed
+#: (m/s), or below STATION_GAIN times the tolerance where that is more: the hold flies
+#: K_p·d at d m from the start, so a drone settling onto it is no faster at the tolerance's
+#: edge, and one that is faster is passing through (`staged`).
 STAGED_SPEED = 0.2
 
 
@@ -90,8 +93,11 @@ def held_motion(t: Array, p: Array) -> tuple[Array, Array]:
 
 
 def staged(p: Array, v: Array, station: Array, tolerance: float) -> NDArray[np.bool_]:
-    """Which drones (N,) at p with velocity v (N, 3) are at their start positions (N, 3):
-    within `tolerance` m and slower than STAGED_SPEED."""
+    """Which drones (N,) at p (m) with velocity v (m/s), both (N, 3), are at their start
+    positions s (N, 3) m: |p - s| <= `tolerance` m and |v| <= max(STAGED_SPEED, K_p ·
+    tolerance), K_p = STATION_GAIN. A tolerance wide enough for a vehicle whose position
+    estimate wanders (PX4 SIH: 0.6 m) admits the speed of that wander with it."""
     p, v, station = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (p, v, station))
     near = np.linalg.norm(p - station, axis=1) <= tolerance
-    return np.asarray(near & (np.linalg.norm(v, axis=1) <= STAGED_SPEED))
+    slow = np.linalg.norm(v, axis=1) <= max(STAGED_SPEED, STATION_GAIN * tolerance)
+    return np.asarray(near & slow)
