@@ -8,7 +8,9 @@ change-mode flag: the result and the mode after it); then, for the mission, the 
 and the rally points in turn: the list downloaded from the fresh vehicle, an upload (the
 vehicle's requests and its MISSION_ACK), the list downloaded again (each item's command
 and frame, and whether its coordinates are the uploaded ones), a MISSION_CLEAR_ALL and the
-list after it. An answer that never comes is "timeout".
+list after it (asked again for up to CLEARED s while it still holds items: PX4 SIH once
+gave the old mission to the download right after its clear's ack). An answer that never
+comes is "timeout".
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ ANSWER = 2.0
 ATTEMPTS = 3
 #: Seconds an autopilot may take to be ready for a reposition (ArduCopter's EKF: 20-40 s).
 READY = 60.0
+#: Seconds a vehicle may take to apply a MISSION_CLEAR_ALL it acknowledged.
+CLEARED = 5.0
 #: Degrees off home of the uploaded items (about 10-30 m), altitudes (m).
 OFFSETS = ((1e-4, 1e-4, 10.0), (2e-4, -1e-4, 15.0), (-1e-4, 2e-4, 20.0), (-2e-4, -2e-4, 10.0))
 
@@ -120,6 +124,16 @@ class MissionProbe:
         ack = self.recv(["MISSION_ACK"])
         return "timeout" if ack is None else f"MISSION_ACK {ack.type} type {ack.mission_type}"
 
+    def cleared(self, kind: int) -> dict[str, Any]:
+        """The vehicle's list of `kind` after a clear: downloaded until it is empty, or
+        the last one after CLEARED s."""
+        end = time.monotonic() + CLEARED
+        listed = self.download(kind, [])
+        while listed["count"] != 0 and time.monotonic() < end:
+            self.recv(["HEARTBEAT"])
+            listed = self.download(kind, [])
+        return listed
+
     def reposition(
         self, home: tuple[float, float, float], frame: int, change_mode: bool
     ) -> dict[str, Any]:
@@ -164,7 +178,7 @@ class MissionProbe:
                 "upload": self.upload(kind, items),
                 "downloaded": self.download(kind, coords),
                 "clear": self.clear(kind),
-                "cleared": self.download(kind, []),
+                "cleared": self.cleared(kind),
             }
         return out
 
