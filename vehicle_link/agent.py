@@ -211,17 +211,19 @@ class MissionFeed:
     them: the latest state of every vehicle, the formation commands and the operator
     requests, each decoded once and handed to every agent. The process's own agents put
     their states in the table directly; only the others' are decoded. (With 50 agents in
-    one process, decoding every state once per agent took more than a core.) `drop_log`
+    one process, decoding every state once per agent took more than a core.) `sole`: the
+    only feed of its mission on this bus, so the states the bus put itself are its own
+    agents' and are not delivered back to it (100 agents: 2000 states a second). `drop_log`
     logs the bus's drops, once for all of them. `stepper` steps all of them together
     (`vehicle_link.stepping`)."""
 
-    def __init__(self, bus: Bus, mission: str) -> None:
+    def __init__(self, bus: Bus, mission: str, *, sole: bool = False) -> None:
         self.bus, self.mission = bus, mission
         self.drop_log = DropLog("bus", bus.drops)
         self.states: dict[int, VehicleState] = {}
         self.agents: dict[int, Agent] = {}
         self.stepper = Stepper(self)
-        bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state)
+        bus.subscribe_raw(keys.vehicle(mission, "*", "state"), self._on_state, remote_only=sole)
         bus.subscribe(keys.formation_command(mission), FormationCommand, self._on_command)
         bus.subscribe(keys.action(mission), ActionRequest, self._on_action)
 

@@ -160,7 +160,7 @@ async def fly_agents(
         for _, bus_config in agents:
             if bus_config not in sessions:
                 sessions[bus_config] = await stack.enter_async_context(Bus(bus_config))
-        feed = MissionFeed(next(iter(sessions.values())), agents[0][0].mission)
+        feed = MissionFeed(next(iter(sessions.values())), agents[0][0].mission, sole=True)
         failures: list[Exception] = []
         async with asyncio.TaskGroup() as tasks:
             for config, bus_config in agents:

@@ -97,3 +97,25 @@ async def _presence() -> None:
 
 def test_presence_appears_and_disappears_with_the_session() -> None:
     asyncio.run(_presence())
+
+
+async def _remote_only() -> None:
+    async with two_peers() as (a, b):
+        key = keys.vehicle(MISSION, 2, "state")
+        everything: asyncio.Queue[int] = asyncio.Queue()
+        remote: asyncio.Queue[int] = asyncio.Queue()
+        for queue, only in ((everything, False), (remote, True)):
+            a.subscribe_raw(
+                key, lambda _key, raw, q=queue: q.put_nowait(len(raw)), remote_only=only
+            )
+        assert await b.wait_matching(key, timeout=10.0)
+        a.put_raw(key, b"mine")  # a's own sample: to `everything` only
+        assert await asyncio.wait_for(everything.get(), 10.0) == 4
+        b.put_raw(key, b"theirs")  # the other session's: to both, in order after a's
+        assert await asyncio.wait_for(remote.get(), 10.0) == 6
+        assert await asyncio.wait_for(everything.get(), 10.0) == 6
+        assert remote.empty()
+
+
+def test_a_remote_only_subscriber_hears_other_sessions_only() -> None:
+    asyncio.run(_remote_only())

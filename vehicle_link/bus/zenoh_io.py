@@ -290,14 +290,18 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key, handler))
 
-    def subscribe_raw(self, key: str, on_payload: Callable[[str, bytes], None]) -> None:
+    def subscribe_raw(
+        self, key: str, on_payload: Callable[[str, bytes], None], *, remote_only: bool = False
+    ) -> None:
         """Call on_payload(key, payload) on the loop for every sample on key, undecoded
-        (recorders and monitors; they decode, or count, themselves)."""
+        (recorders and monitors; they decode, or count, themselves); `remote_only`: not
+        the samples this session put itself."""
 
         def handler(sample: zenoh.Sample) -> None:
             self._post(on_payload, str(sample.key_expr), sample.payload.to_bytes())
 
-        self._declared.append(self.session.declare_subscriber(key, handler))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._declared.append(self.session.declare_subscriber(key, handler, allowed_origin=origin))
 
     def _deliver(self, on_message: Callable[[str, M], None], key: str, message: M) -> None:
         self.received[key] += 1
