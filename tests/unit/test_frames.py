@@ -23,7 +23,8 @@ def test_geodetic_to_enu_is_pymap3d_and_inverts_enu_to_geodetic(
     p = geodetic_to_enu(float(lat[0]), float(lon[0]), float(alt[0]), origin)
     np.testing.assert_allclose(p, (east, north, up), atol=1e-6)
     direct = pymap3d.geodetic2enu(lat[0], lon[0], alt[0], origin.lat, origin.lon, origin.alt)
-    np.testing.assert_allclose(p, np.asarray(direct, dtype=float), atol=1e-9)
+    # 1e-8 m: both differences of ECEF positions near 6.4e6 m, whose last bit is 1e-9 m
+    np.testing.assert_allclose(p, np.asarray(direct, dtype=float), atol=1e-8)
 
 
 @given(
