@@ -34,6 +34,10 @@ SEED = 3
 #: Seconds flown where the scenario's 60 s are more than the comparison needs (both runs
 #: settle within 10 s without obstacles; CI time is counted).
 DURATION = {"paper-1": 30.0, "paper-2": 40.0}
+#: The clock rate each scenario is flown at (`swarm up --speedup`): paper-1 and paper-2 at
+#: real time, the suite's real-time truth of the parity bounds; the obstacle scenarios, whose
+#: 60 s are the suite's longest emulated flights, at x2 (one clock for every process).
+SPEEDUP = {"paper-3": 2.0, "paper-4": 2.0}
 #: Windows (s) over which replay and live metrics are compared, where a flight lasts them.
 REPLAY_WINDOWS = (25.0, 40.0, 60.0)
 
@@ -66,7 +70,7 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
     )
     result = subprocess.run(
         swarm("up", name, "--seed", str(SEED), "--duration", str(duration), "--out", str(tmp_path),
-              "--allow-degraded"),
+              "--speedup", str(SPEEDUP.get(name, 1.0)), "--allow-degraded"),
         check=False, capture_output=True, text=True, timeout=280,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
@@ -85,7 +89,7 @@ def test_end_to_end_matches_headless(name: str, tmp_path: Path) -> None:
         "settle_time_end_to_end": (None, flown["settle_time_end_to_end"]),
         "target_rmse": (None, flown["target_rmse"]),
     }  # fmt: skip
-    report = f"{name} (headless, end to end): {table}"
+    report = f"{name} (headless, end to end): {table}; fell behind: {flown['degraded']}"
     print(report)
     assert abs(flown["orbit_radius_error_mean"] - headless["orbit_radius_error_mean"]) < 0.1, report
     assert abs(flown["thomson_energy_ratio"] - headless["thomson_energy_ratio"]) < 0.01, report
