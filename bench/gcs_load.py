@@ -1,6 +1,7 @@
 """Ground-station load: `swarm gcs --headless` fed by N vehicles over real Zenoh (issue #5),
 with the gathering of observations into one step off (`--gather 0`: one step per
-observation, the baseline) and on (the default window), in the same run.
+observation, the default and the baseline) and on (`--gather 0.005`, the window it was
+measured with), in the same run.
 
 Run: `.venv/bin/python -m bench.gcs_load [--repeat K] [--staggered] [N ...]` (default
 5 20 50, K = 1; about 20 s per N, mode and repeat; the modes alternate, medians of the K).
@@ -52,8 +53,9 @@ SETTLE = 2.0  # s after every vehicle became a member
 JOIN_TIMEOUT = 30.0  # s
 STATE_HZ, OBS_HZ = 20.0, 10.0
 SCENARIO = load_scenario("paper-1")
-#: --gather of each mode: off, the baseline (a step per observation); on: the default.
-MODES: dict[str, tuple[str, ...]] = {"off": ("--gather", "0"), "on": ()}
+#: --gather of each mode: off, the default and the baseline (a step per observation); on, a
+#: 5 ms window (gcs/gathering.py says why it is off by default).
+MODES: dict[str, tuple[str, ...]] = {"off": ("--gather", "0"), "on": ("--gather", "0.005")}
 
 
 @dataclass(frozen=True)
@@ -225,8 +227,8 @@ def main() -> None:
     print(f"machine: {machine_line()}")
     arrival = "each vehicle at its own phase" if args.staggered else "all N in the same instant"
     print(
-        f"swarm gcs --headless in its own process, gathering off (--gather 0) and on (the "
-        f"default), alternating, median of {args.repeat}; driver: N vehicles, states "
+        f"swarm gcs --headless in its own process, gathering off (--gather 0) and on "
+        f"(--gather 0.005), alternating, median of {args.repeat}; driver: N vehicles, states "
         f"{STATE_HZ:g} Hz, observations {OBS_HZ:g} Hz each ({arrival}), presence tokens; "
         f"{WINDOW:g} s window"
     )

@@ -147,12 +147,12 @@ async def _round(endpoint: str, n: int, pid: int, kids: Children, name: str, url
         cpu = CpuWindow(browser)
         cpu.start()
         frames0, t0 = await frames(), time.monotonic()
-        gcs_cpu, commands, _, mib, *_ = await _measure(endpoint, n, pid, kids)
+        station = await _measure(endpoint, n, True, pid, kids)  # a camera round in one instant
         frames1, wall = await frames(), time.monotonic() - t0
         return Round(
-            cpu=gcs_cpu,
-            commands=commands,
-            mib=mib,
+            cpu=station.gcs_cpu,
+            commands=station.commands,
+            mib=station.gcs_mib,
             client_hz=(frames1 - frames0) / wall if name != ROUNDS[0] else None,
             browser_cpu=sum(cpu.percent().values()) if browser else None,
         )
