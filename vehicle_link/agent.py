@@ -767,12 +767,14 @@ class Agent:
             self._publish_state(autopilot, link)
             return None  # nothing it would follow now, or a setpoint that cancels its take-off
         self._send(self._hold_velocity(own), None, None)
+        self._publish_state(autopilot, link)
         return None
 
     def finish(self, pending: Pending, out: Command, swarm: Swarm) -> None:
         """The rest of a step `prepare` left pending: its formation setpoint `out` (one row)
         sent, computed over `swarm` (the agent's row `swarm.n`), anchored where the
-        mission's vehicle takes position setpoints; the state published."""
+        mission's vehicle takes position setpoints. The state is the caller's to publish
+        (`publish_state`), once every agent of the step has sent its setpoint."""
         own, integral = pending.row.own, pending.integral
         self._turn = out.turn
         v, a = out.v[0], out.a[0]
@@ -784,11 +786,15 @@ class Agent:
             at = self._anchored(own, swarm, v, out.steered)
         self._send(v, a, at)
 
+    def publish_state(self) -> None:
+        """Publish the vehicle's state on the bus (after `finish`: its caller's)."""
+        if self._autopilot is not None and self._link is not None:
+            self._publish_state(self._autopilot, self._link)
+
     def _send(
         self, v: np.ndarray, a: np.ndarray | None, at: tuple[float, float, float] | None
     ) -> None:
-        """Stream one setpoint (velocity v m/s, feed-forward a m/s², position `at`), then
-        publish the state."""
+        """Stream one setpoint (velocity v m/s, feed-forward a m/s², position `at`)."""
         autopilot, link = self._autopilot, self._link
         if autopilot is None or link is None:
             return  # the session ended while the step was pending
@@ -800,7 +806,6 @@ class Agent:
             self._streaming_since = clock().monotonic()
         if clock().monotonic() - self._streaming_since >= autopilot.prestream:
             self._prestreamed.set()
-        self._publish_state(autopilot, link)
 
     def _anchored(
         self, own: OwnState, swarm: Swarm, v: np.ndarray, steered: NDArray[np.bool_]

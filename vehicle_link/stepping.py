@@ -90,7 +90,7 @@ class Stepper:
 
     def tick(self) -> None:
         """One step of every agent: prepared, the pending ones' setpoints computed
-        together per formation command, finished."""
+        together per formation command and sent, then their states published."""
         pending: dict[int, list[tuple[Agent, Pending]]] = {}
         for agent in list(self.feed.agents.values()):
             step = agent.prepare()
@@ -103,6 +103,9 @@ class Stepper:
             out, p, u = fleet_setpoints(rows, command, self.feed.states, params)
             for n, (agent, step) in enumerate(group):
                 agent.finish(step, row_of(out, n), Swarm(p, u, n))
+        for group in pending.values():  # the states once every setpoint is on its way
+            for agent, _ in group:
+                agent.publish_state()
 
     async def _loop(self, stop: asyncio.Event) -> None:
         now_s = clock().monotonic

@@ -23,7 +23,13 @@ paper-2 (the target moves; its 60 s are the whole flight, gathering included):
   orbit error 0.057 / 0.067 m, min separation 0.92 / 1.00 m.
 
 The minimum separation is one extreme of a whole flight and varies most between runs (PX4
-SIH paper-1 1.00 to 1.14 m over three flights).
+SIH paper-1 1.00 to 1.14 m over three flights). On ArduCopter's paper-1 it is the pair
+that crosses while the formation gathers (4 s in, both near 4 m/s): SITL 1.00 to 1.11 m,
+its mission on the emulator 0.74 to 0.97 m (four flights of one SITL flight's mission:
+0.97, 0.81, 0.82, 0.83; 0.74 in a full CI run), the emulator's profile closing the pair
+faster. Both stay above the envelope's separation (paper-1: 0.5 m), asserted on its own;
+the formation's closest pair over the last window repeats to a few centimetres
+(ArduCopter: SITL 3.19 m, the emulator 3.15 to 3.16 m; PX4 SIH: 2.61 / 2.54 m).
 """
 
 from __future__ import annotations
@@ -39,8 +45,9 @@ from vehicle_link.mission.loader import load_scenario
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 #: scenario -> metric -> the largest |SITL - emulator| allowed. paper-1: about twice the
-#: largest difference measured above. paper-2 (the whole flight, gathering included) is the
-#: heaviest flight of the tier: on PX4 SIH under a full CI run it once flew sphere error
+#: largest difference measured above (the minimum separation: its spread, above). paper-2
+#: (the whole flight, gathering included) is the heaviest flight of the tier: on PX4 SIH
+#: under a full CI run it once flew sphere error
 #: 0.251 / 0.154 m, Thomson 1.083 / 1.033, centroid 0.585 / 0.309 m, orbit error 0.195 /
 #: 0.066 m, min separation 0.84 / 0.95 m, its agents' control loop having missed about 2 000
 #: deadlines per vehicle (1 400-1 600 in the quiet rerun, which gave 0.158 / 0.156, 1.040 /
@@ -51,7 +58,8 @@ BOUNDS = {
         "last_thomson_energy_ratio_mean": 0.03,
         "last_centroid_offset_mean": 0.25,
         "orbit_radius_error_mean": 0.12,
-        "min_separation": 0.25,
+        "min_separation": 0.4,
+        "last_min_separation": 0.15,
     },
     "paper-2": {
         "last_sphere_radius_error_mean": 0.15,
@@ -78,7 +86,8 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
 ) -> None:
     folder, real = sitl_flight(autopilot, scenario)
     mission = folder / "scenario.toml"
-    profile = load_scenario(mission).vehicle.profile
+    flown = load_scenario(mission)
+    profile = flown.vehicle.profile
     assert profile != "point-mass", "the SITL flight's mission names its fitted profile"
     speedup = ("--speedup", str(EMULATOR_SPEEDUP))
     _, emulated = fly_up(mission, "emulator", tmp_path, DURATION[scenario], autopilot, *speedup)
@@ -91,3 +100,5 @@ def test_the_emulator_flies_the_sitl_mission_as_sitl_does(
     print(table)
     for key, bound in BOUNDS[scenario].items():
         assert abs(real[key] - emulated[key]) <= bound, table
+    floor = flown.envelope.min_separation
+    assert min(real["min_separation"], emulated["min_separation"]) > floor, table
