@@ -114,7 +114,7 @@ def main() -> None:
             )
             for i in range(1, n + 1)
         }
-        own = OwnState(id=1, t=100.0, p=tuple(u[0]), v=(0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        own = OwnState(id=1, t=100.0, p=tuple(u[0]), v=(0.0, 0.0, 0.0))
         turn = np.zeros((1, 1), dtype=np.int8)
         times = []
         for _ in range(50 if n < 500 else 15):

@@ -18,7 +18,7 @@ from typing import Any
 
 import msgpack
 
-from vehicle_link.bus.schema import FormationCommand, Message, VehicleState, decode, encode
+from vehicle_link.bus.schema import FormationCommand, M, VehicleState, decode, encode
 
 STATE = VehicleState(
     id=3,
@@ -53,7 +53,7 @@ def per_call_us(fn: Callable[[], object], number: int = 500, repeat: int = 200) 
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
 
 
-def rows(message: Message) -> dict[str, tuple[float, float, int]]:
+def rows(message: M) -> dict[str, tuple[float, float, int]]:
     """(encode µs, decode µs, bytes) of each codec for message."""
     kind = type(message)
     plain: dict[str, Any] = {"_schema": 1, "_type": message.TYPE, **vars(message)}
@@ -83,8 +83,7 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}"
     )
-    for title, message in (("vehicle state", STATE), ("formation command", COMMAND)):
-        table = rows(message)
+    for title, table in (("vehicle state", rows(STATE)), ("formation command", rows(COMMAND))):
         base_enc, base_dec, _ = table["msgpack (baseline)"]
         print(f"\n{title}:")
         print(f"{'codec':>20} {'encode us':>10} {'decode us':>10} {'bytes':>6}   ratio to baseline")

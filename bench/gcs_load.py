@@ -158,7 +158,13 @@ class Driver:
             await asyncio.sleep(max(wake - time.monotonic(), 0.0))
 
 
-async def _measure(endpoint: str, n: int, together: bool, gcs_pid: int, kids: Children) -> Result:
+async def drive_station(
+    endpoint: str, n: int, gcs_pid: int, kids: Children, *, together: bool
+) -> Result:
+    """The ground station at endpoint (pid gcs_pid, its processes kids) fed N simulated
+    vehicles' states and camera observations, measured over WINDOW s once it lists all N
+    and SETTLE s have passed; together: the N cameras report in one instant, as an
+    emulator's physics tick sends them."""
     async with Bus(BusConfig(connect=(endpoint,))) as bus:
         driver = Driver(bus, n, np.random.default_rng(n), together)
         for i in range(n):
@@ -205,7 +211,7 @@ def measure(n: int, mode: str, together: bool) -> Result:
             "gcs", "gcs.cli", "gcs", "--mission", SCENARIO.name, "--headless",
             "--zenoh-listen", endpoint, *MODES[mode],
         )  # fmt: skip
-        return asyncio.run(_measure(endpoint, n, together, gcs.proc.pid, kids))
+        return asyncio.run(drive_station(endpoint, n, gcs.proc.pid, kids, together=together))
 
 
 def _row(n: int, mode: str, r: Result, ratio: bool = False) -> str:

@@ -34,7 +34,7 @@ import numpy as np
 from playwright.async_api import async_playwright
 
 from bench.common import Children, CpuWindow, machine_line
-from bench.gcs_load import SCENARIO, WINDOW, _measure
+from bench.gcs_load import SCENARIO, WINDOW, drive_station
 from estimator import Estimate, TrackStatus
 from gcs.station import StationSnapshot
 from gcs.web.frames import frame
@@ -147,7 +147,7 @@ async def _round(endpoint: str, n: int, pid: int, kids: Children, name: str, url
         cpu = CpuWindow(browser)
         cpu.start()
         frames0, t0 = await frames(), time.monotonic()
-        station = await _measure(endpoint, n, True, pid, kids)  # a camera round in one instant
+        station = await drive_station(endpoint, n, pid, kids, together=True)
         frames1, wall = await frames(), time.monotonic() - t0
         return Round(
             cpu=station.gcs_cpu,

@@ -3,6 +3,11 @@ both ways; tests/unit/test_frames.py holds them to pymap3d's).
 
 The mission frame is local ENU (m) anchored at the scenario origin; MAVLink local frames are
 NED relative to each vehicle's own EKF origin (its home); geodetic is WGS-84 (deg, m AMSL).
+
+Altitudes AMSL (MAVLink's, the scenario origin's) are converted as heights above the
+ellipsoid: the geoid's undulation there (tens of metres) is common to a point and the
+origin, so it cancels from their ENU difference to within its slope (a few centimetres a
+kilometre); an absolute ECEF position would be off by it.
 """
 
 from __future__ import annotations

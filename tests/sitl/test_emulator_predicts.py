@@ -23,13 +23,15 @@ paper-2 (the target moves; its 60 s are the whole flight, gathering included):
   orbit error 0.057 / 0.067 m, min separation 0.92 / 1.00 m.
 
 The minimum separation is one extreme of a whole flight and varies most between runs (PX4
-SIH paper-1 1.00 to 1.14 m over three flights). On ArduCopter's paper-1 it is the pair
+SIH paper-1 0.84 to 1.14 m over five flights). On ArduCopter's paper-1 it is the pair
 that crosses while the formation gathers (4 s in, both near 4 m/s): SITL 1.00 to 1.11 m,
 its mission on the emulator 0.74 to 0.97 m (four flights of one SITL flight's mission:
 0.97, 0.81, 0.82, 0.83; 0.74 in a full CI run), the emulator's profile closing the pair
-faster. Both stay above the envelope's separation (paper-1: 0.5 m), asserted on its own;
-the formation's closest pair over the last window repeats to a few centimetres
-(ArduCopter: SITL 3.19 m, the emulator 3.15 to 3.16 m; PX4 SIH: 2.61 / 2.54 m).
+faster. Both stay above the envelope's separation (paper-1: 0.5 m), asserted on its own.
+The formation's closest pair over the last window is not compared: the Thomson ratio says
+how well the drones spread, and that extreme moved by 0.19 m between two PX4 SIH flights
+and their emulated ones (SITL / emulator 2.61 / 2.54 m, then 2.65 / 2.46 m; ArduCopter
+3.19 / 3.16 m).
 """
 
 from __future__ import annotations
@@ -59,7 +61,6 @@ BOUNDS = {
         "last_centroid_offset_mean": 0.25,
         "orbit_radius_error_mean": 0.12,
         "min_separation": 0.4,
-        "last_min_separation": 0.15,
     },
     "paper-2": {
         "last_sphere_radius_error_mean": 0.15,

@@ -45,7 +45,7 @@ KNOWN = {
 def rotation(seed: int) -> np.ndarray:
     q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
     q = q * np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
+    return np.asarray(q if np.linalg.det(q) > 0 else -q)
 
 
 @pytest.mark.timeout(60)
