@@ -86,7 +86,10 @@ class TcpEndpoint(Endpoint):
         finally:
             self.links.remove(link)
             writer.close()
-            with contextlib.suppress(Exception):
+            # Never end cancelled: asyncio's server callback (Python 3.11) asks the finished
+            # client task for its exception, which raises on a cancelled task and is logged
+            # as a crash; close() cancels a client that may already be closing here.
+            with contextlib.suppress(Exception, asyncio.CancelledError):
                 await writer.wait_closed()
             if task is not None:
                 self._clients.discard(task)
