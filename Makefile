@@ -24,9 +24,11 @@ browser:
 demo: $(STAMP)
 	$(BIN)/swarm up paper-2 --out runs/demo
 
-# pytest exits 5 when it collected no test: a failure here, never a pass.
+# pytest exits 5 when it collected no test: a failure here, never a pass. Two workers
+# (pytest-xdist): most of a whole-system test's time is waiting on real time, and the
+# groups of tests/conftest.py keep shared flights and costly fixtures on one worker.
 test: $(STAMP) browser
-	$(BIN)/python -m pytest; status=$$?; \
+	$(BIN)/python -m pytest -n 2 --dist loadgroup; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	exit $$status
 

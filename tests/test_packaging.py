@@ -36,7 +36,7 @@ from pathlib import Path, PurePosixPath
 import pytest
 from packaging.requirements import Requirement  # pytest and build depend on packaging
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(420), pytest.mark.xdist_group("packaging")]
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("gcs", "vehicle_link", "estimator", "sim_vehicle")
