@@ -19,7 +19,8 @@ report the emulator writes in the window (CAMERA_TRACKING_GEO_STATUS of vehicle 
 camera, all cameras in the same physics tick):
 
     t0  emulator writes the report to vehicle i's socket
-    t1  agent i has parsed it and publishes the Observation (matched on vehicle, lat, lon)
+    t1  agent i has parsed it and publishes the Observation (matched on vehicle, lat, lon;
+        two reports of a vehicle at the same lat, lon are left out, and counted)
     t2  the ground station has fused it (matched on observer and the Observation's seq)
     t3  the ground station publishes the first formation command computed after that fusion
         (it steps on every observation it receives, so this is usually the next step)
@@ -49,6 +50,7 @@ import sys
 import tempfile
 import time
 import warnings
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -183,13 +185,19 @@ def analyse(
     """Follow every camera report written in [t_start, t_end) to the setpoints it caused."""
     emu, gcs, agt = t["emulate"], t["gcs"], t["agent"]
     cam = emu["cam_tx"]
+    # A report is known by (vehicle, lat, lon): two reports of one vehicle can share them
+    # (degE7 steps of about 1 cm, noise of about 0.5 m, a target at rest), and then neither
+    # can be told apart on the agent's side: such reports are left out, on both sides.
+    key_count = Counter((int(i) + 1, int(lat), int(lon)) for i, lat, lon, _ in cam)
+    key_count.update((int(v), int(lat), int(lon)) for v, lat, lon, _, _ in agt["obs_tx"])
     cam = cam[(cam[:, 3] >= t_start) & (cam[:, 3] < t_end)]
     sent = {(int(i) + 1, int(lat), int(lon)): t0 for i, lat, lon, t0 in cam}
+    ambiguous = sum(key_count[key] > 2 for key in sent)  # once sent, once received
     agent_seq = {}
     for vid, lat, lon, seq, t1 in agt["obs_tx"]:
-        t0 = sent.get((int(vid), int(lat), int(lon)))
-        if t0 is not None:
-            agent_seq[(int(vid), int(seq))] = (t0, t1)
+        key = (int(vid), int(lat), int(lon))
+        if key in sent and key_count[key] == 2:
+            agent_seq[(int(vid), int(seq))] = (sent[key], t1)
     fused = {(int(o), int(s)): (t2, int(c)) for o, s, t2, c in gcs["obs_rx"]}
     cmd_time = {int(s): t3 for s, t3 in gcs["cmd_tx"]}
     chain = [
@@ -237,6 +245,7 @@ def analyse(
             "setpoint->emu": np.nanmedian(back - t5s),
         }
     checks = (
+        f"reports left out as ambiguous (a vehicle's two reports at one lat, lon) {ambiguous}; "
         f"setpoints matched by rank whose vx agrees on both sides {same_vx}/{pairs}; "
         f"agents' send errors (outbox full) {int(agt['errors'][:, 1].sum())}"
     )
