@@ -1,11 +1,12 @@
 """How the suite is spread over `make test`'s two workers (pytest-xdist, `--dist loadgroup`).
 
-Tests that share something costly carry an `xdist_group` mark, so that one worker makes it
-once: the SITL tier's session flights (`sitl_flight`, tests/sitl/conftest.py) and the
-packaging tests' wheels and environments. Every other test goes on its own to whichever
-worker is free. Longest first, so that the short tests fill the end: the groups (each one
-unit of work, the SITL flights' about 14 minutes), then the other slow tests, then the rest,
-in collection order within each.
+Tests that share something carry an `xdist_group` mark, so that one worker runs them: the
+SITL tier's session flights and every test that starts PX4 SITL, whose instance numbers
+are machine-wide (`SITL_GROUP`, tests/sitl/support.py), and the packaging tests' wheels and
+environments. Every other test goes on its own to whichever worker is free. Longest first,
+so that the short tests fill the end: the groups (each one unit of work, the SITL one
+about 18 minutes), then the other slow tests, then the rest, in collection order within
+each.
 """
 
 from __future__ import annotations

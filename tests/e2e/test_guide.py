@@ -59,7 +59,7 @@ from tests.guide import (
 from tests.netutil import free_port
 from tests.procs import Child, Group, processes
 from tests.pty_relay import PtyRelay
-from tests.sitl.support import sitl_binaries, sitl_host
+from tests.sitl.support import missing, px4_on_sitl_worker, sitl_binaries, sitl_host
 from vehicle_link.bus import keys
 from vehicle_link.bus.schema import FormationCommand
 from vehicle_link.bus.zenoh_io import Bus, BusConfig
@@ -376,11 +376,11 @@ def test_across_machines_with_keys(workdir: Path, group: Group) -> None:
 
 # --- real autopilots (SITL), inside a network namespace ----------------------------------------
 def sitl_ready(vehicles: str) -> None:
-    """The SITL build of `vehicles` (fails on CI without it, else skips) and, for PX4, its
-    instance numbers free."""
+    """The SITL build of `vehicles` and, for PX4, the guide's instance numbers free (fails on
+    CI without them, else skips)."""
     sitl_binaries(SITL_AUTOPILOT[vehicles])
     if SITL_AUTOPILOT[vehicles] == "px4" and not all(map(px4_instance_free, range(len(ALL)))):
-        pytest.skip(f"PX4 SITL instances 0..{len(ALL) - 1} are not all free on this machine")
+        missing(f"PX4 SITL instances 0..{len(ALL) - 1} are not all free on this machine")
 
 
 @contextmanager
@@ -404,7 +404,7 @@ def watch(s: Session) -> Watch:
     return Watch(watcher)
 
 
-@pytest.mark.parametrize("vehicles", list(SITL_AUTOPILOT))
+@pytest.mark.parametrize("vehicles", px4_on_sitl_worker(SITL_AUTOPILOT))
 def test_sitl_swarm_up(vehicles: str, workdir: Path) -> None:
     """autopilots.md's `swarm up paper-1 --vehicles ...-sitl` (10 s flown): exit status 0,
     its metrics in metrics.json, the SITL's working folders in the flight folder."""
@@ -422,7 +422,7 @@ def test_sitl_swarm_up(vehicles: str, workdir: Path) -> None:
 
 
 @pytest.mark.timeout(360)  # the waits' own timeouts first: READY, SITL_FLY
-@pytest.mark.parametrize("vehicles", list(SITL_AUTOPILOT))
+@pytest.mark.parametrize("vehicles", px4_on_sitl_worker(SITL_AUTOPILOT))
 def test_sitl_by_hand(vehicles: str, workdir: Path) -> None:
     """autopilots.md's four terminals on SITL (autopilots, ground station, agents, cameras)
     on the mission copy of a flight folder: every agent reports `ready`, then a formation

@@ -26,8 +26,6 @@ DURATION = {"paper-1": 90.0, "paper-2": 60.0, "paper-4": 60.0}
 SitlFlight = Callable[[str, str], tuple[Path, dict[str, Any]]]
 #: autopilot -> the clock rate its flights are flown at (`swarm up --speedup`).
 SPEEDUP = {"ardupilot": 2.0, "px4": 1.0}
-#: The `xdist_group` of every test that asks for `sitl_flight`: one worker flies each once.
-SITL_FLIGHTS = "sitl-flights"
 
 
 @pytest.fixture(scope="session")

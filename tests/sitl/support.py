@@ -14,7 +14,7 @@ import contextlib
 import json
 import os
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -33,7 +33,21 @@ START_TIMEOUT = 60.0
 UP_OVERHEAD = 240.0
 
 
-def _missing(reason: str) -> NoReturn:
+#: The `xdist_group` (tests/conftest.py) of every test that starts PX4 SITL or reads the
+#: session's SITL flights (tests/sitl/conftest.py): one worker runs them, one after another.
+#: PX4 locks its instance numbers machine-wide, so two workers could both find the same
+#: ones free and start them; the flights are flown once, by the worker that holds them.
+SITL_GROUP = "sitl"
+ON_SITL_WORKER = pytest.mark.xdist_group(SITL_GROUP)
+
+
+def px4_on_sitl_worker(names: Iterable[str]) -> list[Any]:
+    """Test parameters naming autopilots (or vehicles), those of PX4 on the SITL worker."""
+    return [pytest.param(name, marks=ON_SITL_WORKER) if "px4" in name else name for name in names]
+
+
+def missing(reason: str) -> NoReturn:
+    """Something a SITL test needs is not here: fails on CI, else skips the test."""
     if os.environ.get("CI") == "true":
         pytest.fail(f"{reason} (required on CI)")
     pytest.skip(reason)
@@ -45,7 +59,7 @@ def sitl_binaries(autopilot: str) -> SitlBinaries:
     try:
         return find_binaries(autopilot)
     except ValueError as exc:
-        _missing(str(exc))
+        missing(str(exc))
 
 
 @contextlib.contextmanager
@@ -53,7 +67,7 @@ def sitl_host() -> Iterator[Host]:
     """A network namespace with only its loopback up, removed (its processes killed) on exit."""
     reason = unavailable()
     if reason:
-        _missing(reason)
+        missing(reason)
     with Network() as net:
         yield net.host("sitl")
 
@@ -84,11 +98,11 @@ def _vehicle(line: str) -> Vehicle:
 
 def free_px4_offset(count: int) -> int:
     """The first PX4 instance number from which `count` instances are not running on this
-    machine (other tests and users share PX4's instance locks); skips if there is none."""
+    machine (other tests and users share PX4's instance locks); `missing` if there is none."""
     try:
         return free_offset("px4", count)
     except ValueError as exc:
-        pytest.skip(str(exc))
+        missing(str(exc))
 
 
 def run_in(host: Host, argv: list[str]) -> contextlib.AbstractContextManager[list[Child]]:

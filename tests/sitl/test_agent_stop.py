@@ -13,9 +13,16 @@ from pathlib import Path
 import pytest
 
 from tests.procs import swarm
-from tests.sitl.support import free_px4_offset, run_in, sitl_binaries, sitl_host, swarm_sitl
+from tests.sitl.support import (
+    ON_SITL_WORKER,
+    free_px4_offset,
+    run_in,
+    sitl_binaries,
+    sitl_host,
+    swarm_sitl,
+)
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300), ON_SITL_WORKER]
 MISSION = "paper-1"
 #: s for the agent to see its vehicle ready (PX4 SIH: a fix about 2.5 s after boot), and
 #: to call the link lost once the instance is gone (3 s without a heartbeat).

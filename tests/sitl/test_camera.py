@@ -40,7 +40,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_vehicle.sitl import GCS_TIMEOUT
 from tests.e2e.faults_support import derived_scenario
 from tests.procs import Child, swarm
-from tests.sitl.support import free_px4_offset, run_in, sitl_binaries, sitl_host, swarm_sitl
+from tests.sitl.support import (
+    free_px4_offset,
+    px4_on_sitl_worker,
+    run_in,
+    sitl_binaries,
+    sitl_host,
+    swarm_sitl,
+)
 from vehicle_link.autopilot import Autopilot
 from vehicle_link.flight_log import read_jsonl
 from vehicle_link.frames import geodetic_to_enu
@@ -88,7 +95,7 @@ def _reports(probe: Child, count: int, timeout: float) -> list[dict[str, Any]]:
     return [json.loads(line) for line in reports()[:count]]
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
 def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> None:
     sitl_binaries(autopilot)
     path, scenario = _mission(tmp_path)

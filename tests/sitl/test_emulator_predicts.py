@@ -40,11 +40,11 @@ from pathlib import Path
 
 import pytest
 
-from tests.sitl.conftest import DURATION, SITL_FLIGHTS, SitlFlight
-from tests.sitl.support import fly_up
+from tests.sitl.conftest import DURATION, SitlFlight
+from tests.sitl.support import ON_SITL_WORKER, fly_up
 from vehicle_link.mission.loader import load_scenario
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.xdist_group(SITL_FLIGHTS)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), ON_SITL_WORKER]
 
 #: scenario -> metric -> the largest |SITL - emulator| allowed. paper-1: about twice the
 #: largest difference measured above (the minimum separation: its spread, above). paper-2

@@ -27,11 +27,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.recording import PROCESS_LOG_DIR, SITL_DIR, TLOG_DIR
-from tests.sitl.conftest import SITL_FLIGHTS, SitlFlight
+from tests.sitl.conftest import SitlFlight
+from tests.sitl.support import ON_SITL_WORKER
 from vehicle_link.autopilot import PX4
 from vehicle_link.mission.loader import load_scenario
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.xdist_group(SITL_FLIGHTS)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), ON_SITL_WORKER]
 #: Bounds over the last window, from the autopilots' reports (m), measured with a margin
 #: (regression guards; issue 12's target for paper-1 is 0.15 m): sphere error paper-1
 #: 0.08 (ArduCopter) and 0.13 m (PX4); paper-2, whose target manoeuvres, 0.21 (PX4) to

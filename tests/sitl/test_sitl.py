@@ -32,7 +32,13 @@ from sim_vehicle.sitl import (
 )
 from tests.netns import Host
 from tests.procs import Child, processes
-from tests.sitl.support import free_px4_offset, sitl_binaries, sitl_host, swarm_sitl
+from tests.sitl.support import (
+    free_px4_offset,
+    px4_on_sitl_worker,
+    sitl_binaries,
+    sitl_host,
+    swarm_sitl,
+)
 from vehicle_link.frames import enu_to_geodetic
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import load_scenario
@@ -154,7 +160,7 @@ def _events(probe: Child) -> dict[str, Any]:
     return events
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
 def test_swarm_sitl_starts_the_mission_on_real_autopilots(autopilot: str, tmp_path: Path) -> None:
     sitl_binaries(autopilot)
     speedup = SPEEDUP[autopilot]

@@ -21,9 +21,10 @@ from pymavlink import mavutil
 
 from gcs.recording import TLOG_DIR
 from tests.e2e.test_speedup import state_lags
-from tests.sitl.conftest import SITL_FLIGHTS, SPEEDUP, SitlFlight
+from tests.sitl.conftest import SPEEDUP, SitlFlight
+from tests.sitl.support import ON_SITL_WORKER
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), pytest.mark.xdist_group(SITL_FLIGHTS)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600), ON_SITL_WORKER]
 
 
 def _autopilot_rate(tlog: Path) -> float:
