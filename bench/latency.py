@@ -33,11 +33,13 @@ camera, all cameras in the same physics tick):
 Latency = t6 - t0, for every (report, vehicle j) pair: "any" over all pairs, "own" for
 j = i, and "all N" (the last of the N vehicles to have a setpoint reflecting the report).
 The hops (medians over the pairs) show where the time goes. CPU % of one core per process
-over the window comes from /proc/PID/stat. The raw transports are measured in the same run
-between two fresh processes, one message every 10 ms: Zenoh publish -> subscriber callback
-(peer mode, explicit endpoints, 150-byte payload) and a pymavlink MAVLink hop
-(SYSTEM_TIME, `recv_match` as the agent reads) over UDP and over TCP. "floor" is the sum of
-the raw p50 hops the path crosses: 2 MAVLink (TCP) + 2 Zenoh; the ratio is e2e p50 / floor.
+over the window comes from /proc/PID/stat, and each process's garbage collections in it
+(how many, their pauses) from its own `gc.callbacks`. The raw transports are measured in
+the same run between two fresh processes, one message every 10 ms: Zenoh publish ->
+subscriber callback (peer mode, explicit endpoints, 150-byte payload) and a pymavlink
+MAVLink hop (SYSTEM_TIME, `recv_match` as the agent reads) over UDP and over TCP. "floor"
+is the sum of the raw p50 hops the path crosses: 2 MAVLink (TCP) + 2 Zenoh; the ratio is
+e2e p50 / floor.
 """
 
 from __future__ import annotations
@@ -105,6 +107,7 @@ class SystemResult:
     reports: int  # camera reports in the window
     matched: int  # of them, followed through to the ground station
     cpu: dict[str, float]
+    gc: dict[str, str]  # process -> its garbage collections in the window
     checks: str
 
 
@@ -153,8 +156,21 @@ def run_system(n: int, folder: Path, rate: float | None) -> SystemResult:
     loaded = {name: _notes(path) for name, path in traces.items()}
     result = analyse(n, loaded, t_start, t_end)
     result.cpu = {name: percent[c.proc.pid] for name, c in procs.items()}
+    result.gc = {
+        name: collections(loaded[trace]["gc"], t_start, t_end)
+        for name, trace in (("emulate", "emulate"), ("gcs", "gcs"), ("agents", "agent"))
+    }
     result.checks = f"{flying}/{n} agents flying {up:.0f} s after start; {result.checks}"
     return result
+
+
+def collections(rows: np.ndarray, t_start: float, t_end: float) -> str:
+    """A process's garbage collections begun in [t_start, t_end) (rows: generation, t,
+    pause s): how many (of them full), their total and longest pause (ms)."""
+    rows = rows[(rows[:, 1] >= t_start) & (rows[:, 1] < t_end)]
+    full = int(np.sum(rows[:, 0] == 2))
+    pauses = rows[:, 2] * 1e3
+    return f"{len(rows)} ({full} full), {pauses.sum():.1f} / {pauses.max(initial=0):.2f} ms"
 
 
 def wait_file(path: Path, timeout: float) -> None:
@@ -170,7 +186,7 @@ def _by_vehicle(rows: np.ndarray, column: int = 0) -> dict[int, np.ndarray]:
 
 #: Columns of each kind of note (bench.traced).
 WIDTH = {"cam_tx": 4, "sp_rx": 4, "obs_tx": 5, "cmd_rx": 3, "sp_tx": 5, "errors": 3,
-         "obs_rx": 4, "cmd_tx": 2}  # fmt: skip
+         "obs_rx": 4, "cmd_tx": 2, "gc": 3}  # fmt: skip
 
 
 def _notes(path: Path) -> dict[str, np.ndarray]:
@@ -251,7 +267,7 @@ def analyse(
     )
     return SystemResult(
         n, total[~np.isnan(total)], own[~np.isnan(own)], total[complete].max(axis=1, initial=0),
-        {k: float(v) for k, v in hops.items()}, len(cam), len(obs), {}, checks,
+        {k: float(v) for k, v in hops.items()}, len(cam), len(obs), {}, {}, checks,
     )  # fmt: skip
 
 
@@ -377,6 +393,9 @@ def main() -> None:
         medians = " ".join(f"{r.hops[h] * 1e3:13.2f}" for h in names)
         c = r.cpu
         print(f"{r.n:>3} {medians}  {c['emulate']:7.1f} {c['gcs']:5.1f} {c['agents']:6.1f}")
+    print("\ngarbage collections in the window: count (full), total / longest pause")
+    for r in results:
+        print(f"N={r.n}: " + "; ".join(f"{name} {text}" for name, text in r.gc.items()))
     for r in results:
         print(f"N={r.n}: {r.checks}")
 

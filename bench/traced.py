@@ -21,10 +21,12 @@ with `swarm agent --all`):
     errors   agent      id, send errors, setpoints queued   at the end
     obs_rx   gcs        observer, seq, t, command seq  observation fused, first command after it
     cmd_tx   gcs        command seq, t                 formation command published
+    gc       any        generation, t, pause (s)       a garbage collection of the process
 """
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -56,6 +58,17 @@ _notes: defaultdict[str, list[tuple[float, ...]]] = defaultdict(list)
 
 def note(kind: str, *values: float) -> None:
     _notes[kind].append(values)
+
+
+_gc_start = [0.0]  # s, when the running collection began
+
+
+def _on_gc(phase: str, info: dict[str, int]) -> None:
+    """gc.callbacks: note each collection's generation, start and pause."""
+    if phase == "start":
+        _gc_start[0] = time.time()
+    else:
+        note("gc", info["generation"], _gc_start[0], time.time() - _gc_start[0])
 
 
 def save(path: str) -> None:
@@ -168,6 +181,7 @@ def main() -> int:
     gcs.station.GroundStation = TracedStation  # type: ignore[misc]
     # SIGUSR1 writes the notes so far: the benchmark reads them without waiting for the end.
     signal.signal(signal.SIGUSR1, lambda _sig, _frame: save(out))
+    gc.callbacks.append(_on_gc)
     try:
         return cli.main(argv)
     finally:
