@@ -1,10 +1,13 @@
 """`swarm router` on loopback: two client sessions that only know the router exchange
-messages and liveliness through it; Ctrl-C and SIGTERM stop it with status 0."""
+messages and liveliness through it; Ctrl-C and SIGTERM stop it with status 0, whichever of
+its threads the kernel hands the signal to."""
 
 from __future__ import annotations
 
 import asyncio
+import os
 import signal
+from pathlib import Path
 
 import pytest
 
@@ -48,6 +51,23 @@ def test_clients_reach_each_other_through_the_router(stop: signal.Signals) -> No
         assert any(line.strip() == endpoint for line in router.stdout)
         asyncio.run(_through_router(endpoint))
         router.popen.send_signal(stop)
+        router.reap()
+    assert router.returncode == 0, router.tail()
+    assert router.stdout[-1] == "stopped"
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_taken_by_a_zenoh_thread_stops_the_router(stop: signal.Signals) -> None:
+    """kill() on a thread's id sends the process its signal with that thread the first to
+    take it: what the kernel does now and then with a Ctrl-C on a loaded machine (a router
+    whose main thread waited on a lock then never stopped)."""
+    with processes(swarm("router", "--listen", zenoh_endpoint())) as (router,):
+        router.wait_for_match("routing", timeout=20)
+        pid = router.popen.pid
+        threads = sorted(int(t.name) for t in Path(f"/proc/{pid}/task").iterdir())
+        others = [t for t in threads if t != pid]
+        assert others, "the router has no threads besides its main one"
+        os.kill(others[-1], stop)
         router.reap()
     assert router.returncode == 0, router.tail()
     assert router.stdout[-1] == "stopped"

@@ -30,6 +30,8 @@ DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 ADMIN_TIMEOUT = 2.0
 #: Seconds a stopping router waits for its session to close (links that are gone hold it).
 CLOSE_TIMEOUT = 5.0
+#: The signals that stop the router.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def router_config(listen: tuple[str, ...], config_file: Path | None = None) -> zenoh.Config:
@@ -70,9 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError.of(exc) from None
     except ValueError as exc:
         raise OptionError(f"--listen: {str(exc).partition(': ')[2]}") from None
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stopping = _stop_signals()
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         for locator in locators(session) or list(listen):
             print(f"  {locator}")
         print("routing; Ctrl-C stops", flush=True)
-        stop.wait()
+        os.read(stopping, 1)
     finally:
         closer = threading.Thread(target=_close, args=(session,), daemon=True)
         closer.start()
@@ -95,6 +95,20 @@ def run(args: argparse.Namespace) -> int:
     # Out now, closed or not: the interpreter's exit would wait on Zenoh's runtime threads
     # (a router stopped under load once ended with a non-zero status, nothing said).
     os._exit(0)
+
+
+def _stop_signals() -> int:
+    """A pipe's read end that becomes readable once SIGINT or SIGTERM has come. The kernel
+    hands a process's signal to any of its threads, Zenoh's included, and a signal taken by
+    another thread never woke a main thread waiting on a lock; Python's C handler, whichever
+    thread runs it, writes the signal's number to the wakeup pipe, which the main thread
+    reads."""
+    reader, writer = os.pipe()
+    os.set_blocking(writer, False)
+    signal.set_wakeup_fd(writer, warn_on_full_buffer=False)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, lambda *_: None)
+    return reader
 
 
 def _close(session: zenoh.Session) -> None:
