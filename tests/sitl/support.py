@@ -46,6 +46,10 @@ def px4_on_sitl_worker(names: Iterable[str]) -> list[Any]:
     return [pytest.param(name, marks=ON_SITL_WORKER) if "px4" in name else name for name in names]
 
 
+#: `parametrize("autopilot", AUTOPILOTS)`: both autopilots, PX4 on the SITL worker.
+AUTOPILOTS = px4_on_sitl_worker(["ardupilot", "px4"])
+
+
 def missing(reason: str) -> NoReturn:
     """Something a SITL test needs is not here: fails on CI, else skips the test."""
     if os.environ.get("CI") == "true":

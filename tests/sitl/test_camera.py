@@ -41,8 +41,8 @@ from sim_vehicle.sitl import GCS_TIMEOUT
 from tests.e2e.faults_support import derived_scenario
 from tests.procs import Child, swarm
 from tests.sitl.support import (
+    AUTOPILOTS,
     free_px4_offset,
-    px4_on_sitl_worker,
     run_in,
     sitl_binaries,
     sitl_host,
@@ -95,7 +95,7 @@ def _reports(probe: Child, count: int, timeout: float) -> list[dict[str, Any]]:
     return [json.loads(line) for line in reports()[:count]]
 
 
-@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_camera_reports_reach_the_agent_link(autopilot: str, tmp_path: Path) -> None:
     sitl_binaries(autopilot)
     path, scenario = _mission(tmp_path)

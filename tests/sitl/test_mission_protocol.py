@@ -16,8 +16,8 @@ import pytest
 from tests.netns import Host
 from tests.procs import processes, swarm
 from tests.sitl.support import (
+    AUTOPILOTS,
     free_px4_offset,
-    px4_on_sitl_worker,
     sitl_binaries,
     sitl_host,
     swarm_sitl,
@@ -46,7 +46,7 @@ def _emulated(autopilot: str) -> dict[str, Any]:
         return _transcript(host, template.format(port=base), 1)
 
 
-@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_the_emulator_answers_the_mission_protocol_as_sitl(autopilot: str, tmp_path: Path) -> None:
     sitl_binaries(autopilot)
     offset = free_px4_offset(1) if autopilot == "px4" else 0

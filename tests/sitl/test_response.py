@@ -19,7 +19,7 @@ import pytest
 from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.sitl import SITL_MISSION, mission_params
 from tests.procs import swarm
-from tests.sitl.support import px4_on_sitl_worker, run_in, sitl_host, swarm_sitl
+from tests.sitl.support import AUTOPILOTS, run_in, sitl_host, swarm_sitl
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import scenario_source, with_defaults
 
@@ -97,7 +97,7 @@ def _response(host: Any, mission: Path, url: str) -> dict[str, Any]:
     return dict(json.loads(done.stdout))
 
 
-@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_the_emulator_answers_the_manoeuvres_as_sitl_does(autopilot: str, tmp_path: Path) -> None:
     mission = _mission(autopilot, tmp_path)
     with (

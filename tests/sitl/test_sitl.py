@@ -33,8 +33,8 @@ from sim_vehicle.sitl import (
 from tests.netns import Host
 from tests.procs import Child, processes
 from tests.sitl.support import (
+    AUTOPILOTS,
     free_px4_offset,
-    px4_on_sitl_worker,
     sitl_binaries,
     sitl_host,
     swarm_sitl,
@@ -160,7 +160,7 @@ def _events(probe: Child) -> dict[str, Any]:
     return events
 
 
-@pytest.mark.parametrize("autopilot", px4_on_sitl_worker(["ardupilot", "px4"]))
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_swarm_sitl_starts_the_mission_on_real_autopilots(autopilot: str, tmp_path: Path) -> None:
     sitl_binaries(autopilot)
     speedup = SPEEDUP[autopilot]
