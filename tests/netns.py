@@ -20,6 +20,7 @@ import os
 import shutil
 import signal
 import subprocess
+import threading
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Self
@@ -51,7 +52,7 @@ def unavailable(need: str = "netns") -> str | None:
     what = "network namespaces"
     try:
         with Network() as net:
-            probe = net.host("probe")
+            probe = net.host(f"probe{threading.get_native_id()}")  # threads probe at once
             what = {"netem": "the netem qdisc", "tun": "TUN devices"}.get(need, what)
             if need == "netem":
                 _run("tc", "-n", probe.ns, "qdisc", "add", "dev", "lo", "root", "netem")

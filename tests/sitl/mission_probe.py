@@ -8,9 +8,10 @@ change-mode flag: the result and the mode after it); then, for the mission, the 
 and the rally points in turn: the list downloaded from the fresh vehicle, an upload (the
 vehicle's requests and its MISSION_ACK), the list downloaded again (each item's command
 and frame, and whether its coordinates are the uploaded ones), a MISSION_CLEAR_ALL and the
-list after it (asked again for up to CLEARED s while it still holds items: PX4 SIH once
-gave the old mission to the download right after its clear's ack). An answer that never
-comes is "timeout".
+list after it (asked again for up to CLEARED s while it still holds items: PX4 SIH gave the
+old mission's count to the downloads after its clear's ack, once right after it, once for
+over 5 s on a loaded machine, its items then timing out). An answer that never comes is
+"timeout".
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ ANSWER = 2.0
 ATTEMPTS = 3
 #: Seconds an autopilot may take to be ready for a reposition (ArduCopter's EKF: 20-40 s).
 READY = 60.0
-#: Seconds a vehicle may take to apply a MISSION_CLEAR_ALL it acknowledged.
-CLEARED = 5.0
+#: Seconds a vehicle may take to apply a MISSION_CLEAR_ALL it acknowledged (a download of a
+#: stale list whose items time out takes ATTEMPTS x ANSWER s per item).
+CLEARED = 30.0
 #: Degrees off home of the uploaded items (about 10-30 m), altitudes (m).
 OFFSETS = ((1e-4, 1e-4, 10.0), (2e-4, -1e-4, 15.0), (-1e-4, 2e-4, 20.0), (-2e-4, -2e-4, 10.0))
 

@@ -14,10 +14,11 @@ import contextlib
 import json
 import os
 import subprocess
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TypeVar
 
 import pytest
 
@@ -25,6 +26,8 @@ from sim_vehicle.sitl import SitlBinaries, find_binaries, free_offset
 from tests.netns import Host, Network, unavailable
 from tests.procs import Child, processes, swarm
 from vehicle_link.layouts import SITL_AUTOPILOT
+
+T = TypeVar("T")
 
 #: Seconds `swarm sitl` gets to start its instances and print the vehicles.
 START_TIMEOUT = 60.0
@@ -67,13 +70,22 @@ def sitl_binaries(autopilot: str) -> SitlBinaries:
 
 
 @contextlib.contextmanager
-def sitl_host() -> Iterator[Host]:
-    """A network namespace with only its loopback up, removed (its processes killed) on exit."""
+def sitl_host(name: str = "sitl") -> Iterator[Host]:
+    """A network namespace with only its loopback up, removed (its processes killed) on exit;
+    two at once need two names."""
     reason = unavailable()
     if reason:
         missing(reason)
     with Network() as net:
-        yield net.host("sitl")
+        yield net.host(name)
+
+
+@contextlib.contextmanager
+def alongside(work: Callable[[], T]) -> Iterator[Future[T]]:
+    """`work` run on a thread while the block runs (its SITL flight and an emulated one at
+    once, each in a namespace of its own); waited for when the block ends."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        yield pool.submit(work)
 
 
 @dataclass(frozen=True)

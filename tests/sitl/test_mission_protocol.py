@@ -1,8 +1,9 @@
 """The emulator answers the mission protocol and DO_REPOSITION as the real autopilots do:
 the same ground-station transcript (tests/sitl/mission_probe.py) from one real SITL
 vehicle and from one emulated vehicle of that flavour, each in a network namespace of its
-own on the same connection string, must be equal: ArduCopter's home as the mission's item
-0, the requests it makes, its acks, what it gives back, DENIED outside GUIDED."""
+own on the same connection string (both at once), must be equal: ArduCopter's home as the
+mission's item 0, the requests it makes, its acks, what it gives back, DENIED outside
+GUIDED."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from tests.netns import Host
 from tests.procs import processes, swarm
 from tests.sitl.support import (
     AUTOPILOTS,
+    alongside,
     free_px4_offset,
     sitl_binaries,
     sitl_host,
@@ -41,7 +43,7 @@ def _emulated(autopilot: str) -> dict[str, Any]:
     """The transcript of one emulated vehicle of the flavour, where the agents find it."""
     template, base, _ = LAYOUTS[autopilot]
     argv = swarm("emulate", "--scenario", MISSION, "--count", "1", "--flavour", autopilot)
-    with sitl_host() as host, processes(host.exec(argv)) as (emulator,):
+    with sitl_host("emulated") as host, processes(host.exec(argv)) as (emulator,):
         emulator.wait_for_match(r"^emulating", 30)
         return _transcript(host, template.format(port=base), 1)
 
@@ -51,9 +53,13 @@ def test_the_emulator_answers_the_mission_protocol_as_sitl(autopilot: str, tmp_p
     sitl_binaries(autopilot)
     offset = free_px4_offset(1) if autopilot == "px4" else 0
     options = ("--count", "1", "--instance-offset", str(offset))
-    with sitl_host() as host, swarm_sitl(host, MISSION, autopilot, tmp_path, *options) as fleet:
+    with (
+        alongside(lambda: _emulated(autopilot)) as emulating,
+        sitl_host() as host,
+        swarm_sitl(host, MISSION, autopilot, tmp_path, *options) as fleet,
+    ):
         (vehicle,) = fleet.vehicles
         real = _transcript(host, vehicle.agent_url, vehicle.sysid)
-    emulated = _emulated(autopilot)
+    emulated = emulating.result()
     print(json.dumps({"sitl": real, "emulator": emulated}, indent=1))
     assert emulated == real

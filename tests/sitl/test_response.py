@@ -4,7 +4,8 @@ fitted to it (the mission copy `swarm up --vehicles AUTOPILOT-sitl` flies), each
 the profile is fitted to within its bound of the other (the others are printed, and listed
 below with what they measured). The numbers: the take-off, the climb, the drift in hover,
 a 3 m/s velocity step, the stop after the last setpoint (distance, time, the autopilot's
-action: its mode then), the descent and the landing (`vehicle_link.response`).
+action: its mode then), the descent and the landing (`vehicle_link.response`). Both
+flights fly at once (one vehicle each: a light load).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pytest
 from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.sitl import SITL_MISSION, mission_params
 from tests.procs import swarm
-from tests.sitl.support import AUTOPILOTS, run_in, sitl_host, swarm_sitl
+from tests.sitl.support import AUTOPILOTS, alongside, run_in, sitl_host, swarm_sitl
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import scenario_source, with_defaults
 
@@ -97,22 +98,28 @@ def _response(host: Any, mission: Path, url: str) -> dict[str, Any]:
     return dict(json.loads(done.stdout))
 
 
-@pytest.mark.parametrize("autopilot", AUTOPILOTS)
-def test_the_emulator_answers_the_manoeuvres_as_sitl_does(autopilot: str, tmp_path: Path) -> None:
-    mission = _mission(autopilot, tmp_path)
-    with (
-        sitl_host() as host,
-        swarm_sitl(host, str(mission), autopilot, tmp_path / "sitl", "--count", "1") as fleet,
-    ):
-        real = _response(host, mission, fleet.vehicles[0].agent_url)
+def _emulated_response(autopilot: str, mission: Path) -> dict[str, Any]:
+    """`swarm response` on one emulated vehicle of the flavour, where the agents find it."""
     emulate = swarm(
         "emulate", "--scenario", str(mission), "--flavour", autopilot, "--count", "1",
         *_boot_params(autopilot),
     )  # fmt: skip
-    with sitl_host() as host, run_in(host, emulate) as (emulator,):
+    with sitl_host("emulated") as host, run_in(host, emulate) as (emulator,):
         emulator.wait_for_match(r"^emulating", 30.0)
         template, port, _ = LAYOUTS[autopilot]
-        emulated = _response(host, mission, template.format(port=port))
+        return _response(host, mission, template.format(port=port))
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+def test_the_emulator_answers_the_manoeuvres_as_sitl_does(autopilot: str, tmp_path: Path) -> None:
+    mission = _mission(autopilot, tmp_path)
+    with (
+        alongside(lambda: _emulated_response(autopilot, mission)) as emulating,
+        sitl_host() as host,
+        swarm_sitl(host, str(mission), autopilot, tmp_path / "sitl", "--count", "1") as fleet,
+    ):
+        real = _response(host, mission, fleet.vehicles[0].agent_url)
+    emulated = emulating.result()
     table = "\n".join(f"{k}: SITL {real[k]}, emulator {emulated[k]}" for k in real)
     print(table)
     assert real["stop_mode"] == emulated["stop_mode"], table
