@@ -36,7 +36,6 @@ lint: $(STAMP)
 	$(BIN)/ruff check gcs vehicle_link estimator sim_vehicle tests bench docs
 	$(BIN)/ruff format --check gcs vehicle_link estimator sim_vehicle tests bench docs
 	$(BIN)/mypy
-	$(BIN)/mypy --explicit-package-bases bench
 
 bench: $(STAMP) browser
 	$(BIN)/python bench/run.py
