@@ -32,8 +32,9 @@ RESPONSE_TIMEOUT = 200.0
 #: the flavour's parameters are fitted to). Measured on this machine kind, SITL (two
 #: flights) / emulator with the profile:
 #: ArduCopter: take-off 6.92, 6.95 / 6.76 s; climb 1.87, 1.88 / 2.06 m/s (the take-off
-#: accelerates at WPNAV_ACCEL_Z); hover drift 0.03, 0.03 / 0.00 m; step 10 % 0.60, 0.60 /
-#: 0.50-0.56 s, 90 % 1.45, 1.44 / 1.40 s; stop distance 5.73, 5.44 / 5.21-5.27 m
+#: accelerates at WPNAV_ACCEL_Z); hover drift 0.03, 0.03 / 0.00 m; step 10 % 0.60, 0.60,
+#: 0.59 / 0.49-0.56 s (0.644 / 0.494 s in a full two-worker CI run: ArduCopter's 10 % comes
+#: later on a loaded machine), 90 % 1.45, 1.44 / 1.40 s; stop distance 5.73, 5.44 / 5.21-5.27 m
 #: (GUID_TIMEOUT 1 s on both); descent 0.50 / 0.50 m/s; land to disarmed 13.6, 12.6 / 14.2
 #: s; stopped in GUIDED.
 #: PX4 SIH: take-off 9.42, 11.71, 10.00 / 9.62 s (its spool-up varies between flights; without the
@@ -48,7 +49,7 @@ BOUNDS = {
         "takeoff_s": 1.5,
         "climb_rate": 0.3,
         "hover_drift": 0.3,
-        "step_t10": 0.15,
+        "step_t10": 0.2,
         "step_t90": 0.3,
         "stop_distance": 1.5,
         "descent_rate": 0.15,
