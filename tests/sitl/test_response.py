@@ -4,8 +4,7 @@ fitted to it (the mission copy `swarm up --vehicles AUTOPILOT-sitl` flies), each
 the profile is fitted to within its bound of the other (the others are printed, and listed
 below with what they measured). The numbers: the take-off, the climb, the drift in hover,
 a 3 m/s velocity step, the stop after the last setpoint (distance, time, the autopilot's
-action: its mode then), the descent and the landing (`vehicle_link.response`). Both
-flights fly at once (one vehicle each: a light load).
+action: its mode then), the descent and the landing (`vehicle_link.response`).
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ import pytest
 from sim_vehicle.flavours import FLAVOURS
 from sim_vehicle.sitl import SITL_MISSION, mission_params
 from tests.procs import swarm
-from tests.sitl.support import AUTOPILOTS, alongside, run_in, sitl_host, swarm_sitl
+from tests.sitl.support import AUTOPILOTS, run_in, sitl_host, swarm_sitl
 from vehicle_link.layouts import LAYOUTS
 from vehicle_link.mission.loader import scenario_source, with_defaults
 
@@ -32,9 +31,8 @@ RESPONSE_TIMEOUT = 200.0
 #: the flavour's parameters are fitted to). Measured on this machine kind, SITL (two
 #: flights) / emulator with the profile:
 #: ArduCopter: take-off 6.92, 6.95 / 6.76 s; climb 1.87, 1.88 / 2.06 m/s (the take-off
-#: accelerates at WPNAV_ACCEL_Z); hover drift 0.03, 0.03 / 0.00 m; step 10 % 0.60, 0.60,
-#: 0.59 / 0.49-0.56 s (0.644 / 0.494 s in a full two-worker CI run: ArduCopter's 10 % comes
-#: later on a loaded machine), 90 % 1.45, 1.44 / 1.40 s; stop distance 5.73, 5.44 / 5.21-5.27 m
+#: accelerates at WPNAV_ACCEL_Z); hover drift 0.03, 0.03 / 0.00 m; step 10 % 0.60, 0.60 /
+#: 0.50-0.56 s, 90 % 1.45, 1.44 / 1.40 s; stop distance 5.73, 5.44 / 5.21-5.27 m
 #: (GUID_TIMEOUT 1 s on both); descent 0.50 / 0.50 m/s; land to disarmed 13.6, 12.6 / 14.2
 #: s; stopped in GUIDED.
 #: PX4 SIH: take-off 9.42, 11.71, 10.00 / 9.62 s (its spool-up varies between flights; without the
@@ -49,7 +47,7 @@ BOUNDS = {
         "takeoff_s": 1.5,
         "climb_rate": 0.3,
         "hover_drift": 0.3,
-        "step_t10": 0.2,
+        "step_t10": 0.15,
         "step_t90": 0.3,
         "stop_distance": 1.5,
         "descent_rate": 0.15,
@@ -99,28 +97,22 @@ def _response(host: Any, mission: Path, url: str) -> dict[str, Any]:
     return dict(json.loads(done.stdout))
 
 
-def _emulated_response(autopilot: str, mission: Path) -> dict[str, Any]:
-    """`swarm response` on one emulated vehicle of the flavour, where the agents find it."""
-    emulate = swarm(
-        "emulate", "--scenario", str(mission), "--flavour", autopilot, "--count", "1",
-        *_boot_params(autopilot),
-    )  # fmt: skip
-    with sitl_host("emulated") as host, run_in(host, emulate) as (emulator,):
-        emulator.wait_for_match(r"^emulating", 30.0)
-        template, port, _ = LAYOUTS[autopilot]
-        return _response(host, mission, template.format(port=port))
-
-
 @pytest.mark.parametrize("autopilot", AUTOPILOTS)
 def test_the_emulator_answers_the_manoeuvres_as_sitl_does(autopilot: str, tmp_path: Path) -> None:
     mission = _mission(autopilot, tmp_path)
     with (
-        alongside(lambda: _emulated_response(autopilot, mission)) as emulating,
         sitl_host() as host,
         swarm_sitl(host, str(mission), autopilot, tmp_path / "sitl", "--count", "1") as fleet,
     ):
         real = _response(host, mission, fleet.vehicles[0].agent_url)
-    emulated = emulating.result()
+    emulate = swarm(
+        "emulate", "--scenario", str(mission), "--flavour", autopilot, "--count", "1",
+        *_boot_params(autopilot),
+    )  # fmt: skip
+    with sitl_host() as host, run_in(host, emulate) as (emulator,):
+        emulator.wait_for_match(r"^emulating", 30.0)
+        template, port, _ = LAYOUTS[autopilot]
+        emulated = _response(host, mission, template.format(port=port))
     table = "\n".join(f"{k}: SITL {real[k]}, emulator {emulated[k]}" for k in real)
     print(table)
     assert real["stop_mode"] == emulated["stop_mode"], table
