@@ -6,7 +6,8 @@ Children, each a `swarm` command with its output in FOLDER/logs/NAME.log:
               serving the web console with `web`)
     emulator  `swarm emulate` (the scenario's vehicles, ground truth to truth.jsonl; the
               target waits at its start until SIGUSR1, sent when the formation starts)
-    agents    `swarm agent --all`, MAVLink tlogs to tlogs/
+    agents    `swarm agent --all`, MAVLink tlogs to tlogs/ (with `agent_processes` K > 1:
+              agents-1 .. agents-K, each `--first`/`--count` of an even share)
 
 or, with `vehicles` a SITL kind, instead of the emulator:
 
@@ -84,6 +85,8 @@ from vehicle_link.mission.loader import load_scenario, with_defaults
 from vehicle_link.mission.schema import Scenario
 from vehicle_link.processes import Child, ChildFailedError, die_with_parent
 
+#: The name of the agents' child, the prefix of each one's when they are several.
+AGENTS = "agents"
 #: Seconds a child gets to exit after SIGINT before it is killed.
 STOP_TIMEOUT = 10.0
 #: Seconds the gcs gets to open its bus endpoint.
@@ -106,7 +109,8 @@ class UpOptions:
     `--web [HOST:]PORT` (None: no page), web_control: the page may command (with a key made
     for the run, handed to the gcs in WEB_KEY_ENV and said in the page's address); count:
     fly the scenario scaled to this many vehicles (`vehicle_link.mission.generate`; None:
-    as it is), at `rate` Hz (None: the scenario's)."""
+    as it is), at `rate` Hz (None: the scenario's); agent_processes: how many `swarm agent
+    --all` processes share the vehicles (`agent_shares`; None: `agents_for`)."""
 
     @property
     def join_within(self) -> float:
@@ -133,8 +137,20 @@ class UpOptions:
     count: int | None = None
     web_control: bool = False
     rate: float | None = None
+    agent_processes: int | None = None
+
+    def agents_for(self, n_vehicles: int) -> int:
+        """The agents' processes for n_vehicles: agent_processes, else one per SITL vehicle
+        (each stands in for a vehicle with its own companion computer; one process that the
+        machine does not run in time would hold every vehicle's setpoints at once), and one
+        for every emulated vehicle (the scale path: one law step per tick for all)."""
+        if self.agent_processes is not None:
+            return self.agent_processes
+        return 1 if self.vehicles == "emulator" else n_vehicles
 
     def __post_init__(self) -> None:
+        if self.agent_processes is not None and self.agent_processes < 1:
+            raise ValueError(f"agent_processes: must be >= 1, got {self.agent_processes}")
         if self.web_control and self.web is None:
             raise ValueError("web_control: give web [HOST:]PORT too")
         if self.count is not None and self.count < 2:
@@ -171,6 +187,19 @@ class UpOptions:
                     bus_security(self.keys, identity)
                 except ValueError as exc:
                     raise ValueError(f"keys: {exc}") from None
+
+
+def agent_shares(n_vehicles: int, processes: int) -> list[tuple[int, int]]:
+    """(first, count) of each agents process: the vehicles 0..n_vehicles-1 in `processes`
+    consecutive shares whose sizes differ by at most one. ValueError for more processes
+    than vehicles."""
+    if not 1 <= processes <= n_vehicles:
+        raise ValueError(
+            f"agent_processes: {processes} processes for {n_vehicles} vehicles (1..{n_vehicles})"
+        )
+    size, extra = divmod(n_vehicles, processes)
+    counts = [size + (k < extra) for k in range(processes)]
+    return [(sum(counts[:k]), count) for k, count in enumerate(counts)]
 
 
 def child_commands(
@@ -233,11 +262,28 @@ def child_commands(
             "--zenoh-listen", endpoint, "--record", str(folder), *gcs_keys, *web, *timing,
         ],
         **vehicles,
-        "agents": [
+        **_agents(scenario, options, base_port, [
             "agent", "--all", "--mission", mission, "--layout", autopilot,
-            "--base-port", str(base_port), "--zenoh-connect", endpoint,
-            "--tlog-dir", str(folder / TLOG_DIR), *keys, *timing,
-        ],
+            "--zenoh-connect", endpoint, "--tlog-dir", str(folder / TLOG_DIR), *keys, *timing,
+        ]),
+    }  # fmt: skip
+
+
+def _agents(
+    scenario: Scenario, options: UpOptions, base_port: int, argv: list[str]
+) -> dict[str, list[str]]:
+    """The agents' children: "agents" hosting every vehicle, or agents-1 .. agents-K each
+    hosting its share (`agent_shares`) from its first vehicle's port."""
+    shares = agent_shares(scenario.n_vehicles, options.agents_for(scenario.n_vehicles))
+    stride = LAYOUTS[options.autopilot].stride
+    if len(shares) == 1:
+        return {"agents": [*argv, "--base-port", str(base_port)]}
+    return {
+        f"agents-{k + 1}": [
+            *argv, "--first", str(first), "--count", str(count),
+            "--base-port", str(base_port + stride * first),
+        ]
+        for k, (first, count) in enumerate(shares)
     }  # fmt: skip
 
 
@@ -359,12 +405,14 @@ async def fly(options: UpOptions, folder: Path) -> float:
     try:
         gcs_env = None if web_key is None else {WEB_KEY_ENV: web_key}
         await supervisor.start("gcs", commands["gcs"], gcs_env)  # the vehicles start alongside it,
-        vehicles = [name for name in commands if name not in ("gcs", "agents")]
+        agents = [name for name in commands if name.startswith(AGENTS)]
+        vehicles = [name for name in commands if name != "gcs" and name not in agents]
         started_vehicles = [await supervisor.start(name, commands[name]) for name in vehicles]
         truth_writer = started_vehicles[-1]  # the emulator, or the SITL's camera
         await _wait_listening(endpoint, supervisor)  # the agents once it listens (their bus
         async with Bus(BusConfig(mode="client", connect=(endpoint,), security=security)) as bus:
-            await supervisor.start("agents", commands["agents"])  # client fails without it)
+            for name in agents:  # client fails without it)
+                await supervisor.start(name, commands[name])
             commanded, formed, started, finished = (asyncio.Event() for _ in range(4))
 
             async def follow() -> None:

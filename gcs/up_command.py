@@ -76,6 +76,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="with --count: the scaled mission's setpoint rate (as `swarm scale --rate`)",
     )
     p.add_argument(
+        "--agent-processes",
+        type=int,
+        metavar="K",
+        help="run the agents in K `swarm agent --all` processes, the vehicles shared evenly "
+        "(default: one on the emulator, one per vehicle on SITL)",
+    )
+    p.add_argument(
         "--web",
         metavar="[HOST:]PORT",
         help="the ground station serves the live map page there (view only unless "
@@ -110,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
             count=args.count,
             rate=args.rate,
             web_control=args.web_control,
+            agent_processes=args.agent_processes,
         )
     except ValueError as exc:
         raise OptionError.of(exc) from None

@@ -66,7 +66,9 @@ def test_a_formation_on_real_autopilots(
     folder, metrics = sitl_flight(autopilot, scenario)
     mission = load_scenario(folder / "scenario.toml")  # the copy with the SITL's response
     logs = folder / PROCESS_LOG_DIR
-    agents = (logs / "agents.log").read_text()
+    agent_logs = sorted(logs.glob("agents-*.log"))  # one agents process per SITL vehicle
+    assert len(agent_logs) == mission.n_vehicles, sorted(logs.iterdir())
+    agents = "".join(log.read_text() for log in agent_logs)
     launched = re.findall(r"vehicle (\d+): .*: launched, MAV_RESULT_ACCEPTED", agents)
     assert sorted(map(int, launched)) == list(range(1, mission.n_vehicles + 1)), agents[-3000:]
     assert "did not climb" not in agents

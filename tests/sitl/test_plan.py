@@ -118,7 +118,7 @@ def test_swarm_up_puts_sitl_and_cameras_on_the_runs_clock(tmp_path: Path) -> Non
         commands = child_commands(SCENARIO, tmp_path, options, 5760, "tcp/127.0.0.1:7447")
     finally:
         use_clock(Clock())
-    assert set(commands) == {"gcs", "sitl", "camera", "agents"}
+    assert set(commands) == {"gcs", "sitl", "camera", *(f"agents-{k}" for k in range(1, 5))}
     for name, argv in commands.items():
         k = argv.index("--speedup")
         assert argv[k + 1] == "2.0", name

@@ -41,7 +41,9 @@ RESPONSE_TIMEOUT = 200.0
 #: 0.90-0.96 s; stop 2.85, 2.26, 2.91 / 2.36 s and 6.58, 5.96, 6.85 / 5.21 m (it keeps the
 #: last setpoint for about 1.35 s with COM_OF_LOSS_T 1 s, then brakes at MPC_ACC_HOR,
 #: MPC_JERK_AUTO; the emulator brakes after 1.2 s, so short by up to 1.6 m); land to
-#: disarmed 15.4, 16.6, 13.4 / 15.9 s; stopped in AUTO.LOITER (COM_OBL_RC_ACT 5).
+#: disarmed 15.4, 16.6, 13.4 / 15.9 s, and 18.9 / 14.9 s beside a loaded test suite (PX4's
+#: own spread, 13.4-18.9 s, is wider than the bound of 3.5 s it had); stopped in
+#: AUTO.LOITER (COM_OBL_RC_ACT 5).
 BOUNDS = {
     "ardupilot": {
         "takeoff_s": 1.5,
@@ -60,7 +62,7 @@ BOUNDS = {
         "step_t90": 0.3,
         "stop_s": 1.0,
         "stop_distance": 2.0,
-        "land_s": 3.5,
+        "land_s": 4.5,
     },
 }
 #: What is not predicted yet (printed, not bounded), SITL / emulator:
