@@ -143,14 +143,17 @@ class UpOptions:
         """The agents' processes for n_vehicles: agent_processes, else one per SITL vehicle
         (each stands in for a vehicle with its own companion computer; one process that the
         machine does not run in time would hold every vehicle's setpoints at once), and one
-        for every emulated vehicle (the scale path: one law step per tick for all)."""
+        for all the emulated vehicles (the scale path: one law step per tick for all)."""
         if self.agent_processes is not None:
             return self.agent_processes
         return 1 if self.vehicles == "emulator" else n_vehicles
 
     def __post_init__(self) -> None:
-        if self.agent_processes is not None and self.agent_processes < 1:
-            raise ValueError(f"agent_processes: must be >= 1, got {self.agent_processes}")
+        if self.agent_processes is not None:
+            if self.agent_processes < 1:
+                raise ValueError(f"agent-processes: must be >= 1, got {self.agent_processes}")
+            n = self.count if self.count is not None else load_scenario(self.scenario).n_vehicles
+            agent_shares(n, self.agent_processes)  # at most one process per vehicle
         if self.web_control and self.web is None:
             raise ValueError("web_control: give web [HOST:]PORT too")
         if self.count is not None and self.count < 2:
@@ -195,7 +198,7 @@ def agent_shares(n_vehicles: int, processes: int) -> list[tuple[int, int]]:
     than vehicles."""
     if not 1 <= processes <= n_vehicles:
         raise ValueError(
-            f"agent_processes: {processes} processes for {n_vehicles} vehicles (1..{n_vehicles})"
+            f"agent-processes: {processes} processes for {n_vehicles} vehicles (1..{n_vehicles})"
         )
     size, extra = divmod(n_vehicles, processes)
     counts = [size + (k < extra) for k in range(processes)]
@@ -277,9 +280,9 @@ def _agents(
     shares = agent_shares(scenario.n_vehicles, options.agents_for(scenario.n_vehicles))
     stride = LAYOUTS[options.autopilot].stride
     if len(shares) == 1:
-        return {"agents": [*argv, "--base-port", str(base_port)]}
+        return {AGENTS: [*argv, "--base-port", str(base_port)]}
     return {
-        f"agents-{k + 1}": [
+        f"{AGENTS}-{k + 1}": [
             *argv, "--first", str(first), "--count", str(count),
             "--base-port", str(base_port + stride * first),
         ]

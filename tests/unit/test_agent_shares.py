@@ -24,10 +24,13 @@ def test_the_shares_cover_every_vehicle_once_and_differ_by_at_most_one(n: int) -
 
 
 def test_more_processes_than_vehicles_is_refused() -> None:
-    with pytest.raises(ValueError, match=r"^agent_processes: 5 processes for 4 vehicles"):
+    with pytest.raises(ValueError, match=r"^agent-processes: 5 processes for 4 vehicles"):
         agent_shares(4, 5)
-    with pytest.raises(ValueError, match=r"^agent_processes: must be >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"^agent-processes: must be >= 1, got 0"):
         UpOptions("paper-1", agent_processes=0)
+    with pytest.raises(ValueError, match=r"^agent-processes: 5 processes for 4 vehicles"):
+        UpOptions("paper-1", agent_processes=5)  # refused before anything starts
+    assert UpOptions("paper-1", count=7, agent_processes=7).agents_for(7) == 7  # the scaled 7
 
 
 @pytest.mark.parametrize("vehicles", ["emulator", "px4-sitl"])
