@@ -199,6 +199,22 @@ class Watcher:
         with self.lock:
             return [s for s in self.samples if s.rx >= t]
 
+    def describe(self, since: float) -> str:
+        """One line on the commands since `since`: how many, their members, the Thomson
+        ratio's quantiles and the share within RATIO_MAX (why a wait on them timed out)."""
+        samples = self.since(since)
+        ratios = np.array([s.ratio for s in samples if s.ratio is not None])
+        members = sorted({s.members for s in samples})
+        if not ratios.size:
+            return f"{len(samples)} commands since, members {members}, no Thomson ratio"
+        q = np.quantile(ratios, [0.0, 0.5, 0.9, 1.0])
+        within = float(np.mean(ratios <= RATIO_MAX))
+        return (
+            f"{len(samples)} commands since, members {members}, Thomson ratio min / median "
+            f"/ p90 / max {q[0]:.4f} / {q[1]:.4f} / {q[2]:.4f} / {q[3]:.4f}, "
+            f"{within:.0%} within {RATIO_MAX}"
+        )
+
     def estimates_since(self, t: float) -> list[tuple[float, TargetEstimate]]:
         with self.lock:
             return [(rx, e) for rx, e in self.estimates if rx >= t]
@@ -320,9 +336,16 @@ class Run:
                 if value:
                     return value
                 if time.monotonic() > deadline:
-                    raise AssertionError(f"{what}: not within {timeout:g} s")
+                    raise AssertionError(
+                        f"{what}: not within {timeout:g} s; "
+                        f"{self.watcher.describe(bus_clock() - timeout)}\n{self._tails()}"
+                    )
                 # woken by the watcher's next update; at most POLL s to re-check the children
                 self.watcher.changed.wait(POLL)
+
+    def _tails(self, n: int = 8) -> str:
+        """The last `n` stderr lines of every child (what a timed-out wait reports)."""
+        return "\n".join(child.tail(n) for child in self.group)
 
     def formed(self, members: tuple[int, ...], since: float, timeout: float, what: str) -> float:
         """Wait until the formation of `members` is formed after `since`; its start time."""
