@@ -31,7 +31,8 @@ from vehicle_link.loopback import free_port_block
 from vehicle_link.mavlink_io import LinkConfig, MavlinkLink
 
 #: PX4 onboard mode's streams on PX4 SIH (Hz), measured from an agent's tlog; the others
-#: (TIMESYNC, ALTITUDE, VFR_HUD, ... at 10 Hz and below) are in OTHERS.
+#: (TIMESYNC, ALTITUDE, VFR_HUD, ... at 10 Hz and below) are in OTHERS, some of them quieted
+#: too.
 ONBOARD = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 100.0,
     mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
@@ -47,6 +48,8 @@ OTHERS = {
     mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 10.0,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC: 10.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
 }
 RATE = 50.0  # Hz, the control rate of the built-in missions
@@ -54,7 +57,9 @@ RATE = 50.0  # Hz, the control rate of the built-in missions
 
 def quieted() -> dict[int, float]:
     """The streams after an agent's take-over: PX4.quieted, the position at RATE."""
-    rates = {**ONBOARD, **PX4.quieted, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: RATE}
+    rates = {
+        **ONBOARD, **OTHERS, **PX4.quieted, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: RATE
+    }  # fmt: skip
     return {msg_id: hz for msg_id, hz in rates.items() if hz > 0}
 
 
@@ -135,7 +140,7 @@ def main() -> None:
     print(f"{args.links} links, {args.window:g} s each; timer lateness p50 p95 p99 in ms")
     cpu = {}
     for name, rates in (("PX4 onboard rates", {**ONBOARD, **OTHERS}),
-                        ("agent's rates", {**quieted(), **OTHERS})):  # fmt: skip
+                        ("agent's rates", quieted())):  # fmt: skip
         per_s, cpu[name], late = asyncio.run(measure(args.links, rates, args.window))
         sent = sum(rates.values()) * args.links
         print(

@@ -319,13 +319,20 @@ class PX4(Autopilot):
     setpoint_timeout = ("COM_OF_LOSS_T", 1.0, "leaves OFFBOARD (COM_OBL_RC_ACT: hold, RTL, land)")
     #: PX4's "onboard" link mode streams some 440 messages a second (ATTITUDE at 100 Hz,
     #: HIGHRES_IMU, ATTITUDE_QUATERNION and GLOBAL_POSITION_INT at 50, ODOMETRY and
-    #: LOCAL_POSITION_NED at 30); the attitude and local position stay in the tlog at 10 Hz.
+    #: LOCAL_POSITION_NED at 30, six more at 10 that nothing here reads); the attitude and
+    #: local position stay in the tlog at 10 Hz.
     quieted: ClassVar[Mapping[int, float]] = {
         mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
         mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.0,
         mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
         mavlink.MAVLINK_MSG_ID_ODOMETRY: 0.0,
         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+        mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0.0,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.0,
+        mavlink.MAVLINK_MSG_ID_ALTITUDE: 0.0,
+        mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.0,
+        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.0,
     }
     MAIN: ClassVar[dict[int, str]] = {
         1: "MANUAL",

@@ -100,7 +100,7 @@ SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 def test_the_agent_quiets_px4_streams_it_does_not_use(sitl_flight: SitlFlight) -> None:
     """PX4's onboard link streams some 440 messages a second, each a parse in the agents'
     process; after its take-over an agent's link carries the ones `PX4.quieted` keeps at
-    their rates (measured: 168 messages a second, the position at the control rate)."""
+    their rates (measured: 101 messages a second, the position at the control rate)."""
     folder, _ = sitl_flight("px4", "paper-1")
     mission = load_scenario(folder / "scenario.toml")
     asked, counts = None, Counter[str]()
@@ -119,4 +119,4 @@ def test_the_agent_quiets_px4_streams_it_does_not_use(sitl_flight: SitlFlight) -
         kind = mavlink.mavlink_map[msg_id].msgname
         assert rates.get(kind, 0.0) <= 1.2 * hz, (kind, rates)
     assert rates["GLOBAL_POSITION_INT"] >= 0.8 * mission.formation.setpoint_rate, rates
-    assert sum(rates.values()) < 250.0, rates
+    assert sum(rates.values()) < 130.0, rates
