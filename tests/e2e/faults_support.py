@@ -55,7 +55,12 @@ T = TypeVar("T")
 STRIDE = 10  # ArduPilot layout: vehicle i on BASE + 10·i
 #: Seconds a formation must stay formed (members and Thomson ratio) to count as formed.
 HOLD = 3.0
-RATIO_MAX = 1.01
+#: Thomson ratio of a formed formation. Its paper-1 orbit flies 1.000-1.001 on a quiet
+#: machine and 1.005-1.015 on a loaded one (the agents' ticks late, behind a moving centre),
+#: a formation still forming 1.05 and more (measured with a PX4 SITL flight alongside).
+RATIO_MAX = 1.02
+#: A Thomson ratio above this: the formation broke up (one still forming passes 1.05).
+RATIO_BROKEN = 1.05
 #: Seconds allowed for the first take-off and formation (5 vehicles on a loaded machine).
 FORM_TIMEOUT = 100.0
 #: Seconds a process gets to start listening (imports on a loaded machine).

@@ -19,6 +19,7 @@ from sim_vehicle.flavours import ARDUPILOT
 from tests.e2e.faults_support import (
     FORM_TIMEOUT,
     HOLD,
+    RATIO_BROKEN,
     Run,
     Sample,
     check_flight,
@@ -248,7 +249,7 @@ def test_target_leaves_every_view(tmp_path: Path) -> None:
     )
     print(f"estimate statuses published while lost: {sorted(set(published)) or 'none'}")
     assert all(s.members == ids for s in lost), "a member left while the target was lost"
-    assert max(s.ratio or math.inf for s in lost) <= 1.02, "the formation broke up"
+    assert max(s.ratio or math.inf for s in lost) <= RATIO_BROKEN, "the formation broke up"
     assert speed <= field * 1.05, "the centre followed the target while it was lost"
     assert set(published) <= {"lost"}
     assert np.hypot(*np.subtract(final, scenario.targets[0].waypoints[-1])) < 1.0
