@@ -32,14 +32,14 @@ camera, all cameras in the same physics tick):
 
 Latency = t6 - t0, for every (report, vehicle j) pair: "any" over all pairs, "own" for
 j = i, and "all N" (the last of the N vehicles to have a setpoint reflecting the report).
-The hops (medians over the pairs) show where the time goes. CPU % of one core per process
-over the window comes from /proc/PID/stat, and each process's garbage collections in it
-(how many, their pauses) from its own `gc.callbacks`. The raw transports are measured in
-the same run between two fresh processes, one message every 10 ms: Zenoh publish ->
-subscriber callback (peer mode, explicit endpoints, 150-byte payload) and a pymavlink
-MAVLink hop (SYSTEM_TIME, `recv_match` as the agent reads) over UDP and over TCP. "floor"
-is the sum of the raw p50 hops the path crosses: 2 MAVLink (TCP) + 2 Zenoh; the ratio is
-e2e p50 / floor.
+The hops (median and p95 over the pairs) show where the time goes and where its tail is.
+CPU % of one core per process over the window comes from /proc/PID/stat, and each
+process's garbage collections in it (how many, their pauses) from its own `gc.callbacks`.
+The raw transports are measured in the same run between two fresh processes, one message
+every 10 ms: Zenoh publish -> subscriber callback (peer mode, explicit endpoints,
+150-byte payload) and a pymavlink MAVLink hop (SYSTEM_TIME, `recv_match` as the agent
+reads) over UDP and over TCP. "floor" is the sum of the raw p50 hops the path crosses:
+2 MAVLink (TCP) + 2 Zenoh; the ratio is e2e p50 / floor.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ class SystemResult:
     any: np.ndarray  # s, every (report, vehicle) pair
     own: np.ndarray
     all_n: np.ndarray
-    hops: dict[str, float]  # s, medians
+    hops: dict[str, tuple[float, float]]  # s, median and p95
     reports: int  # camera reports in the window
     matched: int  # of them, followed through to the ground station
     cpu: dict[str, float]
@@ -253,13 +253,14 @@ def analyse(
     with warnings.catch_warnings():  # no pairs at all: NaN medians
         warnings.simplefilter("ignore", RuntimeWarning)
         hops = {
-            "emu->agent": np.nanmedian(obs[:, 2] - obs[:, 1]),
-            "agent->gcs": np.nanmedian(obs[:, 3] - obs[:, 2]),
-            "fuse->cmd": np.nanmedian(obs[:, 4] - obs[:, 3]),
-            "gcs->agent": np.nanmedian(t4s - obs[:, 4:5]),
-            "cmd->setpoint": np.nanmedian(t5s - t4s),
-            "setpoint->emu": np.nanmedian(back - t5s),
+            "emu->agent": obs[:, 2] - obs[:, 1],
+            "agent->gcs": obs[:, 3] - obs[:, 2],
+            "fuse->cmd": obs[:, 4] - obs[:, 3],
+            "gcs->agent": t4s - obs[:, 4:5],
+            "cmd->setpoint": t5s - t4s,
+            "setpoint->emu": back - t5s,
         }
+        spread = {k: tuple(np.nanpercentile(v, [50, 95])) for k, v in hops.items()}
     checks = (
         f"reports left out as ambiguous (a vehicle's two reports at one lat, lon) {ambiguous}; "
         f"setpoints matched by rank whose vx agrees on both sides {same_vx}/{pairs}; "
@@ -267,7 +268,8 @@ def analyse(
     )
     return SystemResult(
         n, total[~np.isnan(total)], own[~np.isnan(own)], total[complete].max(axis=1, initial=0),
-        {k: float(v) for k, v in hops.items()}, len(cam), len(obs), {}, {}, checks,
+        {k: (float(a), float(b)) for k, (a, b) in spread.items()}, len(cam), len(obs), {}, {},
+        checks,
     )  # fmt: skip
 
 
@@ -386,11 +388,11 @@ def main() -> None:
             f"{r.n:>3} {r.reports:>7} {r.matched:>7} {percentiles(r.any)} {percentiles(r.own)}"
             f"  {percentiles(r.all_n)} {ratio:7.1f}"
         )
-    print("\nhops (medians, ms) and CPU % of one core per process over the window")
+    print("\nhops (median / p95, ms) and CPU % of one core per process over the window")
     names = list(results[0].hops) if results else []
     print(f"{'N':>3} " + " ".join(f"{h:>13}" for h in names) + "  emulate   gcs agents")
     for r in results:
-        medians = " ".join(f"{r.hops[h] * 1e3:13.2f}" for h in names)
+        medians = " ".join(f"{r.hops[h][0] * 1e3:6.2f}/{r.hops[h][1] * 1e3:<6.2f}" for h in names)
         c = r.cpu
         print(f"{r.n:>3} {medians}  {c['emulate']:7.1f} {c['gcs']:5.1f} {c['agents']:6.1f}")
     print("\ngarbage collections in the window: count (full), total / longest pause")
